@@ -1,0 +1,159 @@
+"""Concrete transfer instances.
+
+* :func:`paper_instance` — Sec. 4: Σ1 the 3D double integrator, Σ2 the quadrotor with input
+  ``u2 = (f, M)``, interface ``F = (f/m) R e3 − g e3 + Kp e_p + Kv e_v``, ``V = zᵀPz``,
+  ``Π(x2) = (p2, v2)``, ``δ ≡ 0``, φ from Prop. 1 with ``r ≡ 0``, one exponential CBF per
+  obstacle.
+* :func:`unicycle_instance` — a second pair that is not the paper's: Σ1 a planar single
+  integrator, Σ2 a unicycle ``(x, y, θ)`` with ``u2 = (v, ω)``, tracked through its look-ahead
+  point ``q(x2) = (x, y) + ℓ (cos θ, sin θ)``; ``V = ‖x1 − q(x2)‖²``, ``Π = q``,
+  ``F(x1, x2, u2) = Jq(θ) u2 − k (x1 − q(x2))`` so that ``V̇ = −2kV`` and ``δ ≡ 0``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from tcbf_drake.core.barriers import SphereDistanceCBF, SphereExponentialCBF
+from tcbf_drake.core.margins import Margin, Prop1Margin
+from tcbf_drake.core.simulation import LyapunovSimulationFunction, UserSimulationFunction
+from tcbf_drake.core.systems import ControlAffineSystem, double_integrator, single_integrator
+from tcbf_drake.core.transfer import TransferredBarrier
+from tcbf_drake.core.witness import ClosedFormWitnessMap
+from tcbf_drake.quadrotor import state as qs
+from tcbf_drake.quadrotor.params import QuadrotorParams
+
+
+def quadrotor_thrust_moment_system(params: QuadrotorParams) -> ControlAffineSystem:
+    """Σ2 of Sec. 4 as a control-affine system in ``u2 = (f, M)`` (any scalar type).
+
+    ``f0 = (v, −g e3, R[Ω]∧, −J⁻¹(Ω × JΩ))``; ``f1`` maps ``f`` to ``R e3 / m`` in ``v̇`` and
+    ``M`` to ``J⁻¹ M`` in ``Ω̇``.
+    """
+    m, g, J = params.mass, params.gravity, params.J
+    Jinv = np.linalg.inv(J)
+
+    def drift(x):
+        v, Rm, w = x[qs.V], x[qs.R].reshape(3, 3), x[qs.W]
+        return np.concatenate(
+            [v, np.array([0.0, 0.0, -g]) + 0 * v, (Rm @ qs.hat(w)).reshape(9),
+             -Jinv @ np.cross(w, J @ w)]
+        )
+
+    def input_matrix(x):
+        B = np.zeros((qs.NUM_STATES, 4), dtype=np.asarray(x).dtype)
+        B[3:6, 0] = x[qs.BODY_Z] / m
+        B[15:18, 1:4] = Jinv
+        return B
+
+    return ControlAffineSystem(
+        name="quadrotor_thrust_moment", num_states=qs.NUM_STATES, num_inputs=4, num_outputs=3,
+        drift=drift, input_matrix=input_matrix, output=lambda x: x[qs.P],
+    )
+
+
+@dataclass(frozen=True)
+class TransferGains:
+    """Design parameters of the paper's instance.
+
+    Attributes:
+        Kp, Kv: interface gains [1/s², 1/s] (scalars mean ``k·I₃``); 𝔸 must be Hurwitz.
+        Q: Lyapunov weight (scalar means ``q·I₆``).
+        k_b1, k_b2: exponential-CBF gains [1/s].
+        eta, s0: anchor of the margin, φ(s0) = η (Theorem 2).
+    """
+
+    Kp: float = 4.0
+    Kv: float = 4.0
+    Q: float = 1.0
+    k_b1: float = 1.5
+    k_b2: float = 3.0
+    eta: float = 0.5
+    s0: float = 1.0
+
+
+def paper_instance(
+    params: QuadrotorParams, centers, inflated_radii, gains: TransferGains = TransferGains(),
+    phi: Margin | None = None,
+) -> TransferredBarrier:
+    """The tCBF of the paper's experiment (Sec. 4.1-4.2). See module docstring.
+
+    Args:
+        params: quadrotor parameters (m, g, J).
+        centers: (N, 3) obstacle centres [m].  inflated_radii: (N,) ρ_i [m].
+        gains: :class:`TransferGains`.  phi: margin override (default Prop. 1, r ≡ 0:
+            φ(s) = η (s/s0)^λ, λ = k_b2 λmax(P)/λmin(Q)).
+    """
+    sigma1 = double_integrator(3)
+    sigma2 = quadrotor_thrust_moment_system(params)
+    H = np.zeros((6, qs.NUM_STATES))
+    H[:6, :6] = np.eye(6)
+    V = LyapunovSimulationFunction(gains.Kp, gains.Kv, gains.Q, H, dim=3)
+    witness = ClosedFormWitnessMap(lambda x2: x2[:6], 6, qs.NUM_STATES, jacobian_fn=lambda x2: H)
+    m, g = params.mass, params.gravity
+    Kp, Kv = V.Kp, V.Kv
+
+    def interface(x1, x2, u2):
+        e_p, e_v = x2[qs.P] - x1[:3], x2[qs.V] - x1[3:]
+        return (u2[0] / m) * x2[qs.BODY_Z] - np.array([0.0, 0.0, g]) + Kp @ e_p + Kv @ e_v
+
+    barrier = SphereExponentialCBF(centers, inflated_radii, gains.k_b1, gains.k_b2)
+    if phi is None:
+        phi = Prop1Margin(c_b=gains.k_b2, c_V=V.c_V, eta=gains.eta, s0=gains.s0)
+    return TransferredBarrier(sigma1, sigma2, V, witness, interface, barrier, phi)
+
+
+def unicycle_system() -> ControlAffineSystem:
+    """Unicycle ``ẋ = v cos θ, ẏ = v sin θ, θ̇ = ω``; ``x2 = (x, y, θ)``, ``u2 = (v, ω)``."""
+    from pydrake.math import cos, sin
+
+    def input_matrix(x):
+        return np.array([[cos(x[2]), 0 * x[2]], [sin(x[2]), 0 * x[2]], [0 * x[2], 1 + 0 * x[2]]])
+
+    return ControlAffineSystem(
+        name="unicycle", num_states=3, num_inputs=2, num_outputs=2,
+        drift=lambda x: np.zeros(3) * x[0], input_matrix=input_matrix, output=lambda x: x[:2],
+    )
+
+
+def unicycle_instance(
+    centers, inflated_radii, lookahead: float = 0.2, k_track: float = 2.0, k_b: float = 1.0,
+    eta: float = 0.1, s0: float = 1.0,
+) -> TransferredBarrier:
+    """Single integrator → unicycle through the look-ahead point (see module docstring).
+
+    Args:
+        centers: (N, 2) obstacle centres [m].  inflated_radii: (N,) [m].
+        lookahead: ℓ [m] > 0.  k_track: interface gain k [1/s] (α_V(s) = 2k s).
+        k_b: α_b(s) = k_b s for ``b1 = ‖p − c‖² − ρ²``.  eta, s0: margin anchor.
+    """
+    from pydrake.math import cos, sin
+
+    if lookahead <= 0 or k_track <= 0:
+        raise ValueError(f"unicycle_instance: lookahead and k_track must be > 0, got "
+                         f"{lookahead}, {k_track}")
+    ell, k = float(lookahead), float(k_track)
+
+    def q(x2):
+        return np.array([x2[0] + ell * cos(x2[2]), x2[1] + ell * sin(x2[2])])
+
+    def Jq(x2):
+        return np.array([[cos(x2[2]), -ell * sin(x2[2])], [sin(x2[2]), ell * cos(x2[2])]])
+
+    def V_fn(x1, x2):
+        e = x1 - q(x2)
+        return e @ e
+
+    V = UserSimulationFunction(V_fn, 2, 3, alpha_V=lambda s: 2 * k * np.asarray(s, dtype=float),
+                               gamma=lambda s: np.sqrt(np.asarray(s, dtype=float)) + ell)
+    witness = ClosedFormWitnessMap(q, 2, 3)
+
+    def interface(x1, x2, u2):
+        return Jq(x2) @ np.asarray(u2) - k * (np.asarray(x1) - q(x2))
+
+    barrier = SphereDistanceCBF(centers, inflated_radii, k_b)
+    phi = Prop1Margin(c_b=k_b, c_V=2 * k, eta=eta, s0=s0)
+    return TransferredBarrier(single_integrator(2), unicycle_system(), V, witness, interface,
+                              barrier, phi)
