@@ -5,7 +5,8 @@ Why: the closed loop is a continuous plant under a 500 Hz zero-order-hold contro
 integrator must stop at every 2 ms control tick anyway; between ticks the input is constant and
 the dynamics smooth, where an error-controlled 3rd-order method takes one or two steps per tick
 at 1e-6 accuracy. Drift off SO(3) is removed by the plant's projection event (10 ms), which
-keeps ``‖RᵀR − I‖`` below 1e-9 in practice (tested over 60 s of aggressive tumbling).
+keeps ``‖RᵀR − I‖`` at about 1e-7 over 60 s of tumbling at up to 25 rad/s (1e-4 without the
+projection; test ``test_quadrotor_simulation.py``), well inside the 1e-6 requirement.
 """
 
 from pydrake.systems.analysis import ApplySimulatorConfig, Simulator, SimulatorConfig

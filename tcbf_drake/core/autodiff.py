@@ -18,7 +18,7 @@ def as_vector(x, size: int, name: str) -> np.ndarray:
     return arr
 
 
-def jacobian(fn: Callable[[np.ndarray], np.ndarray], x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def jacobian(fn: Callable, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Value and Jacobian of ``fn`` at float vector ``x`` by forward-mode ``AutoDiffXd``.
 
     ``fn`` must accept a 1-D object array of ``AutoDiffXd`` and return a scalar or a 1-D array.

@@ -9,6 +9,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from tcbf_drake.core.autodiff import as_vector
+
 
 def _obstacles(centers, radii, owner):
     centers = np.atleast_2d(np.asarray(centers, dtype=float))
@@ -50,18 +52,19 @@ class SphereExponentialCBF:
 
     def h(self, x1) -> np.ndarray:
         """``h_i(x1) = ‖p − c_i‖² − ρ_i²`` [m²], shape (N,)."""
-        d = np.asarray(x1[: self.dim]) - self.centers
+        x1 = as_vector(x1, self.num_x1, "x1")
+        d = x1[: self.dim] - self.centers
         return np.sum(d * d, axis=1) - self._rho2
 
     def value(self, x1) -> np.ndarray:
         """``b1_i(x1)`` [m²/s], shape (N,)."""
-        x1 = np.asarray(x1)
+        x1 = as_vector(x1, self.num_x1, "x1")
         d = x1[: self.dim] - self.centers
         return 2.0 * d @ x1[self.dim :] + self.k_b1 * (np.sum(d * d, axis=1) - self._rho2)
 
     def gradient(self, x1) -> np.ndarray:
         """``∇b1_i = [2v + 2 k_b1 (p − c_i), 2 (p − c_i)]``, shape (N, 2d)."""
-        x1 = np.asarray(x1, dtype=float)
+        x1 = as_vector(x1, self.num_x1, "x1").astype(float)
         d = x1[: self.dim] - self.centers
         return np.hstack([2.0 * x1[self.dim :] + 2.0 * self.k_b1 * d, 2.0 * d])
 
@@ -88,11 +91,11 @@ class SphereDistanceCBF:
         return self.centers.shape[0]
 
     def value(self, x1):
-        d = np.asarray(x1[: self.dim]) - self.centers
+        d = as_vector(x1, self.num_x1, "x1") - self.centers
         return np.sum(d * d, axis=1) - self._rho2
 
     def gradient(self, x1):
-        return 2.0 * (np.asarray(x1, dtype=float)[: self.dim] - self.centers)
+        return 2.0 * (as_vector(x1, self.num_x1, "x1").astype(float) - self.centers)
 
     def alpha(self, s):
         return self.k_b * np.asarray(s, dtype=float)

@@ -38,8 +38,12 @@ def quadrotor_thrust_moment_system(params: QuadrotorParams) -> ControlAffineSyst
     def drift(x):
         v, Rm, w = x[qs.V], x[qs.R].reshape(3, 3), x[qs.W]
         return np.concatenate(
-            [v, np.array([0.0, 0.0, -g]) + 0 * v, (Rm @ qs.hat(w)).reshape(9),
-             -Jinv @ np.cross(w, J @ w)]
+            [
+                v,
+                np.array([0.0, 0.0, -g]) + 0 * v,
+                (Rm @ qs.hat(w)).reshape(9),
+                -Jinv @ qs.cross(w, J @ w),
+            ]
         )
 
     def input_matrix(x):
@@ -49,8 +53,13 @@ def quadrotor_thrust_moment_system(params: QuadrotorParams) -> ControlAffineSyst
         return B
 
     return ControlAffineSystem(
-        name="quadrotor_thrust_moment", num_states=qs.NUM_STATES, num_inputs=4, num_outputs=3,
-        drift=drift, input_matrix=input_matrix, output=lambda x: x[qs.P],
+        name="quadrotor_thrust_moment",
+        num_states=qs.NUM_STATES,
+        num_inputs=4,
+        num_outputs=3,
+        drift=drift,
+        input_matrix=input_matrix,
+        output=lambda x: x[qs.P],
     )
 
 
@@ -75,7 +84,10 @@ class TransferGains:
 
 
 def paper_instance(
-    params: QuadrotorParams, centers, inflated_radii, gains: TransferGains = TransferGains(),
+    params: QuadrotorParams,
+    centers,
+    inflated_radii,
+    gains: TransferGains = TransferGains(),
     phi: Margin | None = None,
 ) -> TransferredBarrier:
     """The tCBF of the paper's experiment (Sec. 4.1-4.2). See module docstring.
@@ -105,22 +117,37 @@ def paper_instance(
     return TransferredBarrier(sigma1, sigma2, V, witness, interface, barrier, phi)
 
 
-def unicycle_system() -> ControlAffineSystem:
-    """Unicycle ``ẋ = v cos θ, ẏ = v sin θ, θ̇ = ω``; ``x2 = (x, y, θ)``, ``u2 = (v, ω)``."""
+def unicycle_system(lookahead: float = 0.2) -> ControlAffineSystem:
+    """Unicycle ``ẋ = v cos θ, ẏ = v sin θ, θ̇ = ω``; ``x2 = (x, y, θ)``, ``u2 = (v, ω)``.
+
+    Output ``y2 = q(x2) = (x, y) + ℓ (cos θ, sin θ)``, the look-ahead point (so that the
+    output bound of Definition 2 holds with γ(0) = 0; obstacles should be inflated by ℓ
+    if the body origin must stay clear as well).
+    """
     from pydrake.math import cos, sin
 
     def input_matrix(x):
         return np.array([[cos(x[2]), 0 * x[2]], [sin(x[2]), 0 * x[2]], [0 * x[2], 1 + 0 * x[2]]])
 
     return ControlAffineSystem(
-        name="unicycle", num_states=3, num_inputs=2, num_outputs=2,
-        drift=lambda x: np.zeros(3) * x[0], input_matrix=input_matrix, output=lambda x: x[:2],
+        name="unicycle",
+        num_states=3,
+        num_inputs=2,
+        num_outputs=2,
+        drift=lambda x: np.zeros(3) * x[0],
+        input_matrix=input_matrix,
+        output=lambda x: np.array([x[0] + lookahead * cos(x[2]), x[1] + lookahead * sin(x[2])]),
     )
 
 
 def unicycle_instance(
-    centers, inflated_radii, lookahead: float = 0.2, k_track: float = 2.0, k_b: float = 1.0,
-    eta: float = 0.1, s0: float = 1.0,
+    centers,
+    inflated_radii,
+    lookahead: float = 0.2,
+    k_track: float = 2.0,
+    k_b: float = 1.0,
+    eta: float = 0.1,
+    s0: float = 1.0,
 ) -> TransferredBarrier:
     """Single integrator → unicycle through the look-ahead point (see module docstring).
 
@@ -132,8 +159,9 @@ def unicycle_instance(
     from pydrake.math import cos, sin
 
     if lookahead <= 0 or k_track <= 0:
-        raise ValueError(f"unicycle_instance: lookahead and k_track must be > 0, got "
-                         f"{lookahead}, {k_track}")
+        raise ValueError(
+            f"unicycle_instance: lookahead and k_track must be > 0, got {lookahead}, {k_track}"
+        )
     ell, k = float(lookahead), float(k_track)
 
     def q(x2):
@@ -146,8 +174,13 @@ def unicycle_instance(
         e = x1 - q(x2)
         return e @ e
 
-    V = UserSimulationFunction(V_fn, 2, 3, alpha_V=lambda s: 2 * k * np.asarray(s, dtype=float),
-                               gamma=lambda s: np.sqrt(np.asarray(s, dtype=float)) + ell)
+    V = UserSimulationFunction(
+        V_fn,
+        2,
+        3,
+        alpha_V=lambda s: 2 * k * np.asarray(s, dtype=float),
+        gamma=lambda s: np.sqrt(np.asarray(s, dtype=float)),
+    )
     witness = ClosedFormWitnessMap(q, 2, 3)
 
     def interface(x1, x2, u2):
@@ -155,5 +188,6 @@ def unicycle_instance(
 
     barrier = SphereDistanceCBF(centers, inflated_radii, k_b)
     phi = Prop1Margin(c_b=k_b, c_V=2 * k, eta=eta, s0=s0)
-    return TransferredBarrier(single_integrator(2), unicycle_system(), V, witness, interface,
-                              barrier, phi)
+    return TransferredBarrier(
+        single_integrator(2), unicycle_system(ell), V, witness, interface, barrier, phi
+    )

@@ -107,26 +107,30 @@ class Prop1Margin(Margin):
     def _closed(self, s):
         lam, s0, eta = self.lam, self.s0, self.eta
         out = eta * (s / s0) ** lam
-        if self.c_r > 0:
-            if self.logarithmic:
-                with np.errstate(divide="ignore", invalid="ignore"):
-                    out = out + self.c_r / self.c_V * np.where(s > 0, s * np.log(s / s0), 0.0)
-            else:
-                out = out + self.c_r / (self.c_V * (1 - lam)) * (s - s**lam * s0 ** (1 - lam))
+        if self.c_r > 0:  # only called with s ≥ s0 > 0
+            # c_r/(c_V(1−λ)) (s − s^λ s0^{1−λ}) = (c_r/c_V) s · expm1((λ−1)L)/(λ−1), L = log(s/s0):
+            # written with expm1 it is accurate for λ near 1 and tends to the λ = 1 form.
+            L = np.log(s / s0)
+            out = out + self.c_r / self.c_V * s * self._expm1_ratio(L)
         return out
+
+    def _expm1_ratio(self, L):
+        """``expm1((λ−1)L)/(λ−1)`` (→ ``L`` as λ → 1)."""
+        if self.logarithmic:
+            return L
+        return np.expm1((self.lam - 1) * L) / (self.lam - 1)
 
     def _closed_derivative(self, s):
         lam, s0, eta = self.lam, self.s0, self.eta
         with np.errstate(divide="ignore", invalid="ignore"):
-            out = np.where(s > 0, eta * lam / s0 * (s / s0) ** (lam - 1), np.inf if lam < 1 else
-                           (eta / s0 if lam == 1 else 0.0))
-            if self.c_r > 0:
-                if self.logarithmic:
-                    out = out + self.c_r / self.c_V * (np.log(s / s0) + 1)
-                else:
-                    out = out + self.c_r / (self.c_V * (1 - lam)) * (
-                        1 - lam * s ** (lam - 1) * s0 ** (1 - lam)
-                    )
+            out = np.where(
+                s > 0,
+                eta * lam / s0 * (s / s0) ** (lam - 1),
+                np.inf if lam < 1 else (eta / s0 if lam == 1 else 0.0),
+            )
+            if self.c_r > 0:  # d/ds [s·E(L)] = E(L) + (s/s0)^{λ−1}, E the expm1 ratio
+                L = np.log(s / s0)
+                out = out + self.c_r / self.c_V * (self._expm1_ratio(L) + (s / s0) ** (lam - 1))
         return out
 
     def __call__(self, s):
@@ -215,9 +219,7 @@ class _TabulatedMargin(Margin):
         inside = np.clip(s, self.s0, self.s_max)
         out = self._spline(inside)
         out = np.where(s < self.s0, self.eta * s / self.s0, out)
-        return np.where(
-            s > self.s_max, self.values[-1] + self.slopes[-1] * (s - self.s_max), out
-        )
+        return np.where(s > self.s_max, self.values[-1] + self.slopes[-1] * (s - self.s_max), out)
 
     def derivative(self, s):
         s = _check_s(s)
@@ -234,8 +236,9 @@ class ComparisonOdeMargin(_TabulatedMargin):
     on ``num_points`` log-spaced points. Arguments as in :class:`PicardMargin`.
     """
 
-    def __init__(self, alpha_b, alpha_V, r=None, *, s0, eta, s_max, rtol=1e-12, atol=1e-14,
-                 num_points=2001):
+    def __init__(
+        self, alpha_b, alpha_V, r=None, *, s0, eta, s_max, rtol=1e-12, atol=1e-14, num_points=2001
+    ):
         super().__init__(alpha_b, alpha_V, r, s0, eta, s_max, "ComparisonOdeMargin")
         sol = solve_ivp(
             lambda s, y: np.atleast_1d(self.rhs(s, y[0])),
@@ -267,8 +270,19 @@ class PicardMargin(_TabulatedMargin):
         iterations: number of Picard iterations used.
     """
 
-    def __init__(self, alpha_b, alpha_V, r=None, *, s0, eta, s_max, tol=1e-13,
-                 max_iterations=500, num_points=8001):
+    def __init__(
+        self,
+        alpha_b,
+        alpha_V,
+        r=None,
+        *,
+        s0,
+        eta,
+        s_max,
+        tol=1e-13,
+        max_iterations=500,
+        num_points=8001,
+    ):
         super().__init__(alpha_b, alpha_V, r, s0, eta, s_max, "PicardMargin")
         sigma = np.linspace(np.log(self.s0), np.log(self.s_max), num_points)
         s = np.exp(sigma)

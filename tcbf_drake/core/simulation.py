@@ -193,7 +193,9 @@ class LyapunovSimulationFunction(SimulationFunction):
 
     def error(self, x1, x2) -> np.ndarray:
         """``z = H x2 − x1`` (any scalar type)."""
-        return self.H @ np.asarray(x2).reshape(-1) - np.asarray(x1).reshape(-1)
+        x1 = as_vector(x1, self.num_x1, "x1")
+        x2 = as_vector(x2, self.num_x2, "x2")
+        return self.H @ x2 - x1
 
     def value(self, x1, x2):
         z = self.error(x1, x2)

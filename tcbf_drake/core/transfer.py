@@ -15,6 +15,10 @@ from tcbf_drake.core.simulation import SimulationFunction
 from tcbf_drake.core.systems import ControlAffineSystem
 from tcbf_drake.core.witness import WitnessMap
 
+#: V̄ at or below this is treated as 0 in ∇b2 (a numerical witness map leaves V̄ ≈ 1e-25,
+#: where φ'(V̄) of a power-law margin with λ < 1 would be ≈ 1e17).
+V_ROUNDOFF = 1e-14
+
 
 @dataclass(frozen=True)
 class TransferEvaluation:
@@ -95,7 +99,7 @@ class TransferredBarrier:
         x2 = as_vector(x2, self.sigma2.num_states, "x2").astype(float)
         x1 = self.witness(x2)
         D_pi = self.witness.jacobian(x2)
-        V_bar = float(self.V.value(x1, x2))
+        V_bar = max(float(self.V.value(x1, x2)), 0.0)  # V ≥ 0; clamp round-off below 0
         g1, g2 = self.V.gradients(x1, x2)
         phi = float(self.phi(V_bar))
         dphi = float(self.phi.derivative(V_bar))
@@ -103,20 +107,29 @@ class TransferredBarrier:
         grad_b1 = self.barrier.gradient(x1)
         # ∇b2 = DΠᵀ∇b1 − φ'(V̄)(DΠᵀ∇x1V + ∇x2V): the ∇x1V term is kept (Lemma 1 proof) so that
         # approximate optimality of Π is accounted for. φ'(0) may be +∞ (power law, λ<1) while
-        # ∇V(Π, x2) = 0 there: the product is taken as 0 when the gradient vanishes.
+        # ∇V(Π, x2) = 0 there: the product is taken as 0 when V̄ is at round-off level.
         gV = D_pi.T @ g1 + g2
-        dphi_gV = np.zeros_like(gV) if not np.any(gV) else dphi * gV
+        dphi_gV = np.zeros_like(gV) if V_bar <= V_ROUNDOFF or not np.any(gV) else dphi * gV
         grad_b2 = grad_b1 @ D_pi - dphi_gV[None, :]
         return TransferEvaluation(
-            x1_bar=x1, V_bar=V_bar, D_pi=D_pi, grad_x1_V=g1, grad_x2_V=g2, phi=phi, dphi=dphi,
-            b1=b1, grad_b1=grad_b1, b2=b1 - phi, grad_b2=grad_b2,
+            x1_bar=x1,
+            V_bar=V_bar,
+            D_pi=D_pi,
+            grad_x1_V=g1,
+            grad_x2_V=g2,
+            phi=phi,
+            dphi=dphi,
+            b1=b1,
+            grad_b1=grad_b1,
+            b2=b1 - phi,
+            grad_b2=grad_b2,
         )
 
     def value(self, x2) -> np.ndarray:
         """``b2(x2)`` (eq. 9), shape (N,)."""
         x2 = as_vector(x2, self.sigma2.num_states, "x2").astype(float)
         x1 = self.witness(x2)
-        return self.barrier.value(x1) - float(self.phi(float(self.V.value(x1, x2))))
+        return self.barrier.value(x1) - float(self.phi(max(float(self.V.value(x1, x2)), 0.0)))
 
     def gradient(self, x2) -> np.ndarray:
         """``∇b2(x2)`` by the chain rule, shape (N, n2)."""
@@ -125,6 +138,7 @@ class TransferredBarrier:
     def mismatch(self, x2, u2) -> np.ndarray:
         """Dynamics mismatch δ(x2, u2) = DΠ f2(x2, u2) − f1(Π, F(Π, x2, u2)) (Definition 4)."""
         x2 = as_vector(x2, self.sigma2.num_states, "x2").astype(float)
+        u2 = as_vector(u2, self.sigma2.num_inputs, "u2").astype(float)
         x1 = self.witness(x2)
         u1 = self.interface(x1, x2, u2)
         return self.witness.jacobian(x2) @ self.sigma2.f(x2, u2) - self.sigma1.f(x1, u1)
@@ -132,6 +146,9 @@ class TransferredBarrier:
     def decay_margin(self, x1, x2, u2) -> float:
         """``−α_V(V) − V̇`` along (f1(x1, F), f2(x2, u2)); ≥ 0 iff the decay inequality (eq. 2)
         of Definition 2 holds at this sample."""
+        x1 = as_vector(x1, self.sigma1.num_states, "x1").astype(float)
+        x2 = as_vector(x2, self.sigma2.num_states, "x2").astype(float)
+        u2 = as_vector(u2, self.sigma2.num_inputs, "u2").astype(float)
         u1 = self.interface(x1, x2, u2)
         g1, g2 = self.V.gradients(x1, x2)
         Vdot = g1 @ self.sigma1.f(x1, u1) + g2 @ self.sigma2.f(x2, u2)

@@ -4,7 +4,6 @@ Defaults live in one place, ``package://tcbf_drake/vehicles/hummingbird.yaml``, 
 units and the source of every number.
 """
 
-
 import dataclasses
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -44,6 +43,8 @@ class QuadrotorParams:
     gravity: float = 9.81
 
     def __post_init__(self):
+        if self.mass == 0.0 and not self.inertia:  # yaml_load_typed's default-constructed schema
+            return
         self.validate()
 
     @property
@@ -67,10 +68,15 @@ class QuadrotorParams:
 
     def validate(self) -> None:
         """Raise :class:`VehicleParameterError` naming the first invalid field."""
-        if self.mass == 0.0 and not self.inertia:  # default-constructed placeholder
-            return
-        for name in ("mass", "arm_length", "k_f", "k_m", "rotor_speed_max", "body_radius",
-                     "gravity"):
+        for name in (
+            "mass",
+            "arm_length",
+            "k_f",
+            "k_m",
+            "rotor_speed_max",
+            "body_radius",
+            "gravity",
+        ):
             value = getattr(self, name)
             if not (np.isfinite(value) and value > 0):
                 raise VehicleParameterError(
@@ -101,8 +107,9 @@ REQUIRED_FIELDS = tuple(f.name for f in dataclasses.fields(QuadrotorParams) if f
 def params_from_dict(data: dict, source: str = "<dict>") -> QuadrotorParams:
     """Build validated parameters from a mapping (e.g. a scenario's ``vehicle:`` section)."""
     if not isinstance(data, dict):
-        raise VehicleParameterError(f"{source}: expected a mapping of vehicle parameters, got "
-                                    f"{type(data).__name__}")
+        raise VehicleParameterError(
+            f"{source}: expected a mapping of vehicle parameters, got {type(data).__name__}"
+        )
     missing = [k for k in REQUIRED_FIELDS if k not in data]
     if missing:
         raise VehicleParameterError(f"{source}: missing vehicle parameter(s) {missing}")
@@ -112,12 +119,24 @@ def params_from_dict(data: dict, source: str = "<dict>") -> QuadrotorParams:
         raise VehicleParameterError(
             f"{source}: unknown vehicle parameter(s) {unknown}; valid names are {sorted(known)}"
         )
-    try:
-        return QuadrotorParams(**{k: (float(v) if k != "inertia" else v) for k, v in data.items()})
-    except (TypeError, ValueError) as e:
-        if isinstance(e, VehicleParameterError):
-            raise
-        raise VehicleParameterError(f"{source}: {e}") from None
+    values = {}
+    for k, v in data.items():
+        try:
+            if k == "inertia":
+                J = np.asarray(v, dtype=float)
+                if J.shape != (3, 3):
+                    raise ValueError
+                values[k] = J.tolist()
+            else:
+                values[k] = float(v)
+        except (TypeError, ValueError):
+            what = "a 3x3 matrix of numbers" if k == "inertia" else "a number"
+            raise VehicleParameterError(
+                f"{source}: vehicle parameter '{k}' must be {what}, got {v!r}"
+            ) from None
+    params = QuadrotorParams(**values)
+    params.validate()
+    return params
 
 
 def load_vehicle(path: "str | Path | None" = None) -> QuadrotorParams:

@@ -8,7 +8,7 @@ from pydrake.geometry import FramePoseVector, SceneGraph
 from pydrake.math import RigidTransform, RotationMatrix
 from pydrake.multibody.parsing import Parser
 from pydrake.multibody.plant import MultibodyPlant
-from pydrake.systems.framework import BasicVector, LeafSystem, LeafSystem_
+from pydrake.systems.framework import BasicVector, BasicVector_, LeafSystem, LeafSystem_
 from pydrake.systems.scalar_conversion import TemplateSystem
 
 from tcbf_drake.quadrotor import state as qs
@@ -50,15 +50,35 @@ def _quadrotor_dynamics_float(x, f, M, m, g, Jinv, J, fx, fy, fz, tx, ty, tz):
     d10, d11, d12 = r11 * wz - r12 * wy, r12 * wx - r10 * wz, r10 * wy - r11 * wx
     d20, d21, d22 = r21 * wz - r22 * wy, r22 * wx - r20 * wz, r20 * wy - r21 * wx
     (j00, j01, j02), (j10, j11, j12), (j20, j21, j22) = J
-    hx, hy, hz = j00 * wx + j01 * wy + j02 * wz, j10 * wx + j11 * wy + j12 * wz, \
-        j20 * wx + j21 * wy + j22 * wz
+    hx, hy, hz = (
+        j00 * wx + j01 * wy + j02 * wz,
+        j10 * wx + j11 * wy + j12 * wz,
+        j20 * wx + j21 * wy + j22 * wz,
+    )
     mx = M[0] + tx - (wy * hz - wz * hy)
     my = M[1] + ty - (wz * hx - wx * hz)
     mz = M[2] + tz - (wx * hy - wy * hx)
     (i00, i01, i02), (i10, i11, i12), (i20, i21, i22) = Jinv
-    return [vx, vy, vz, ax, ay, az, d00, d01, d02, d10, d11, d12, d20, d21, d22,
-            i00 * mx + i01 * my + i02 * mz, i10 * mx + i11 * my + i12 * mz,
-            i20 * mx + i21 * my + i22 * mz]
+    return [
+        vx,
+        vy,
+        vz,
+        ax,
+        ay,
+        az,
+        d00,
+        d01,
+        d02,
+        d10,
+        d11,
+        d12,
+        d20,
+        d21,
+        d22,
+        i00 * mx + i01 * my + i02 * mz,
+        i10 * mx + i11 * my + i12 * mz,
+        i20 * mx + i21 * my + i22 * mz,
+    ]
 
 
 @TemplateSystem.define("QuadrotorPlant_")
@@ -94,8 +114,12 @@ def QuadrotorPlant_(T):
             projection_period: [s] SO(3) projection period; ``0`` disables it.
         """
 
-        def _construct(self, params: QuadrotorParams | None = None,
-                       projection_period: float = DEFAULT_PROJECTION_PERIOD, converter=None):
+        def _construct(
+            self,
+            params: QuadrotorParams | None = None,
+            projection_period: float = DEFAULT_PROJECTION_PERIOD,
+            converter=None,
+        ):
             LeafSystem_[T].__init__(self, converter)
             self.params = params if params is not None else load_vehicle()
             self.projection_period = float(projection_period)
@@ -106,18 +130,26 @@ def QuadrotorPlant_(T):
             self._Jinvt = tuple(tuple(r) for r in self._Jinv.tolist())
             self._u_port = self.DeclareVectorInputPort("rotor_speeds_squared", 4)
             self._d_port = self.DeclareVectorInputPort("disturbance", 6)
-            self.DeclareContinuousState(qs.NUM_STATES)
+            # default state: hover at the origin (R = I), so default contexts are on SO(3)
+            self.DeclareContinuousState(BasicVector_[T](qs.QuadrotorState.hover().tolist()))
             self._state_port = self.DeclareVectorOutputPort(
-                "state", qs.NUM_STATES, self._calc_state,
-                prerequisites_of_calc={self.all_state_ticket()})
+                "state",
+                qs.NUM_STATES,
+                self._calc_state,
+                prerequisites_of_calc={self.all_state_ticket()},
+            )
             self._pose_port = None
             if T is float:
                 self._pose_port = self.DeclareAbstractOutputPort(
-                    "X_WB", lambda: Value(RigidTransform()), self._calc_pose,
-                    prerequisites_of_calc={self.all_state_ticket()})
+                    "X_WB",
+                    lambda: Value(RigidTransform()),
+                    self._calc_pose,
+                    prerequisites_of_calc={self.all_state_ticket()},
+                )
                 if self.projection_period > 0:
                     self.DeclarePeriodicUnrestrictedUpdateEvent(
-                        self.projection_period, 0.0, self._project)
+                        self.projection_period, 0.0, self._project
+                    )
 
         def _construct_copy(self, other, converter=None):
             Impl._construct(self, other.params, other.projection_period, converter=converter)
@@ -162,13 +194,20 @@ def QuadrotorPlant_(T):
                 fM = self._mix @ w2
                 d = (0.0,) * 6 if dist is None else tuple(dist)
                 xd = _quadrotor_dynamics_float(
-                    x.tolist(), fM[0], fM[1:], p.mass, p.gravity, self._Jinvt, self._Jt, *d)
+                    x.tolist(), fM[0], fM[1:], p.mass, p.gravity, self._Jinvt, self._Jt, *d
+                )
                 derivatives.get_mutable_vector().SetFromVector(np.array(xd))
                 return
-            fM = self._mix @ w2
+            with np.errstate(invalid="ignore"):  # numpy probes Expression/AutoDiff arrays
+                fM = self._mix @ w2
             xd = quadrotor_dynamics(
-                x, fM[0], fM[1:], self.params,
-                None if dist is None else dist[:3], None if dist is None else dist[3:])
+                x,
+                fM[0],
+                fM[1:],
+                self.params,
+                None if dist is None else dist[:3],
+                None if dist is None else dist[3:],
+            )
             derivatives.get_mutable_vector().SetFromVector(xd)
 
     return Impl
@@ -202,7 +241,8 @@ class QuadrotorGeometry(LeafSystem):
         self._frame_id = mbp.GetBodyFrameIdOrThrow(body.index())
         self._X_WB_port = self.DeclareAbstractInputPort("X_WB", Value(RigidTransform()))
         self._pose_port = self.DeclareAbstractOutputPort(
-            "geometry_pose", lambda: Value(FramePoseVector()), self._calc)
+            "geometry_pose", lambda: Value(FramePoseVector()), self._calc
+        )
 
     @property
     def source_id(self):
@@ -224,8 +264,9 @@ class QuadrotorGeometry(LeafSystem):
         """Add the geometry of ``plant`` (a float ``QuadrotorPlant``) to ``scene_graph``."""
         geom = builder.AddNamedSystem(name, QuadrotorGeometry(scene_graph))
         builder.Connect(plant.get_X_WB_output_port(), geom.get_X_WB_input_port())
-        builder.Connect(geom.get_geometry_pose_output_port(),
-                        scene_graph.get_source_pose_port(geom.source_id))
+        builder.Connect(
+            geom.get_geometry_pose_output_port(), scene_graph.get_source_pose_port(geom.source_id)
+        )
         return geom
 
 

@@ -67,8 +67,12 @@ class QuadrotorState:
     def pack(p, v, R_WB, Omega) -> np.ndarray:
         """Assemble the 18-vector from its parts."""
         return np.concatenate(
-            [np.asarray(p).reshape(3), np.asarray(v).reshape(3),
-             np.asarray(R_WB).reshape(9), np.asarray(Omega).reshape(3)]
+            [
+                np.asarray(p).reshape(3),
+                np.asarray(v).reshape(3),
+                np.asarray(R_WB).reshape(9),
+                np.asarray(Omega).reshape(3),
+            ]
         )
 
     @staticmethod
@@ -100,3 +104,10 @@ def project_to_so3(Rm) -> np.ndarray:
     U, _, Vt = np.linalg.svd(np.asarray(Rm, dtype=float))
     D = np.diag([1.0, 1.0, np.sign(np.linalg.det(U @ Vt))])
     return U @ D @ Vt
+
+
+def cross(a, b) -> np.ndarray:
+    """``a × b`` for 3-vectors of floats, without ``np.cross``'s per-call overhead (~10×)."""
+    a0, a1, a2 = a
+    b0, b1, b2 = b
+    return np.array([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0])

@@ -1,0 +1,179 @@
+"""Minimum-snap trajectories through waypoints (Sec. 4.3; Mellinger & Kumar 2011,
+Richter, Bry & Roy 2016), solved as an equality-constrained QP with Drake's
+``MathematicalProgram`` and returned as a Drake ``PiecewisePolynomial``.
+
+Problem, per axis, with M segments of degree 7 on durations T_k:
+
+    min  Σ_k ∫_0^{T_k} (p_k⁽⁴⁾(t))² dt
+    s.t. p_k(0) = w_k, p_k(T_k) = w_{k+1}                        (waypoint interpolation)
+         p_k⁽ⁿ⁾(T_k) = p_{k+1}⁽ⁿ⁾(0), n = 1..4                     (continuity up to snap)
+         p⁽ⁿ⁾ = 0 at both ends, n = 1..3                          (rest to rest: v, a, j)
+
+Each segment is written in normalized time τ = t/T_k, so ``p_k(t) = Σ_j c_kj τ^j`` and the
+cost of a segment is ``T_k^{-7} cᵀ Q₄ c`` with the exact ∫₀¹ Gram matrix ``Q₄`` of the 4th
+derivative. The trajectory is *not* collision-checked (as in the paper).
+
+Time allocation (:func:`allocate_times`): each segment of length L gets the duration of a
+rest-to-rest trapezoidal velocity profile with limits ``v_max``, ``a_max``
+(``L/v + v/a`` if ``L ≥ v²/a``, else ``2√(L/a)``). After the solve, the peak speed and
+acceleration are sampled; if either limit is exceeded, all durations are scaled by
+``α = max(v_peak/v_max, √(a_peak/a_max))`` and the QP is solved again (a uniform time scaling
+of a minimum-snap solution is again minimum-snap, so this meets both limits).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from math import factorial
+
+import numpy as np
+from pydrake.polynomial import Polynomial
+from pydrake.solvers import ChooseBestSolver, MakeSolver, MathematicalProgram
+from pydrake.trajectories import PiecewisePolynomial
+
+DEGREE = 7
+NC = DEGREE + 1
+
+
+def _deriv_row(n: int, tau: float) -> np.ndarray:
+    """Row r with ``r @ c = dⁿ/dτⁿ Σ c_j τ^j`` at τ."""
+    row = np.zeros(NC)
+    for j in range(n, NC):
+        row[j] = factorial(j) / factorial(j - n) * tau ** (j - n)
+    return row
+
+
+def _snap_gram() -> np.ndarray:
+    """``Q₄[i, j] = ∫₀¹ (dⁿτ^i)(dⁿτ^j) dτ`` for n = 4, exact."""
+    Q = np.zeros((NC, NC))
+    for i in range(4, NC):
+        for j in range(4, NC):
+            ci = factorial(i) / factorial(i - 4)
+            cj = factorial(j) / factorial(j - 4)
+            Q[i, j] = ci * cj / (i + j - 7)
+    return Q
+
+
+_Q4 = _snap_gram()
+
+
+@dataclass
+class MinimumSnapConfig:
+    """Time allocation limits. v_max [m/s] > 0, a_max [m/s²] > 0."""
+
+    v_max: float = 1.5
+    a_max: float = 2.0
+
+
+def allocate_times(waypoints, v_max: float, a_max: float) -> np.ndarray:
+    """Trapezoidal-profile durations per segment (see module docstring) [s]."""
+    if not (v_max > 0 and a_max > 0):
+        raise ValueError(f"allocate_times: v_max and a_max must be > 0, got {v_max}, {a_max}")
+    L = np.linalg.norm(np.diff(np.asarray(waypoints, dtype=float), axis=0), axis=1)
+    if np.any(L <= 0):
+        raise ValueError("allocate_times: consecutive waypoints must differ")
+    return np.where(L >= v_max**2 / a_max, L / v_max + v_max / a_max, 2.0 * np.sqrt(L / a_max))
+
+
+def _solve_axis(w: np.ndarray, T: np.ndarray) -> np.ndarray:
+    """Coefficients (M, 8) in normalized time for one axis."""
+    M = len(T)
+    rows, rhs = [], []
+
+    def row(k, n, tau, scale=1.0):
+        r = np.zeros(M * NC)
+        r[k * NC : (k + 1) * NC] = scale * _deriv_row(n, tau) / T[k] ** n
+        return r
+
+    for k in range(M):
+        rows += [row(k, 0, 0.0), row(k, 0, 1.0)]
+        rhs += [w[k], w[k + 1]]
+    for n in (1, 2, 3):
+        rows += [row(0, n, 0.0), row(M - 1, n, 1.0)]
+        rhs += [0.0, 0.0]
+    for k in range(M - 1):
+        for n in (1, 2, 3, 4):
+            rows.append(row(k, n, 1.0) - row(k + 1, n, 0.0))
+            rhs.append(0.0)
+    A = np.array(rows)
+    b = np.array(rhs)
+    H = np.zeros((M * NC, M * NC))
+    for k in range(M):
+        H[k * NC : (k + 1) * NC, k * NC : (k + 1) * NC] = _Q4 / T[k] ** 7
+    # Scaling that leaves the minimizer unchanged but conditions the KKT system: unit-norm
+    # constraint rows, and a cost normalized by its largest entry.
+    scale = np.linalg.norm(A, axis=1)
+    A, b = A / scale[:, None], b / scale
+    H = H / np.max(np.abs(H))
+    prog = MathematicalProgram()
+    c = prog.NewContinuousVariables(M * NC, "c")
+    prog.AddQuadraticCost(2.0 * H, np.zeros(M * NC), c, is_convex=True)
+    prog.AddLinearEqualityConstraint(A, b, c)
+    # Drake picks its exact KKT solver (EqualityConstrainedQPSolver) for this problem class.
+    solver = MakeSolver(ChooseBestSolver(prog))
+    result = solver.Solve(prog)
+    if not result.is_success():
+        raise RuntimeError(f"minimum snap QP failed: {result.get_solution_result()}")
+    return result.GetSolution(c).reshape(M, NC)
+
+
+def _to_piecewise(coeffs: list[np.ndarray], T: np.ndarray, t0: float) -> PiecewisePolynomial:
+    breaks = np.concatenate([[t0], t0 + np.cumsum(T)])
+    polys = []
+    for k in range(len(T)):
+        scale = T[k] ** -np.arange(NC)  # c_j τ^j = (c_j / T^j) (t - t_k)^j
+        polys.append(np.array([[Polynomial(coeffs[d][k] * scale)] for d in range(len(coeffs))]))
+    return PiecewisePolynomial(polys, breaks.tolist())
+
+
+def snap_cost(traj: PiecewisePolynomial, num: int = 64) -> float:
+    """∫‖p⁽⁴⁾‖² dt by Gauss-Legendre quadrature per segment (exact for degree ≤ 2num−1)."""
+    snap = traj.derivative(4)
+    xg, wg = np.polynomial.legendre.leggauss(num)
+    total = 0.0
+    for k in range(traj.get_number_of_segments()):
+        a, b = traj.start_time(k), traj.end_time(k)
+        ts = 0.5 * (b - a) * xg + 0.5 * (a + b)
+        vals = np.array([snap.value(t).ravel() for t in ts])
+        total += 0.5 * (b - a) * float(wg @ np.sum(vals**2, axis=1))
+    return total
+
+
+def minimum_snap(
+    waypoints, durations=None, config: MinimumSnapConfig | None = None, t0: float = 0.0
+) -> PiecewisePolynomial:
+    """Rest-to-rest minimum-snap trajectory through ``waypoints`` (K, d), K ≥ 2.
+
+    Args:
+        waypoints: (K, d) positions [m].
+        durations: optional (K−1,) segment durations [s]; if given, used as is (no scaling).
+        config: limits for the time allocation (used when ``durations`` is None).
+        t0: start time [s].
+
+    Returns:
+        ``PiecewisePolynomial`` of shape (d, 1), degree 7, breaks at the waypoints.
+    """
+    w = np.asarray(waypoints, dtype=float)
+    if w.ndim != 2 or w.shape[0] < 2:
+        raise ValueError(f"minimum_snap: waypoints must be (K >= 2, d), got shape {w.shape}")
+    config = config or MinimumSnapConfig()
+    fixed = durations is not None
+    T = (
+        np.asarray(durations, dtype=float)
+        if fixed
+        else allocate_times(w, config.v_max, config.a_max)
+    )
+    if T.shape != (w.shape[0] - 1,) or np.any(T <= 0):
+        raise ValueError(f"minimum_snap: durations must be {w.shape[0] - 1} positive numbers")
+    for _ in range(3):
+        traj = _to_piecewise([_solve_axis(w[:, d], T) for d in range(w.shape[1])], T, t0)
+        if fixed:
+            return traj
+        ts = np.linspace(traj.start_time(), traj.end_time(), 40 * len(T) + 1)
+        v = np.linalg.norm(traj.derivative(1).vector_values(ts), axis=0).max()
+        a = np.linalg.norm(traj.derivative(2).vector_values(ts), axis=0).max()
+        alpha = max(v / config.v_max, np.sqrt(a / config.a_max))
+        if alpha <= 1.0 + 1e-3:
+            return traj
+        T = T * alpha * 1.001
+    return traj

@@ -1,0 +1,262 @@
+"""RRT* path planning among spherical obstacles (Sec. 4.3), with OMPL.
+
+The planner runs OMPL's ``RRTstar`` (Karaman & Frazzoli 2011) in a box with spheres
+inflated by the vehicle's body radius plus a margin. Validity checks are exact for spheres:
+states by point-versus-sphere and motions by segment-versus-sphere distance, vectorized over
+obstacles with numpy.
+
+Determinism: OMPL's global seed can be set only once per process, before any sampling.
+Each plan therefore runs in a fresh child interpreter
+(``python -m tcbf_drake.nominal.planner``, JSON over stdin/stdout) that seeds OMPL first,
+and stops after ``max_iterations`` RRT* iterations or ``time_budget`` seconds, whichever
+comes first; with the iteration cap reached first, the same seed gives the same
+path. Results are memoized in the calling process.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+import subprocess
+import sys
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+
+class PlanningError(RuntimeError):
+    """No collision-free path was found within the planning budget."""
+
+
+def segment_sphere_clearance(a, b, centers, radii) -> np.ndarray:
+    """Signed clearance ``min_t ‖a + t(b − a) − c_i‖ − r_i`` of the segment ``ab`` to each
+    sphere, exact (closest point on the segment), shape (N,)."""
+    a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
+    d = b - a
+    dd = float(d @ d)
+    ac = centers - a
+    t = np.clip(ac @ d / dd, 0.0, 1.0) if dd > 0 else np.zeros(len(centers))
+    closest = a + t[:, None] * d
+    return np.linalg.norm(closest - centers, axis=1) - radii
+
+
+def path_clearance(path, centers, radii) -> float:
+    """Minimum segment-versus-sphere clearance along a polyline ``path`` (K, 3)."""
+    if len(centers) == 0:
+        return np.inf
+    path = np.asarray(path, dtype=float)
+    return float(
+        min(
+            np.min(segment_sphere_clearance(path[k], path[k + 1], centers, radii))
+            for k in range(len(path) - 1)
+        )
+    )
+
+
+@dataclass
+class PlannerConfig:
+    """RRT* settings.
+
+    Attributes:
+        time_budget: hard wall-clock bound [s].
+        max_iterations: RRT* iteration cap (makes the result deterministic for a seed).
+        range: maximum edge length [m] (0: OMPL's default, a fraction of the box diagonal).
+        goal_bias: probability of sampling the goal.
+        simplify: shortcut the path afterwards (OMPL path simplifier; deterministic).
+    """
+
+    time_budget: float = 2.0
+    max_iterations: int = 3000
+    range: float = 0.0
+    goal_bias: float = 0.05
+    simplify: bool = True
+
+
+def plan_rrt_star(
+    lower, upper, start, goal, centers, radii, seed: int = 0, config: PlannerConfig | None = None
+) -> np.ndarray:
+    """Plan a collision-free polyline from ``start`` to ``goal``.
+
+    Args:
+        lower, upper: box corners [m] (3,).
+        start, goal: (3,) [m]; must be valid.
+        centers: (N, 3) sphere centres [m].  radii: (N,) *inflated* radii [m].
+        seed: seed of the sampler.  config: :class:`PlannerConfig`.
+
+    Returns:
+        Waypoints (K, 3) from ``start`` to ``goal`` (K ≥ 2).
+
+    Raises:
+        ValueError: start or goal invalid.  PlanningError: no path within the budget.
+    """
+    config = config or PlannerConfig()
+    lower, upper = np.asarray(lower, float), np.asarray(upper, float)
+    centers = np.asarray(centers, float).reshape(-1, 3)
+    radii = np.asarray(radii, float).reshape(-1)
+    start, goal = np.asarray(start, float), np.asarray(goal, float)
+
+    def point_valid(p):
+        if np.any(p < lower) or np.any(p > upper):
+            return False
+        return len(centers) == 0 or bool(np.all(np.sum((centers - p) ** 2, axis=1) > radii**2))
+
+    for name, p in (("start", start), ("goal", goal)):
+        if not point_valid(p):
+            raise ValueError(
+                f"plan_rrt_star: {name} {p.tolist()} is outside the box or inside "
+                "an inflated obstacle"
+            )
+
+    key = (
+        lower.tobytes(),
+        upper.tobytes(),
+        start.tobytes(),
+        goal.tobytes(),
+        centers.tobytes(),
+        radii.tobytes(),
+        int(seed),
+        repr(config),
+    )
+    if key in _CACHE:
+        return _CACHE[key].copy()
+    request = json.dumps(
+        {
+            "lower": lower.tolist(),
+            "upper": upper.tolist(),
+            "start": start.tolist(),
+            "goal": goal.tolist(),
+            "centers": centers.tolist(),
+            "radii": radii.tolist(),
+            "seed": int(seed),
+            "config": dataclasses.asdict(config),
+        }
+    )
+    wait = config.time_budget + 60.0  # child start-up (imports) plus the budget
+    try:
+        proc = subprocess.run(
+            [sys.executable, "-m", "tcbf_drake.nominal.planner"],
+            input=request,
+            capture_output=True,
+            text=True,
+            timeout=wait,
+        )
+    except subprocess.TimeoutExpired:
+        raise PlanningError(f"RRT* child process did not answer within {wait:.0f} s") from None
+    try:
+        ok, payload = json.loads(proc.stdout.strip().splitlines()[-1])
+    except (IndexError, ValueError):
+        raise PlanningError(
+            f"RRT* child process failed (exit code {proc.returncode}): "
+            f"{proc.stderr.strip()[-2000:]}"
+        ) from None
+    if not ok:
+        raise PlanningError(payload)
+    pts = np.asarray(payload, dtype=float)
+    pts[0], pts[-1] = start, goal
+    _CACHE[key] = pts
+    return pts.copy()
+
+
+_CACHE: dict = {}
+
+
+def _child_main() -> None:
+    """``python -m tcbf_drake.nominal.planner``: a fresh process that seeds OMPL, plans the
+    JSON request read from stdin and prints ``[ok, waypoints | message]`` as JSON."""
+    req = json.loads(sys.stdin.read())
+    args = [np.asarray(req[k], dtype=float) for k in ("lower", "upper", "start", "goal")]
+    centers = np.asarray(req["centers"], dtype=float).reshape(-1, 3)
+    radii = np.asarray(req["radii"], dtype=float).reshape(-1)
+    try:
+        reply = [
+            True,
+            _plan_with_ompl(
+                *args, centers, radii, int(req["seed"]), PlannerConfig(**req["config"])
+            ),
+        ]
+    except PlanningError as e:
+        reply = [False, str(e)]
+    except Exception as e:  # report, never hang the parent
+        reply = [False, f"RRT* failed: {type(e).__name__}: {e}"]
+    sys.stdout.write(json.dumps(reply) + "\n")
+    sys.stdout.flush()
+    os._exit(0)  # skip interpreter teardown (nanobind reports OMPL's Python subclasses)
+
+
+def _plan_with_ompl(lower, upper, start, goal, centers, radii, seed, config):
+    from ompl import base as ob
+    from ompl import geometric as og
+    from ompl import util as ou
+
+    ou.setLogLevel(ou.LogLevel.LOG_ERROR)
+    ou.RNG.setSeed(int(seed) + 1)  # OMPL rejects seed 0
+
+    def point_valid(p):
+        if np.any(p < lower) or np.any(p > upper):
+            return False
+        return len(centers) == 0 or bool(np.all(np.sum((centers - p) ** 2, axis=1) > radii**2))
+
+    space = ob.RealVectorStateSpace(3)
+    bounds = ob.RealVectorBounds(3)
+    for i in range(3):
+        bounds.setLow(i, float(lower[i]))
+        bounds.setHigh(i, float(upper[i]))
+    space.setBounds(bounds)
+    ss = og.SimpleSetup(space)
+    si = ss.getSpaceInformation()
+
+    class Validity(ob.StateValidityChecker):
+        def __init__(self, si_):
+            super().__init__(si_)
+
+        def isValid(self, s):
+            return point_valid(np.array([s[0], s[1], s[2]]))
+
+    class Motion(ob.MotionValidator):
+        """Exact segment-versus-sphere check (no sampling along the motion)."""
+
+        def __init__(self, si_):
+            super().__init__(si_)
+
+        def checkMotion(self, s1, s2):
+            if len(centers) == 0:
+                return True
+            a = np.array([s1[0], s1[1], s1[2]])
+            b = np.array([s2[0], s2[1], s2[2]])
+            return bool(np.all(segment_sphere_clearance(a, b, centers, radii) > 0.0))
+
+    validity, motion = Validity(si), Motion(si)
+    ss.setStateValidityChecker(validity)
+    si.setMotionValidator(motion)
+    s_start, s_goal = space.allocState(), space.allocState()
+    for i in range(3):
+        s_start[i], s_goal[i] = float(start[i]), float(goal[i])
+    ss.setStartAndGoalStates(s_start, s_goal, 1e-9)
+    planner = og.RRTstar(si)
+    planner.setGoalBias(config.goal_bias)
+    if config.range > 0:
+        planner.setRange(config.range)
+    ss.setPlanner(planner)
+    ss.setOptimizationObjective(ob.PathLengthOptimizationObjective(si))
+    deadline = time.monotonic() + config.time_budget
+
+    def stop():
+        return planner.numIterations() >= config.max_iterations or time.monotonic() >= deadline
+
+    ss.solve(ob.PlannerTerminationCondition(stop))
+    if not ss.haveExactSolutionPath():
+        raise PlanningError(
+            f"RRT* found no collision-free path from {start.tolist()} to {goal.tolist()} within "
+            f"the budget (time_budget={config.time_budget} s, max_iterations="
+            f"{config.max_iterations}; {planner.numIterations()} iterations run)"
+        )
+    if config.simplify:
+        ss.simplifySolution(0.5)
+    path = ss.getSolutionPath()
+    return [[path.getState(k)[i] for i in range(3)] for k in range(path.getStateCount())]
+
+
+if __name__ == "__main__":
+    _child_main()

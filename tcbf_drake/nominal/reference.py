@@ -1,0 +1,65 @@
+"""The flat-output reference and the nominal-controller contract.
+
+Reference vector (17 numbers), produced by ``MinimumSnapSource`` and read by every nominal
+controller, all in the world frame W (z up):
+
+=======  ======  ==========================================
+index    symbol  meaning [unit]
+=======  ======  ==========================================
+0:3      p_d     desired position [m]
+3:6      v_d     desired velocity [m/s]
+6:9      a_d     desired acceleration [m/s²]
+9:12     j_d     desired jerk [m/s³]
+12:15    s_d     desired snap [m/s⁴]
+15       ψ_d     desired yaw [rad] (unwrapped, continuous)
+16       ψ̇_d     desired yaw rate [rad/s]
+=======  ======  ==========================================
+
+**Nominal-controller contract.** A nominal controller is a ``LeafSystem`` (or ``Diagram``)
+with
+
+* input port ``state`` (18): the quadrotor state, layout :mod:`tcbf_drake.quadrotor.state`;
+* input port ``reference`` (17): this vector;
+* output port ``u_nom`` (4): ``(f [N], M_x, M_y, M_z [N m])``, thrust along the body z axis
+  and moment in the body frame,
+
+and accessors ``get_state_input_port()``, ``get_reference_input_port()``,
+``get_u_nom_output_port()``. :func:`check_controller_contract` verifies a system against it.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+REFERENCE_SIZE = 17
+P_D, V_D, A_D, J_D, S_D = slice(0, 3), slice(3, 6), slice(6, 9), slice(9, 12), slice(12, 15)
+YAW, YAW_RATE = 15, 16
+U_NOM_SIZE = 4
+
+
+def check_controller_contract(system) -> None:
+    """Raise ``TypeError`` if ``system`` does not meet the nominal-controller contract."""
+    expected = {"state": 18, "reference": REFERENCE_SIZE}
+    for name, size in expected.items():
+        if not system.HasInputPort(name):
+            raise TypeError(
+                f"{system.get_name() or type(system).__name__}: missing input port "
+                f"'{name}' ({size}); the contract needs inputs {list(expected)} and "
+                "output 'u_nom'"
+            )
+        got = system.GetInputPort(name).size()
+        if got != size:
+            raise TypeError(f"input port '{name}' must have size {size}, got {got}")
+    if not system.HasOutputPort("u_nom") or system.GetOutputPort("u_nom").size() != U_NOM_SIZE:
+        raise TypeError("the contract needs an output port 'u_nom' of size 4 (f, M)")
+    for accessor in ("get_state_input_port", "get_reference_input_port", "get_u_nom_output_port"):
+        if not hasattr(system, accessor):
+            raise TypeError(f"nominal controller lacks the accessor {accessor}()")
+
+
+def hover_reference(p, yaw: float = 0.0) -> np.ndarray:
+    """Reference that holds position ``p`` at yaw ``yaw``."""
+    r = np.zeros(REFERENCE_SIZE)
+    r[P_D] = p
+    r[YAW] = yaw
+    return r

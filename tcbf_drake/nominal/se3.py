@@ -1,0 +1,146 @@
+"""``SE3Controller``: geometric tracking on SE(3) (Sec. 4.3; Lee, Leok & McClamroch 2010;
+Mellinger & Kumar 2011).
+
+With ``e_p = p − p_d``, ``e_v = v − v_d``:
+
+* ``F_d = m (a_d + g e3) − k_p e_p − k_v e_v``; thrust ``f = F_dᵀ R e3``.
+* ``b_{z,d} = F_d/‖F_d‖``, ``σ = (cos ψ_d, sin ψ_d, 0)``, ``b_{y,d} = b_{z,d} × σ / ‖·‖``,
+  ``b_{x,d} = b_{y,d} × b_{z,d}``, ``R_d = [b_{x,d}, b_{y,d}, b_{z,d}]``.
+* ``e_R = ½ [R_dᵀR − RᵀR_d]∨``, ``e_Ω = Ω − RᵀR_d Ω_d``.
+* ``M = J(−k_R e_R − k_Ω e_Ω) + Ω × JΩ − J([Ω]∧ RᵀR_d Ω_d − RᵀR_d Ω̇_d)``.
+
+Feedforward terms (the paper abbreviates them as ``e_Ω = Ω − Ṙ_d`` and
+``M = J(−k_R e_R − k_Ω e_Ω)``; we include Lee et al.'s full set): ``Ω_d`` and ``Ω̇_d`` come
+from differential flatness of the *reference*: ``Ṙ_d = R_d[Ω_d]∧`` is evaluated with
+``Ḟ = m j_d`` and ``ψ̇_d``, and ``Ω̇_d`` by a central difference of that map along the
+reference's Taylor expansion in time (``a ± h j``, ``j ± h s``, ``ψ ± h ψ̇``; exact to O(h²)
+except that ``ψ̈_d`` is neglected). ``R_d`` itself uses the feedback ``F_d``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from pydrake.systems.framework import BasicVector, LeafSystem
+
+from tcbf_drake.nominal import reference as ref
+from tcbf_drake.quadrotor import state as qs
+from tcbf_drake.quadrotor.params import QuadrotorParams, load_vehicle
+
+E3 = np.array([0.0, 0.0, 1.0])
+
+
+@dataclass(frozen=True)
+class SE3Gains:
+    """Gains. k_p [N/m], k_v [N s/m] (force gains, as in the paper's ``F_d``);
+    k_R [1/s²], k_Omega [1/s] (multiplied by J, as in the paper's ``M``)."""
+
+    k_p: float = 8.0
+    k_v: float = 4.0
+    k_R: float = 300.0
+    k_Omega: float = 35.0
+
+
+def _unit(v):
+    n = np.linalg.norm(v)
+    return v / n, n
+
+
+def desired_frame(F, Fdot, psi, psi_dot):
+    """``R_d`` and ``Ṙ_d`` from the force direction ``F``, its rate and the yaw (Sec. 4.3)."""
+    bz, nF = _unit(F)
+    bz_dot = (Fdot - (bz @ Fdot) * bz) / nF
+    sigma = np.array([np.cos(psi), np.sin(psi), 0.0])
+    sigma_dot = psi_dot * np.array([-np.sin(psi), np.cos(psi), 0.0])
+    c = qs.cross(bz, sigma)
+    by, nc = _unit(c)
+    c_dot = qs.cross(bz_dot, sigma) + qs.cross(bz, sigma_dot)
+    by_dot = (c_dot - (by @ c_dot) * by) / nc
+    bx = qs.cross(by, bz)
+    bx_dot = qs.cross(by_dot, bz) + qs.cross(by, bz_dot)
+    return np.column_stack([bx, by, bz]), np.column_stack([bx_dot, by_dot, bz_dot])
+
+
+def flat_angular_velocity(a, j, psi, psi_dot, g):
+    """``Ω_d`` of the reference alone: ``R_dᵀ Ṙ_d = [Ω_d]∧`` with ``F ∝ a + g e3``."""
+    Rd, Rd_dot = desired_frame(a + g * E3, j, psi, psi_dot)
+    return qs.vee(Rd.T @ Rd_dot)
+
+
+class SE3Controller(LeafSystem):
+    """Geometric SE(3) tracking controller (see module docstring).
+
+    .. pydrake_system::
+
+        name: SE3Controller
+        input_ports:
+        - state
+        - reference
+        output_ports:
+        - u_nom
+
+    Meets the nominal-controller contract of :mod:`tcbf_drake.nominal.reference`.
+
+    Args:
+        params: vehicle parameters (m, g, J).  gains: :class:`SE3Gains`.
+        flatness_step: h [s] of the central difference for ``Ω̇_d``.
+    """
+
+    def __init__(
+        self,
+        params: QuadrotorParams | None = None,
+        gains: SE3Gains = SE3Gains(),
+        flatness_step: float = 1e-3,
+    ):
+        super().__init__()
+        self.params = params if params is not None else load_vehicle()
+        self.gains = gains
+        self.h = float(flatness_step)
+        self._J = self.params.J
+        self._state = self.DeclareVectorInputPort("state", qs.NUM_STATES)
+        self._ref = self.DeclareVectorInputPort("reference", ref.REFERENCE_SIZE)
+        self._out = self.DeclareVectorOutputPort("u_nom", ref.U_NOM_SIZE, self._calc)
+
+    def get_state_input_port(self):
+        return self._state
+
+    def get_reference_input_port(self):
+        return self._ref
+
+    def get_u_nom_output_port(self):
+        return self._out
+
+    def compute(self, x, r) -> np.ndarray:
+        """``u_nom = (f, M)`` for state ``x`` (18) and reference ``r`` (17)."""
+        p, g, k = self.params, self.params.gravity, self.gains
+        J = self._J
+        X = qs.QuadrotorState(x)
+        R, Om = X.R, X.Omega
+        a, j, s = r[ref.A_D], r[ref.J_D], r[ref.S_D]
+        psi, psi_dot = r[ref.YAW], r[ref.YAW_RATE]
+        e_p = X.p - r[ref.P_D]
+        e_v = X.v - r[ref.V_D]
+        F = p.mass * (a + g * E3) - k.k_p * e_p - k.k_v * e_v
+        if F @ E3 <= 1e-6 * p.mass * g or not np.all(np.isfinite(F)):
+            F = np.array([F[0], F[1], 1e-6 * p.mass * g])  # never command a downward body axis
+        f = float(F @ R[:, 2])
+        Rd, _ = desired_frame(F, np.zeros(3), psi, 0.0)
+        h = self.h
+        Om_d = flat_angular_velocity(a, j, psi, psi_dot, g)
+        Om_d_dot = (
+            flat_angular_velocity(a + h * j, j + h * s, psi + h * psi_dot, psi_dot, g)
+            - flat_angular_velocity(a - h * j, j - h * s, psi - h * psi_dot, psi_dot, g)
+        ) / (2 * h)
+        RtRd = R.T @ Rd
+        e_R = 0.5 * qs.vee(Rd.T @ R - R.T @ Rd)
+        e_Om = Om - RtRd @ Om_d
+        M = (
+            J @ (-k.k_R * e_R - k.k_Omega * e_Om)
+            + qs.cross(Om, J @ Om)
+            - J @ (qs.hat(Om) @ RtRd @ Om_d - RtRd @ Om_d_dot)
+        )
+        return np.concatenate([[f], M])
+
+    def _calc(self, context, output: BasicVector):
+        output.SetFromVector(self.compute(self._state.Eval(context), self._ref.Eval(context)))

@@ -1,0 +1,318 @@
+"""``TcbfFilter``: the tCBF-QP safety filter of Algorithm 1 as a discrete LeafSystem.
+
+Every control tick (default 500 Hz, zero-order hold) it solves
+
+    u_safe = argmin_u ‖u − u_nom‖²   s.t.   A(x2) u ≥ b(x2)   (one row per obstacle, eq. 14)
+                                            G u ≤ h           (input polytope, e.g. rotor limits)
+
+with the rows from :meth:`TransferredBarrier.qp_rows`. Two ``MathematicalProgram`` s are built
+once; each tick only updates coefficients (``UpdateCoefficients``) and calls an explicitly
+chosen Drake solver with tight tolerances. Infeasibility is handled in stages:
+
+0. **hard** — the QP above. Accepted if the solver succeeds *and* the residual
+   ``max(b − A u, G u − h)`` is ≤ ``residual_tol`` (1e-6).
+1. **slack** — ``min ‖u − u_nom‖² + ρ σ²`` s.t. ``A u + σ 1 ≥ b``, ``σ ≥ 0``, ``G u ≤ h``
+   (ρ = ``slack_penalty``), the input polytope stays hard. Reported slack is σ.
+2. **fallback** — if both fail (solver error, non-finite data, residual too large): ``u_nom``
+   projected onto the input polytope by the second program with the barrier rows removed;
+   if even that fails, ``u_nom`` itself (clipped by the mixer downstream).
+
+The status output carries the stage (0, 1, 2) and never a NaN: every output is finite.
+
+Rows that cannot be active anywhere in the input polytope (``min_{u ∈ vertices} A_i u ≥ b_i``,
+exact for a polytope given by its vertices) are relaxed to ``−∞`` before the solve; this does
+not change the solution.
+"""
+
+from __future__ import annotations
+
+import itertools
+from dataclasses import dataclass
+
+import numpy as np
+from pydrake.solvers import ClarabelSolver, MathematicalProgram, OsqpSolver, SolverOptions
+from pydrake.systems.framework import BasicVector, LeafSystem
+
+from tcbf_drake.core.transfer import TransferredBarrier
+
+STATUS_HARD, STATUS_SLACK, STATUS_FALLBACK = 0, 1, 2
+SOLVERS = {"clarabel": ClarabelSolver, "osqp": OsqpSolver}
+
+
+@dataclass
+class FilterConfig:
+    """Settings of :class:`TcbfFilter`.
+
+    Attributes:
+        rate: control rate [Hz] (default 500).
+        solver: one of ``"clarabel"`` (default, interior point) or ``"osqp"`` (with tightened
+            tolerances and polishing).
+        residual_tol: accepted constraint residual (1e-6).
+        slack_penalty: ρ of stage 1.
+        prune_rows: relax rows that cannot be active over the input polytope.
+    """
+
+    rate: float = 500.0
+    solver: str = "clarabel"
+    residual_tol: float = 1e-6
+    slack_penalty: float = 1e6
+    prune_rows: bool = True
+
+
+def _solver_and_options(name: str):
+    if name not in SOLVERS:
+        raise ValueError(f"TcbfFilter: unknown solver {name!r}; valid names are {sorted(SOLVERS)}")
+    solver = SOLVERS[name]()
+    if not solver.available() or not solver.enabled():
+        raise RuntimeError(f"TcbfFilter: solver {name!r} is not available in this Drake build")
+    opts = SolverOptions()
+    sid = solver.solver_id()
+    if name == "clarabel":
+        for key in ("tol_gap_abs", "tol_gap_rel", "tol_feas", "tol_ktratio"):
+            opts.SetOption(sid, key, 1e-10)
+    else:
+        for key, val in (
+            ("eps_abs", 1e-10),
+            ("eps_rel", 1e-10),
+            ("eps_prim_inf", 1e-10),
+            ("eps_dual_inf", 1e-10),
+        ):
+            opts.SetOption(sid, key, val)
+        opts.SetOption(sid, "polish", 1)
+        opts.SetOption(sid, "max_iter", 20000)
+    return solver, opts
+
+
+class _Qp:
+    """One QP ``min ‖u − u_nom‖² (+ ρσ²)`` with rows ``A u (+ σ) ≥ b`` and ``G u ≤ h``."""
+
+    def __init__(self, m, N, G, h, slack_penalty=None):
+        self.prog = MathematicalProgram()
+        self.u = self.prog.NewContinuousVariables(m, "u")
+        self.with_slack = slack_penalty is not None
+        vars_ = self.u
+        if self.with_slack:
+            self.sigma = self.prog.NewContinuousVariables(1, "sigma")
+            vars_ = np.concatenate([self.u, self.sigma])
+            self.prog.AddBoundingBoxConstraint(0.0, np.inf, self.sigma)
+            self.prog.AddQuadraticCost(
+                np.array([[2.0 * slack_penalty]]), [0.0], self.sigma, is_convex=True
+            )
+        self.cost = self.prog.AddQuadraticCost(2.0 * np.eye(m), np.zeros(m), self.u, is_convex=True)
+        self.n = vars_.size
+        self.rows = self.prog.AddLinearConstraint(
+            np.zeros((N, self.n)), np.full(N, -np.inf), np.full(N, np.inf), vars_
+        )
+        if G is not None:
+            self.prog.AddLinearConstraint(G, np.full(len(h), -np.inf), h, self.u)
+        self._A = np.zeros((N, self.n))
+        if self.with_slack:
+            self._A[:, -1] = 1.0
+
+    def solve(self, solver, opts, u_nom, A, lb):
+        self.cost.evaluator().UpdateCoefficients(2.0 * np.eye(len(u_nom)), -2.0 * u_nom)
+        self._A[:, : A.shape[1]] = A
+        self.rows.evaluator().UpdateCoefficients(self._A, lb, np.full(len(lb), np.inf))
+        result = solver.Solve(self.prog, None, opts)
+        if not result.is_success():
+            return None, None
+        u = result.GetSolution(self.u)
+        sigma = float(result.GetSolution(self.sigma)[0]) if self.with_slack else 0.0
+        return u, sigma
+
+
+class TcbfFilter(LeafSystem):
+    """The tCBF-QP safety filter (Algorithm 1, eq. 14) at a fixed control rate.
+
+    .. pydrake_system::
+
+        name: TcbfFilter
+        input_ports:
+        - state
+        - u_nom
+        output_ports:
+        - u_safe
+        - status
+        - slack
+        - b2
+        - min_b2
+        - active_rows
+        - intervention
+        - u_nom_sampled
+
+    * ``state`` (n2), ``u_nom`` (m2): the concrete state and the nominal input.
+    * ``u_safe`` (m2): the filtered input (held between ticks).
+    * ``status`` (1): 0 hard QP, 1 slack QP, 2 fallback (see module docstring).
+    * ``slack`` (1): σ of stage 1 (0 otherwise).  ``b2`` (N), ``min_b2`` (1): eq. (9).
+    * ``active_rows`` (1): rows with ``A_i u − b_i ≤ 1e-6``.
+    * ``intervention`` (1): ``‖u_safe − u_nom‖``.
+    * ``u_nom_sampled`` (m2): the nominal input sampled at the tick (for logging).
+
+    Every output is computed at the tick from the state and ``u_nom`` sampled then (no direct
+    feedthrough). Also runs at initialization, so ``u_safe`` is valid from t = 0.
+
+    Args:
+        transfer: the transferred barrier (supplies ``qp_rows``).
+        G, h: optional input polytope ``G u ≤ h`` (hard in every stage).
+        vertices: optional (K, m) vertices of that polytope, for exact row pruning.
+        config: :class:`FilterConfig`.
+    """
+
+    def __init__(
+        self,
+        transfer: TransferredBarrier,
+        G=None,
+        h=None,
+        config: FilterConfig | None = None,
+        vertices=None,
+    ):
+        super().__init__()
+        self.transfer = transfer
+        self.config = config or FilterConfig()
+        if not self.config.rate > 0:
+            raise ValueError(f"TcbfFilter: rate must be > 0 Hz, got {self.config.rate}")
+        self.period = 1.0 / self.config.rate
+        n2, m = transfer.sigma2.num_states, transfer.sigma2.num_inputs
+        N = transfer.num_constraints
+        self.m, self.N = m, N
+        if (G is None) != (h is None):
+            raise ValueError("TcbfFilter: give both G and h, or neither")
+        self.G = None if G is None else np.asarray(G, dtype=float).reshape(-1, m)
+        self.h = None if h is None else np.asarray(h, dtype=float).reshape(-1)
+        self._vertices = None if vertices is None else np.asarray(vertices, float).reshape(-1, m)
+        self._solver, self._opts = _solver_and_options(self.config.solver)
+        self._hard = _Qp(m, N, self.G, self.h)
+        self._soft = _Qp(m, N, self.G, self.h, slack_penalty=self.config.slack_penalty)
+        self._layout = {
+            "u_safe": slice(0, m),
+            "status": slice(m, m + 1),
+            "slack": slice(m + 1, m + 2),
+            "min_b2": slice(m + 2, m + 3),
+            "active_rows": slice(m + 3, m + 4),
+            "intervention": slice(m + 4, m + 5),
+            "u_nom_sampled": slice(m + 5, 2 * m + 5),
+            "b2": slice(2 * m + 5, 2 * m + 5 + N),
+        }
+        self._size = 2 * m + 5 + N
+        self._xs = self.DeclareDiscreteState(self._size)
+        self._state = self.DeclareVectorInputPort("state", n2)
+        self._u_nom = self.DeclareVectorInputPort("u_nom", m)
+        self.DeclarePeriodicDiscreteUpdateEvent(self.period, 0.0, self._update)
+        self.DeclareInitializationDiscreteUpdateEvent(self._update)
+        self._outs = {}
+        for name, sl in self._layout.items():
+            self._outs[name] = self.DeclareVectorOutputPort(
+                name,
+                sl.stop - sl.start,
+                self._make_out(sl),
+                prerequisites_of_calc={self.xd_ticket()},
+            )
+
+    # -- ports ------------------------------------------------------------------------------
+    def _make_out(self, sl):
+        def calc(context, output: BasicVector):
+            output.SetFromVector(context.get_discrete_state_vector().value()[sl])
+
+        return calc
+
+    def get_state_input_port(self):
+        return self._state
+
+    def get_u_nom_input_port(self):
+        return self._u_nom
+
+    def get_u_safe_output_port(self):
+        return self._outs["u_safe"]
+
+    def get_status_output_port(self):
+        return self._outs["status"]
+
+    def get_slack_output_port(self):
+        return self._outs["slack"]
+
+    def get_b2_output_port(self):
+        return self._outs["b2"]
+
+    def get_min_b2_output_port(self):
+        return self._outs["min_b2"]
+
+    def get_active_rows_output_port(self):
+        return self._outs["active_rows"]
+
+    def get_intervention_output_port(self):
+        return self._outs["intervention"]
+
+    def get_u_nom_sampled_output_port(self):
+        return self._outs["u_nom_sampled"]
+
+    # -- the filter -------------------------------------------------------------------------
+    def _residual(self, A, b, u):
+        r = np.max(b - A @ u) if len(b) else -np.inf
+        if self.G is not None:
+            r = max(r, float(np.max(self.G @ u - self.h)))
+        return float(r)
+
+    def filter(self, x2, u_nom) -> dict:
+        """Run one tick of the filter; returns a dict with the output values (all finite)."""
+        x2 = np.asarray(x2, dtype=float)
+        u_nom = np.asarray(u_nom, dtype=float)
+        tol = self.config.residual_tol
+        A, b, ev = self.transfer.qp_rows(x2)
+        b2 = np.asarray(ev.b2, dtype=float)
+        finite = np.all(np.isfinite(A)) and np.all(np.isfinite(b)) and np.all(np.isfinite(u_nom))
+        u, sigma, status = None, 0.0, STATUS_FALLBACK
+        if finite:
+            lb = b.copy()
+            if self.config.prune_rows and self._vertices is not None:
+                never_active = np.min(A @ self._vertices.T, axis=1) >= b + tol
+                lb[never_active] = -np.inf
+            u, _ = self._hard.solve(self._solver, self._opts, u_nom, A, lb)
+            if u is not None and np.all(np.isfinite(u)) and self._residual(A, b, u) <= tol:
+                status = STATUS_HARD
+            else:
+                u, sigma = self._soft.solve(self._solver, self._opts, u_nom, A, lb)
+                ok = u is not None and np.all(np.isfinite(u)) and np.isfinite(sigma)
+                if ok and self._residual(A, b - sigma, u) <= tol:
+                    status = STATUS_SLACK
+                else:
+                    u, sigma = None, 0.0
+        if u is None:
+            u_fb = np.where(np.isfinite(u_nom), u_nom, 0.0)
+            if finite:
+                u_proj, _ = self._soft.solve(
+                    self._solver, self._opts, u_fb, np.zeros_like(A), np.full(len(b), -np.inf)
+                )
+                if u_proj is not None and np.all(np.isfinite(u_proj)):
+                    u_fb = u_proj
+            u = u_fb
+        margin = A @ u - b if finite else np.full(self.N, np.inf)
+        b2_safe = np.where(np.isfinite(b2), b2, -1e300)
+        return {
+            "u_safe": u,
+            "status": float(status),
+            "slack": float(max(sigma, 0.0)),
+            "min_b2": float(np.min(b2_safe)) if self.N else np.inf,
+            "active_rows": float(np.sum(np.abs(margin) <= tol)),
+            "intervention": float(np.linalg.norm(u - np.where(np.isfinite(u_nom), u_nom, 0.0))),
+            "u_nom_sampled": np.where(np.isfinite(u_nom), u_nom, 0.0),
+            "b2": b2_safe,
+        }
+
+    def _update(self, context, discrete_state):
+        out = self.filter(self._state.Eval(context), self._u_nom.Eval(context))
+        vec = np.zeros(self._size)
+        for name, sl in self._layout.items():
+            vec[sl] = out[name]
+        discrete_state.get_mutable_vector().SetFromVector(vec)
+
+
+def rotor_polytope(params):
+    """``(G, h, vertices)`` of the rotor limits ``0 ≤ mixer⁻¹ (f, M) ≤ ω²_max`` on ``(f, M)``."""
+    from tcbf_drake.quadrotor.params import mixer_matrix
+
+    Mx = mixer_matrix(params)
+    Minv = np.linalg.inv(Mx)
+    G = np.vstack([Minv, -Minv])
+    h = np.concatenate([np.full(4, params.omega2_max), np.zeros(4)])
+    corners = np.array(list(itertools.product([0.0, params.omega2_max], repeat=4)))
+    return G, h, corners @ Mx.T

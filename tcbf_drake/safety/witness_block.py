@@ -1,0 +1,99 @@
+"""``WitnessMapBlock``: the witness map and simulation function of a transfer as a LeafSystem.
+
+Not a Drake witness *function* (``MakeWitnessFunction``, zero-crossing detection): this block
+evaluates the witness *map* ``Π`` of eq. (3) and the simulation function at ``(Π(x2), x2)``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from pydrake.common.value import Value
+from pydrake.systems.framework import LeafSystem, ValueProducer
+
+from tcbf_drake.core.transfer import TransferEvaluation, TransferredBarrier
+
+
+class WitnessMapBlock(LeafSystem):
+    """Evaluates steps 1-4 of Algorithm 1 on the concrete state (built on the transfer core).
+
+    .. pydrake_system::
+
+        name: WitnessMapBlock
+        input_ports:
+        - state
+        output_ports:
+        - x1_bar
+        - V
+        - grad_x2_V
+        - D_pi
+        - b2
+        - evaluation
+
+    * ``x1_bar`` (n1): ``Π(x2)``.  ``V`` (1): ``V(Π(x2), x2)``.
+    * ``grad_x2_V`` (n2): ``∇x2 V(Π(x2), x2)``.  ``D_pi`` (n1·n2): ``DΠ(x2)`` row-major.
+    * ``b2`` (N): the transferred barrier per obstacle (eq. 9).
+    * ``evaluation`` (abstract): the full :class:`TransferEvaluation`.
+
+    All outputs share one cached evaluation per state.
+    """
+
+    def __init__(self, transfer: TransferredBarrier):
+        super().__init__()
+        self.transfer = transfer
+        n1, n2 = transfer.sigma1.num_states, transfer.sigma2.num_states
+        self._state = self.DeclareVectorInputPort("state", n2)
+        self._cache = self.DeclareCacheEntry(
+            "evaluation",
+            ValueProducer(allocate=lambda: Value[object](None), calc=self._calc_eval),
+            prerequisites_of_calc={self._state.ticket()},
+        )
+        self._ports = {}
+        for name, size, fn in (
+            ("x1_bar", n1, lambda ev: ev.x1_bar),
+            ("V", 1, lambda ev: [ev.V_bar]),
+            ("grad_x2_V", n2, lambda ev: ev.grad_x2_V),
+            ("D_pi", n1 * n2, lambda ev: ev.D_pi.reshape(-1)),
+            ("b2", transfer.num_constraints, lambda ev: ev.b2),
+        ):
+            self._ports[name] = self.DeclareVectorOutputPort(
+                name, size, self._make_calc(fn), prerequisites_of_calc={self._cache.ticket()}
+            )
+        self._ports["evaluation"] = self.DeclareAbstractOutputPort(
+            "evaluation",
+            lambda: Value[object](None),
+            lambda ctx, out: out.set_value(self._evaluation(ctx)),
+            prerequisites_of_calc={self._cache.ticket()},
+        )
+
+    def _calc_eval(self, context, value):
+        value.set_value(self.transfer.evaluate(self._state.Eval(context)))
+
+    def _evaluation(self, context) -> TransferEvaluation:
+        return self._cache.Eval(context)
+
+    def _make_calc(self, fn):
+        def calc(context, output):
+            output.SetFromVector(np.asarray(fn(self._evaluation(context)), dtype=float))
+
+        return calc
+
+    def get_state_input_port(self):
+        return self._state
+
+    def get_x1_bar_output_port(self):
+        return self._ports["x1_bar"]
+
+    def get_V_output_port(self):
+        return self._ports["V"]
+
+    def get_grad_x2_V_output_port(self):
+        return self._ports["grad_x2_V"]
+
+    def get_D_pi_output_port(self):
+        return self._ports["D_pi"]
+
+    def get_b2_output_port(self):
+        return self._ports["b2"]
+
+    def get_evaluation_output_port(self):
+        return self._ports["evaluation"]

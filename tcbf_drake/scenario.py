@@ -1,0 +1,264 @@
+"""Scenario files: typed YAML loaded with ``pydrake.common.yaml.yaml_load_typed``.
+
+Schema (metres, world frame, z up)::
+
+    name: forest_demo
+    bounds: {lower: [0, 0, 0], upper: [10, 10, 4]}
+    start: [1.0, 5.0, 2.0]
+    goal: [9.0, 5.0, 2.0]
+    obstacles:
+      - {center: [5.0, 5.0, 2.0], radius: 1.0}     # physical radius
+    duration: 20.0     # optional [s]; default: trajectory end + 3 s
+    seed: 0            # optional planner seed
+    # optional sections overriding defaults:
+    vehicle: {file: package://tcbf_drake/vehicles/hummingbird.yaml, mass: 0.5, ...}
+    gains: {Kp: 4.0, Kv: 4.0, Q: 1.0, k_b1: 1.5, k_b2: 3.0, eta: 0.5, s0: 1.0,
+            k_p: 8.0, k_v: 4.0, k_R: 300.0, k_Omega: 35.0}
+    filter: {rate: 500.0, solver: clarabel, margin: 0.1, slack_penalty: 1.0e6}
+    planner: {time_budget: 2.0, max_iterations: 3000, margin: 0.3, v_max: 1.5, a_max: 2.0}
+
+Every error is a :class:`ScenarioError` (a ``ValueError``) naming the field and the value.
+"""
+
+import dataclasses
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Optional
+
+import numpy as np
+from pydrake.common.yaml import yaml_load, yaml_load_typed
+
+from tcbf_drake.core.instances import TransferGains
+from tcbf_drake.nominal.minsnap import MinimumSnapConfig
+from tcbf_drake.nominal.planner import PlannerConfig
+from tcbf_drake.nominal.se3 import SE3Gains
+from tcbf_drake.quadrotor.params import (
+    QuadrotorParams,
+    VehicleParameterError,
+    load_vehicle,
+    params_from_dict,
+)
+from tcbf_drake.resources import resolve_uri, scenarios_dir
+from tcbf_drake.safety.filter import SOLVERS, FilterConfig
+
+
+class ScenarioError(ValueError):
+    """A scenario file is malformed or describes an impossible flight."""
+
+
+@dataclass
+class Bounds:
+    lower: list[float] = field(default_factory=list)
+    upper: list[float] = field(default_factory=list)
+
+
+@dataclass
+class Obstacle:
+    center: list[float] = field(default_factory=list)
+    radius: float = 0.0
+
+
+@dataclass
+class VehicleSection:
+    file: str = "package://tcbf_drake/vehicles/hummingbird.yaml"
+    mass: Optional[float] = None
+    arm_length: Optional[float] = None
+    k_f: Optional[float] = None
+    k_m: Optional[float] = None
+    rotor_speed_max: Optional[float] = None
+    body_radius: Optional[float] = None
+
+
+@dataclass
+class GainsSection:
+    """Transfer gains (Sec. 4.1-4.2) and SE(3) gains (Sec. 4.3)."""
+
+    Kp: float = TransferGains.Kp
+    Kv: float = TransferGains.Kv
+    Q: float = TransferGains.Q
+    k_b1: float = TransferGains.k_b1
+    k_b2: float = TransferGains.k_b2
+    eta: float = TransferGains.eta
+    s0: float = TransferGains.s0
+    k_p: float = SE3Gains.k_p
+    k_v: float = SE3Gains.k_v
+    k_R: float = SE3Gains.k_R
+    k_Omega: float = SE3Gains.k_Omega
+
+    def transfer(self) -> TransferGains:
+        return TransferGains(self.Kp, self.Kv, self.Q, self.k_b1, self.k_b2, self.eta, self.s0)
+
+    def se3(self) -> SE3Gains:
+        return SE3Gains(self.k_p, self.k_v, self.k_R, self.k_Omega)
+
+
+@dataclass
+class FilterSection:
+    """``margin`` [m] is added to obstacle + body radius to give the inflated ρ_i."""
+
+    rate: float = FilterConfig.rate
+    solver: str = FilterConfig.solver
+    margin: float = 0.1
+    slack_penalty: float = FilterConfig.slack_penalty
+
+    def config(self) -> FilterConfig:
+        return FilterConfig(rate=self.rate, solver=self.solver, slack_penalty=self.slack_penalty)
+
+
+@dataclass
+class PlannerSection:
+    """``margin`` [m] is added to obstacle + body radius for RRT*'s collision checks."""
+
+    time_budget: float = PlannerConfig.time_budget
+    max_iterations: int = PlannerConfig.max_iterations
+    range: float = PlannerConfig.range
+    margin: float = 0.3
+    v_max: float = MinimumSnapConfig.v_max
+    a_max: float = MinimumSnapConfig.a_max
+
+    def planner(self) -> PlannerConfig:
+        return PlannerConfig(
+            time_budget=self.time_budget, max_iterations=self.max_iterations, range=self.range
+        )
+
+    def minsnap(self) -> MinimumSnapConfig:
+        return MinimumSnapConfig(v_max=self.v_max, a_max=self.a_max)
+
+
+@dataclass
+class Scenario:
+    name: str = ""
+    bounds: Bounds = field(default_factory=Bounds)
+    start: list[float] = field(default_factory=list)
+    goal: list[float] = field(default_factory=list)
+    obstacles: list[Obstacle] = field(default_factory=list)
+    duration: Optional[float] = None
+    seed: int = 0
+    vehicle: VehicleSection = field(default_factory=VehicleSection)
+    gains: GainsSection = field(default_factory=GainsSection)
+    filter: FilterSection = field(default_factory=FilterSection)
+    planner: PlannerSection = field(default_factory=PlannerSection)
+
+    # -- derived quantities ----------------------------------------------------------------
+    @property
+    def centers(self) -> np.ndarray:
+        return np.array([o.center for o in self.obstacles], dtype=float).reshape(-1, 3)
+
+    @property
+    def radii(self) -> np.ndarray:
+        return np.array([o.radius for o in self.obstacles], dtype=float)
+
+    def vehicle_params(self) -> QuadrotorParams:
+        v = self.vehicle
+        try:
+            base = dataclasses.asdict(load_vehicle(resolve_uri(v.file)))
+            for key in ("mass", "arm_length", "k_f", "k_m", "rotor_speed_max", "body_radius"):
+                if getattr(v, key) is not None:
+                    base[key] = getattr(v, key)
+            return params_from_dict(base, f"scenario '{self.name}' vehicle")
+        except (VehicleParameterError, FileNotFoundError) as e:
+            raise ScenarioError(f"vehicle: {e}") from None
+
+    def inflated_radii(self, params: QuadrotorParams) -> np.ndarray:
+        """ρ_i = obstacle radius + body radius + filter margin (Sec. 4)."""
+        return self.radii + params.body_radius + self.filter.margin
+
+    def planner_radii(self, params: QuadrotorParams) -> np.ndarray:
+        """Radii used by RRT*: obstacle radius + body radius + planner margin."""
+        return self.radii + params.body_radius + self.planner.margin
+
+    def to_yaml(self) -> str:
+        """Serialize (round trips through :func:`load_scenario`)."""
+        from pydrake.common.yaml import yaml_dump_typed
+
+        return yaml_dump_typed(self)
+
+
+REQUIRED = ("name", "bounds", "start", "goal", "obstacles")
+
+
+def _vec3(value, field_name):
+    try:
+        arr = np.asarray(value, dtype=float)
+    except (TypeError, ValueError):
+        raise ScenarioError(f"{field_name}: expected 3 numbers, got {value!r}") from None
+    if arr.shape != (3,) or not np.all(np.isfinite(arr)):
+        raise ScenarioError(f"{field_name}: expected 3 finite numbers, got {value!r}")
+    return arr
+
+
+def validate_scenario(s: Scenario) -> Scenario:
+    """Check a scenario; raise :class:`ScenarioError` naming the field and the value."""
+    if not s.name:
+        raise ScenarioError("name: must be a non-empty string")
+    lo = _vec3(s.bounds.lower, "bounds.lower")
+    hi = _vec3(s.bounds.upper, "bounds.upper")
+    if np.any(hi <= lo):
+        raise ScenarioError(f"bounds: upper {s.bounds.upper} must exceed lower {s.bounds.lower}")
+    start, goal = _vec3(s.start, "start"), _vec3(s.goal, "goal")
+    for i, ob in enumerate(s.obstacles):
+        _vec3(ob.center, f"obstacles[{i}].center")
+        if not (np.isfinite(ob.radius) and ob.radius > 0):
+            raise ScenarioError(f"obstacles[{i}].radius: must be > 0, got {ob.radius}")
+    if s.duration is not None and not (np.isfinite(s.duration) and s.duration > 0):
+        raise ScenarioError(f"duration: must be > 0 seconds, got {s.duration}")
+    if s.filter.solver not in SOLVERS:
+        raise ScenarioError(
+            f"filter.solver: unknown solver {s.filter.solver!r}; valid names are {sorted(SOLVERS)}"
+        )
+    for name in ("rate", "slack_penalty"):
+        if not getattr(s.filter, name) > 0:
+            raise ScenarioError(f"filter.{name}: must be > 0, got {getattr(s.filter, name)}")
+    for name in ("time_budget", "v_max", "a_max"):
+        if not getattr(s.planner, name) > 0:
+            raise ScenarioError(f"planner.{name}: must be > 0, got {getattr(s.planner, name)}")
+    if s.filter.margin < 0 or s.planner.margin < 0:
+        raise ScenarioError("filter.margin and planner.margin must be >= 0")
+    params = s.vehicle_params()
+    rho = np.maximum(s.inflated_radii(params), s.planner_radii(params))
+    for label, p in (("start", start), ("goal", goal)):
+        if np.any(p < lo) or np.any(p > hi):
+            raise ScenarioError(
+                f"{label}: {p.tolist()} is outside the bounds [{lo.tolist()}, {hi.tolist()}]"
+            )
+        if len(s.obstacles):
+            d = np.linalg.norm(s.centers - p, axis=1) - rho
+            i = int(np.argmin(d))
+            if d[i] <= 0:
+                raise ScenarioError(
+                    f"{label}: {p.tolist()} is inside inflated obstacle obstacles[{i}] "
+                    f"(center {s.obstacles[i].center}, inflated radius {rho[i]:.3f} m)"
+                )
+    return s
+
+
+def load_scenario(path) -> Scenario:
+    """Load and validate a scenario YAML file (a path or ``package://tcbf_drake/...``).
+
+    A bare name such as ``forest_demo`` loads a shipped scenario.
+    """
+    p = Path(resolve_uri(str(path)))
+    if not p.is_file() and (scenarios_dir() / f"{path}.yaml").is_file():
+        p = scenarios_dir() / f"{path}.yaml"
+    if not p.is_file():
+        shipped = sorted(q.stem for q in scenarios_dir().glob("*.yaml"))
+        raise ScenarioError(f"scenario file not found: {path}; shipped scenarios are {shipped}")
+    try:
+        raw = yaml_load(filename=str(p))
+    except Exception as e:
+        raise ScenarioError(f"{p}: malformed YAML: {e}") from None
+    if not isinstance(raw, dict):
+        raise ScenarioError(f"{p}: expected a mapping at the top level, got {type(raw).__name__}")
+    missing = [k for k in REQUIRED if k not in raw]
+    if missing:
+        raise ScenarioError(f"{p}: missing required field(s) {missing}")
+    try:
+        scenario = yaml_load_typed(schema=Scenario, filename=str(p))
+    except Exception as e:
+        msg = str(e).splitlines()[0] if str(e) else type(e).__name__
+        raise ScenarioError(f"{p}: {msg}") from None
+    return validate_scenario(scenario)
+
+
+def default_scenario_path() -> Path:
+    return scenarios_dir() / "forest_demo.yaml"
