@@ -55,8 +55,12 @@ class NominalPlan:
 def plan_nominal(
     scenario: Scenario, params: QuadrotorParams | None = None, seed: int | None = None
 ) -> NominalPlan:
-    """RRT* (seeded; memoized) then minimum snap, as in Sec. 4.3."""
+    """RRT* (seeded; memoized) then minimum snap, as in Sec. 4.3 (or the straight segment when
+    ``scenario.planner.algorithm == "straight"``)."""
     params = params or scenario.vehicle_params()
+    if scenario.planner.algorithm == "straight":
+        waypoints = np.array([scenario.start, scenario.goal], dtype=float)
+        return NominalPlan(waypoints, minimum_snap(waypoints, config=scenario.planner.minsnap()))
     waypoints = plan_rrt_star(
         scenario.bounds.lower,
         scenario.bounds.upper,

@@ -15,7 +15,8 @@ Schema (metres, world frame, z up)::
     gains: {Kp: 4.0, Kv: 4.0, Q: 1.0, k_b1: 1.5, k_b2: 3.0, eta: 0.5, s0: 1.0,
             k_p: 8.0, k_v: 4.0, k_R: 300.0, k_Omega: 35.0}
     filter: {rate: 500.0, solver: clarabel, margin: 0.1, slack_penalty: 1.0e6}
-    planner: {time_budget: 2.0, max_iterations: 3000, margin: 0.3, v_max: 1.5, a_max: 2.0}
+    planner: {algorithm: rrt_star, time_budget: 2.0, max_iterations: 3000, margin: 0.3,
+              v_max: 1.5, a_max: 2.0}
 
 Every error is a :class:`ScenarioError` (a ``ValueError``) naming the field and the value.
 """
@@ -107,8 +108,14 @@ class FilterSection:
 
 @dataclass
 class PlannerSection:
-    """``margin`` [m] is added to obstacle + body radius for RRT*'s collision checks."""
+    """``margin`` [m] is added to obstacle + body radius for RRT*'s collision checks.
 
+    ``algorithm``: ``rrt_star`` (default, Sec. 4.3) or ``straight`` — the straight segment
+    from start to goal, not collision-checked; for testing the filter against a nominal
+    trajectory that goes through obstacles.
+    """
+
+    algorithm: str = "rrt_star"
     time_budget: float = PlannerConfig.time_budget
     max_iterations: int = PlannerConfig.max_iterations
     range: float = PlannerConfig.range
@@ -175,6 +182,7 @@ class Scenario:
 
 
 REQUIRED = ("name", "bounds", "start", "goal", "obstacles")
+PLANNERS = ("rrt_star", "straight")
 
 
 def _vec3(value, field_name):
@@ -209,6 +217,11 @@ def validate_scenario(s: Scenario) -> Scenario:
     for name in ("rate", "slack_penalty"):
         if not getattr(s.filter, name) > 0:
             raise ScenarioError(f"filter.{name}: must be > 0, got {getattr(s.filter, name)}")
+    if s.planner.algorithm not in PLANNERS:
+        raise ScenarioError(
+            f"planner.algorithm: unknown planner {s.planner.algorithm!r}; valid "
+            f"names are {list(PLANNERS)}"
+        )
     for name in ("time_budget", "v_max", "a_max"):
         if not getattr(s.planner, name) > 0:
             raise ScenarioError(f"planner.{name}: must be > 0, got {getattr(s.planner, name)}")

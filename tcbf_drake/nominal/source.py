@@ -10,33 +10,42 @@ from tcbf_drake.nominal import reference as ref
 
 
 def yaw_profile(
-    traj: PiecewisePolynomial, speed_threshold: float = 0.05, dt: float = 0.005
+    traj: PiecewisePolynomial,
+    speed_threshold: float = 0.3,
+    yaw_gain: float = 4.0,
+    max_yaw_rate: float = 2.0,
+    dt: float = 0.005,
 ) -> PiecewisePolynomial:
-    """ψ_d(t) aligned with the horizontal velocity, ``atan2(v_y, v_x)`` (Sec. 4.3), unwrapped.
+    """ψ_d(t) aligned with the horizontal velocity direction ``atan2(v_y, v_x)`` (Sec. 4.3).
 
-    Where the horizontal speed is below ``speed_threshold`` [m/s] the yaw is held: at the
-    start it takes the first defined heading (so a flight starting at that yaw has no jump),
-    afterwards the last one. Returned as a cubic Hermite spline through samples every ``dt``
-    with the analytic rate ``ψ̇ = (v_x a_y − v_y a_x)/(v_x² + v_y²)`` (0 where held).
+    The raw heading is undefined at rest and spins arbitrarily fast when the horizontal speed
+    passes near zero (e.g. a vertical climb), so ψ_d tracks it through a rate-limited
+    first-order filter, integrated along the trajectory:
+    ``ψ̇ = clip(k_ψ · w · wrap(atan2(v_y, v_x) − ψ), ±ψ̇_max)`` with the weight
+    ``w = min(1, ‖v_xy‖/v_thr)`` — the yaw is held where the speed is near zero. ψ_d starts at
+    the first heading whose speed exceeds ``v_thr`` (so a flight starting at that yaw has no
+    jump). Returned as a cubic Hermite spline through samples every ``dt`` with the filter's
+    rate as derivative data.
+
+    Args:
+        speed_threshold: v_thr [m/s].  yaw_gain: k_ψ [1/s].  max_yaw_rate: ψ̇_max [rad/s].
     """
     t0, t1 = traj.start_time(), traj.end_time()
     ts = np.linspace(t0, t1, max(int(np.ceil((t1 - t0) / dt)) + 1, 2))
+    h = ts[1] - ts[0]
     v = traj.derivative(1).vector_values(ts)
-    a = traj.derivative(2).vector_values(ts)
-    speed2 = v[0] ** 2 + v[1] ** 2
-    moving = speed2 > speed_threshold**2
-    psi = np.arctan2(v[1], v[0])
-    rate = np.where(moving, (v[0] * a[1] - v[1] * a[0]) / np.maximum(speed2, 1e-12), 0.0)
-    if not np.any(moving):
-        psi[:] = 0.0
-    else:
-        first = int(np.argmax(moving))
-        held = psi[first]
-        for k in range(len(ts)):
-            if moving[k]:
-                held = psi[k]
-            psi[k] = held
-        psi = np.unwrap(psi)
+    speed = np.hypot(v[0], v[1])
+    heading = np.arctan2(v[1], v[0])
+    moving = speed > speed_threshold
+    psi = np.zeros_like(ts)
+    rate = np.zeros_like(ts)
+    psi[0] = heading[int(np.argmax(moving))] if np.any(moving) else 0.0
+    for k in range(len(ts)):
+        if k > 0:
+            psi[k] = psi[k - 1] + h * rate[k - 1]
+        err = np.arctan2(np.sin(heading[k] - psi[k]), np.cos(heading[k] - psi[k]))
+        w = min(1.0, speed[k] / speed_threshold)
+        rate[k] = np.clip(yaw_gain * w * err, -max_yaw_rate, max_yaw_rate)
     return PiecewisePolynomial.CubicHermite(ts, psi.reshape(1, -1), rate.reshape(1, -1))
 
 
@@ -50,15 +59,16 @@ class MinimumSnapSource(LeafSystem):
         output_ports:
         - reference
 
-    Before the trajectory's start and after its end the reference holds the end points
-    (zero velocity and higher derivatives).
+    The yaw follows the velocity direction through a rate-limited filter, see
+    :func:`yaw_profile`. Before the trajectory's start and after its end the reference holds
+    the end points (zero velocity and higher derivatives).
 
     Args:
         trajectory: (3×1) ``PiecewisePolynomial`` position [m], at least C⁴.
         speed_threshold: below this horizontal speed [m/s] the yaw is held.
     """
 
-    def __init__(self, trajectory: PiecewisePolynomial, speed_threshold: float = 0.05):
+    def __init__(self, trajectory: PiecewisePolynomial, speed_threshold: float = 0.3):
         super().__init__()
         if trajectory.rows() != 3 or trajectory.cols() != 1:
             raise ValueError(

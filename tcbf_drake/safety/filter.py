@@ -9,7 +9,8 @@ with the rows from :meth:`TransferredBarrier.qp_rows`. Two ``MathematicalProgram
 once; each tick only updates coefficients (``UpdateCoefficients``) and calls an explicitly
 chosen Drake solver with tight tolerances. Infeasibility is handled in stages:
 
-0. **hard** — the QP above. Accepted if the solver succeeds *and* the residual
+0. **hard** — the QP above (skipped, with ``u_safe = u_nom`` exactly, when ``u_nom`` already
+   satisfies every row). Accepted if the solver succeeds *and* the residual
    ``max(b − A u, G u − h)`` is ≤ ``residual_tol`` (1e-6).
 1. **slack** — ``min ‖u − u_nom‖² + ρ σ²`` s.t. ``A u + σ 1 ≥ b``, ``σ ≥ 0``, ``G u ≤ h``
    (ρ = ``slack_penalty``), the input polytope stays hard. Reported slack is σ.
@@ -177,8 +178,14 @@ class TcbfFilter(LeafSystem):
         self.m, self.N = m, N
         if (G is None) != (h is None):
             raise ValueError("TcbfFilter: give both G and h, or neither")
-        self.G = None if G is None else np.asarray(G, dtype=float).reshape(-1, m)
-        self.h = None if h is None else np.asarray(h, dtype=float).reshape(-1)
+        self.G = self.h = None
+        if G is not None:  # unit-norm rows: same set, residuals in the units of u
+            G = np.asarray(G, dtype=float).reshape(-1, m)
+            scale = np.linalg.norm(G, axis=1)
+            if np.any(scale == 0):
+                raise ValueError("TcbfFilter: the input polytope G u <= h has a zero row")
+            self.G = G / scale[:, None]
+            self.h = np.asarray(h, dtype=float).reshape(-1) / scale
         self._vertices = None if vertices is None else np.asarray(vertices, float).reshape(-1, m)
         self._solver, self._opts = _solver_and_options(self.config.solver)
         self._hard = _Qp(m, N, self.G, self.h)
@@ -266,7 +273,10 @@ class TcbfFilter(LeafSystem):
             if self.config.prune_rows and self._vertices is not None:
                 never_active = np.min(A @ self._vertices.T, axis=1) >= b + tol
                 lb[never_active] = -np.inf
-            u, _ = self._hard.solve(self._solver, self._opts, u_nom, A, lb)
+            if self._residual(A, b, u_nom) <= 0.0:
+                u = u_nom.copy()  # u_nom is feasible: it is the QP's minimizer, exactly
+            else:
+                u, _ = self._hard.solve(self._solver, self._opts, u_nom, A, lb)
             if u is not None and np.all(np.isfinite(u)) and self._residual(A, b, u) <= tol:
                 status = STATUS_HARD
             else:
