@@ -29,7 +29,8 @@ def main(argv=None):
     builder = DiagramBuilder()
     plant = builder.AddNamedSystem("quadrotor", QuadrotorPlant(params))
     command = builder.AddNamedSystem(
-        "rotor_command", ConstantVectorSource(np.full(4, 0.9 * params.hover_omega2)))
+        "rotor_command", ConstantVectorSource(np.full(4, 0.9 * params.hover_omega2))
+    )
     builder.Connect(command.get_output_port(), plant.get_rotor_speeds_squared_input_port())
     scene_graph = builder.AddNamedSystem("scene_graph", SceneGraph())
     QuadrotorGeometry.AddToBuilder(builder, plant, scene_graph)
@@ -37,7 +38,8 @@ def main(argv=None):
     diagram = builder.Build()
     sim = make_simulator(diagram)
     plant.GetMyMutableContextFromRoot(sim.get_mutable_context()).SetContinuousState(
-        QuadrotorState.hover((0.0, 0.0, 3.0)))
+        QuadrotorState.hover((0.0, 0.0, 3.0))
+    )
     vis.StartRecording()
     sim.AdvanceTo(args.duration)
     vis.StopRecording()
@@ -45,8 +47,8 @@ def main(argv=None):
     with open(args.out, "w") as f:
         f.write(meshcat.StaticHtml())
     z = plant.GetMyContextFromRoot(sim.get_context()).get_continuous_state_vector()[2]
-    print(f"z({args.duration:g} s) = {z:.4f} m (closed form {3.0 - 0.05 * params.gravity * args.duration**2:.4f} m);"
-          f" replay written to {args.out}")
+    z_closed = 3.0 - 0.05 * params.gravity * args.duration**2  # z0 − ½ (0.1 g) t²
+    print(f"z({args.duration:g} s) = {z:.4f} m (closed form {z_closed:.4f} m); replay: {args.out}")
 
 
 if __name__ == "__main__":

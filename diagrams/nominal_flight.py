@@ -27,8 +27,10 @@ def main(argv=None):
     with open(args.out, "w") as f:
         f.write(meshcat.StaticHtml())
     m = result.metrics
-    print(f"nominal flight: collided={m['collided']} min true clearance "
-          f"{m['min_clearance_true']:.3f} m; replay written to {args.out}")
+    print(
+        f"nominal flight: collided={m['collided']} min true clearance "
+        f"{m['min_clearance_true']:.3f} m; replay written to {args.out}"
+    )
 
 
 if __name__ == "__main__":

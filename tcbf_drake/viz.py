@@ -36,6 +36,10 @@ def draw_scene(meshcat: Meshcat, scenario, nav, runs: dict, sphere_spacing: floa
     filtered flight as semi-transparent purple spheres of body radius (every
     ``sphere_spacing`` s), and the nominal flight actually flown (orange)."""
     meshcat.Delete("/tcbf")
+    lo, hi = np.asarray(scenario.bounds.lower, float), np.asarray(scenario.bounds.upper, float)
+    center = 0.5 * (lo + hi)
+    span = float(np.max(hi - lo))
+    meshcat.SetCameraPose(center + np.array([-0.2, -0.55, 0.4]) * span, center)
     for i, (c, r) in enumerate(zip(scenario.centers, scenario.radii, strict=True)):
         meshcat.SetObject(f"/tcbf/obstacles/{i}", Sphere(float(r)), RED)
         meshcat.SetTransform(f"/tcbf/obstacles/{i}", RigidTransform(c))

@@ -17,8 +17,9 @@ Time allocation (:func:`allocate_times`): each segment of length L gets the dura
 rest-to-rest trapezoidal velocity profile with limits ``v_max``, ``a_max``
 (``L/v + v/a`` if ``L ≥ v²/a``, else ``2√(L/a)``). After the solve, the peak speed and
 acceleration are sampled; if either limit is exceeded, all durations are scaled by
-``α = max(v_peak/v_max, √(a_peak/a_max))`` and the QP is solved again (a uniform time scaling
-of a minimum-snap solution is again minimum-snap, so this meets both limits).
+``α = max(v_peak/v_max, √(a_peak/a_max))`` (a uniform time scaling of a minimum-snap solution
+is again minimum-snap, with the same normalized coefficients, so this meets both limits at
+the sampled points without a second solve).
 """
 
 from __future__ import annotations
@@ -75,46 +76,69 @@ def allocate_times(waypoints, v_max: float, a_max: float) -> np.ndarray:
     return np.where(L >= v_max**2 / a_max, L / v_max + v_max / a_max, 2.0 * np.sqrt(L / a_max))
 
 
-def _solve_axis(w: np.ndarray, T: np.ndarray) -> np.ndarray:
-    """Coefficients (M, 8) in normalized time for one axis."""
-    M = len(T)
+def _qp_matrices(w: np.ndarray, T: np.ndarray):
+    """Cost ``H`` and constraints ``A c = B`` (one column of ``B`` per axis), scaled.
+
+    The scaling leaves the minimizer unchanged but conditions the KKT system: unit-norm
+    constraint rows, and a cost normalized by its largest entry.
+    """
+    M, d = len(T), w.shape[1]
     rows, rhs = [], []
 
-    def row(k, n, tau, scale=1.0):
+    def row(k, n, tau):
         r = np.zeros(M * NC)
-        r[k * NC : (k + 1) * NC] = scale * _deriv_row(n, tau) / T[k] ** n
+        r[k * NC : (k + 1) * NC] = _deriv_row(n, tau) / T[k] ** n
         return r
 
+    zero = np.zeros(d)
     for k in range(M):
         rows += [row(k, 0, 0.0), row(k, 0, 1.0)]
         rhs += [w[k], w[k + 1]]
     for n in (1, 2, 3):
         rows += [row(0, n, 0.0), row(M - 1, n, 1.0)]
-        rhs += [0.0, 0.0]
+        rhs += [zero, zero]
     for k in range(M - 1):
         for n in (1, 2, 3, 4):
             rows.append(row(k, n, 1.0) - row(k + 1, n, 0.0))
-            rhs.append(0.0)
-    A = np.array(rows)
-    b = np.array(rhs)
+            rhs.append(zero)
+    A, B = np.array(rows), np.array(rhs)
     H = np.zeros((M * NC, M * NC))
     for k in range(M):
         H[k * NC : (k + 1) * NC, k * NC : (k + 1) * NC] = _Q4 / T[k] ** 7
-    # Scaling that leaves the minimizer unchanged but conditions the KKT system: unit-norm
-    # constraint rows, and a cost normalized by its largest entry.
     scale = np.linalg.norm(A, axis=1)
-    A, b = A / scale[:, None], b / scale
-    H = H / np.max(np.abs(H))
-    prog = MathematicalProgram()
-    c = prog.NewContinuousVariables(M * NC, "c")
-    prog.AddQuadraticCost(2.0 * H, np.zeros(M * NC), c, is_convex=True)
-    prog.AddLinearEqualityConstraint(A, b, c)
-    # Drake picks its exact KKT solver (EqualityConstrainedQPSolver) for this problem class.
-    solver = MakeSolver(ChooseBestSolver(prog))
-    result = solver.Solve(prog)
-    if not result.is_success():
-        raise RuntimeError(f"minimum snap QP failed: {result.get_solution_result()}")
-    return result.GetSolution(c).reshape(M, NC)
+    return H / np.max(np.abs(H)), A / scale[:, None], B / scale[:, None]
+
+
+def _solve(w: np.ndarray, T: np.ndarray, method: str) -> list[np.ndarray]:
+    """Coefficients (M, 8) per axis in normalized time.
+
+    ``method="kkt"`` solves the QP's KKT system ``[2H Aᵀ; A 0][c; λ] = [0; B]`` exactly, all
+    axes at once (one factorization); ``method="mathematical_program"`` builds a Drake
+    ``MathematicalProgram`` per axis, for which Drake picks its exact equality-constrained QP
+    solver. Both give the same minimizer (tested).
+    """
+    H, A, B = _qp_matrices(w, T)
+    M, n, m = len(T), H.shape[0], A.shape[0]
+    if method == "kkt":
+        K = np.block([[2.0 * H, A.T], [A, np.zeros((m, m))]])
+        sol = np.linalg.solve(K, np.vstack([np.zeros((n, B.shape[1])), B]))
+        return [sol[:n, j].reshape(M, NC) for j in range(B.shape[1])]
+    if method != "mathematical_program":
+        raise ValueError(
+            f"minimum_snap: unknown method {method!r}; valid names are "
+            "['kkt', 'mathematical_program']"
+        )
+    out = []
+    for j in range(B.shape[1]):
+        prog = MathematicalProgram()
+        c = prog.NewContinuousVariables(n, "c")
+        prog.AddQuadraticCost(2.0 * H, np.zeros(n), c, is_convex=True)
+        prog.AddLinearEqualityConstraint(A, B[:, j], c)
+        result = MakeSolver(ChooseBestSolver(prog)).Solve(prog)
+        if not result.is_success():
+            raise RuntimeError(f"minimum snap QP failed: {result.get_solution_result()}")
+        out.append(result.GetSolution(c).reshape(M, NC))
+    return out
 
 
 def _to_piecewise(coeffs: list[np.ndarray], T: np.ndarray, t0: float) -> PiecewisePolynomial:
@@ -140,7 +164,11 @@ def snap_cost(traj: PiecewisePolynomial, num: int = 64) -> float:
 
 
 def minimum_snap(
-    waypoints, durations=None, config: MinimumSnapConfig | None = None, t0: float = 0.0
+    waypoints,
+    durations=None,
+    config: MinimumSnapConfig | None = None,
+    t0: float = 0.0,
+    method: str = "kkt",
 ) -> PiecewisePolynomial:
     """Rest-to-rest minimum-snap trajectory through ``waypoints`` (K, d), K ≥ 2.
 
@@ -149,31 +177,36 @@ def minimum_snap(
         durations: optional (K−1,) segment durations [s]; if given, used as is (no scaling).
         config: limits for the time allocation (used when ``durations`` is None).
         t0: start time [s].
+        method: ``"kkt"`` (exact closed form of the QP, default) or
+            ``"mathematical_program"`` (Drake ``MathematicalProgram``), see :func:`_solve`.
 
     Returns:
         ``PiecewisePolynomial`` of shape (d, 1), degree 7, breaks at the waypoints.
+
+    The limit scaling needs no second solve: in normalized time the coefficients do not
+    change when every duration is multiplied by the same α.
     """
     w = np.asarray(waypoints, dtype=float)
     if w.ndim != 2 or w.shape[0] < 2:
         raise ValueError(f"minimum_snap: waypoints must be (K >= 2, d), got shape {w.shape}")
     config = config or MinimumSnapConfig()
     fixed = durations is not None
-    T = (
-        np.asarray(durations, dtype=float)
-        if fixed
-        else allocate_times(w, config.v_max, config.a_max)
-    )
+    if fixed:
+        T = np.asarray(durations, dtype=float)
+    else:
+        T = allocate_times(w, config.v_max, config.a_max)
     if T.shape != (w.shape[0] - 1,) or np.any(T <= 0):
         raise ValueError(f"minimum_snap: durations must be {w.shape[0] - 1} positive numbers")
-    for _ in range(3):
-        traj = _to_piecewise([_solve_axis(w[:, d], T) for d in range(w.shape[1])], T, t0)
-        if fixed:
-            return traj
-        ts = np.linspace(traj.start_time(), traj.end_time(), 40 * len(T) + 1)
-        v = np.linalg.norm(traj.derivative(1).vector_values(ts), axis=0).max()
-        a = np.linalg.norm(traj.derivative(2).vector_values(ts), axis=0).max()
-        alpha = max(v / config.v_max, np.sqrt(a / config.a_max))
-        if alpha <= 1.0 + 1e-3:
-            return traj
-        T = T * alpha * 1.001
+    if np.any(np.linalg.norm(np.diff(w, axis=0), axis=1) <= 0):
+        raise ValueError("minimum_snap: consecutive waypoints must differ")
+    coeffs = _solve(w, T, method)
+    traj = _to_piecewise(coeffs, T, t0)
+    if fixed:
+        return traj
+    ts = np.linspace(traj.start_time(), traj.end_time(), 40 * len(T) + 1)
+    v = np.linalg.norm(traj.derivative(1).vector_values(ts), axis=0).max()
+    a = np.linalg.norm(traj.derivative(2).vector_values(ts), axis=0).max()
+    alpha = max(v / config.v_max, np.sqrt(a / config.a_max))
+    if alpha > 1.0:
+        traj = _to_piecewise(coeffs, T * alpha * (1.0 + 1e-9), t0)
     return traj

@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import math
 import os
 import subprocess
 import sys
@@ -90,6 +91,9 @@ def plan_rrt_star(
 
     Raises:
         ValueError: start or goal invalid.  PlanningError: no path within the budget.
+
+    After a fresh (not memoized) plan, :data:`LAST_STATS` holds the time to the first
+    solution, iterations and path lengths.
     """
     config = config or PlannerConfig()
     lower, upper = np.asarray(lower, float), np.asarray(upper, float)
@@ -120,6 +124,7 @@ def plan_rrt_star(
         repr(config),
     )
     if key in _CACHE:
+        LAST_STATS.clear()
         return _CACHE[key].copy()
     request = json.dumps(
         {
@@ -145,7 +150,7 @@ def plan_rrt_star(
     except subprocess.TimeoutExpired:
         raise PlanningError(f"RRT* child process did not answer within {wait:.0f} s") from None
     try:
-        ok, payload = json.loads(proc.stdout.strip().splitlines()[-1])
+        ok, payload, *stats = json.loads(proc.stdout.strip().splitlines()[-1])
     except (IndexError, ValueError):
         raise PlanningError(
             f"RRT* child process failed (exit code {proc.returncode}): "
@@ -156,6 +161,8 @@ def plan_rrt_star(
     pts = np.asarray(payload, dtype=float)
     pts[0], pts[-1] = start, goal
     _CACHE[key] = pts
+    LAST_STATS.clear()
+    LAST_STATS.update(stats[0] if stats else {})
     return pts.copy()
 
 
@@ -175,6 +182,7 @@ def _child_main() -> None:
             _plan_with_ompl(
                 *args, centers, radii, int(req["seed"]), PlannerConfig(**req["config"])
             ),
+            LAST_STATS,
         ]
     except PlanningError as e:
         reply = [False, str(e)]
@@ -240,22 +248,42 @@ def _plan_with_ompl(lower, upper, start, goal, centers, radii, seed, config):
         planner.setRange(config.range)
     ss.setPlanner(planner)
     ss.setOptimizationObjective(ob.PathLengthOptimizationObjective(si))
-    deadline = time.monotonic() + config.time_budget
+    t_start = time.monotonic()
+    deadline = t_start + config.time_budget
+    first = {}
 
     def stop():
+        if "time" not in first and math.isfinite(float(planner.bestCost().value())):
+            first["time"] = time.monotonic() - t_start
+            first["iterations"] = planner.numIterations()
         return planner.numIterations() >= config.max_iterations or time.monotonic() >= deadline
 
     ss.solve(ob.PlannerTerminationCondition(stop))
+    elapsed = time.monotonic() - t_start
     if not ss.haveExactSolutionPath():
         raise PlanningError(
             f"RRT* found no collision-free path from {start.tolist()} to {goal.tolist()} within "
             f"the budget (time_budget={config.time_budget} s, max_iterations="
             f"{config.max_iterations}; {planner.numIterations()} iterations run)"
         )
+    raw_length = ss.getSolutionPath().length()
     if config.simplify:
         ss.simplifySolution(0.5)
     path = ss.getSolutionPath()
+    LAST_STATS.clear()
+    LAST_STATS.update(
+        time_to_first_solution=first.get("time", elapsed),
+        first_solution_iterations=first.get("iterations", planner.numIterations()),
+        iterations=planner.numIterations(),
+        planning_time=elapsed,
+        raw_path_length=raw_length,
+        path_length=path.length(),
+    )
     return [[path.getState(k)[i] for i in range(3)] for k in range(path.getStateCount())]
+
+
+#: Statistics of the last plan (filled by the child and sent back to the parent).
+LAST_STATS: dict = {}
 
 
 if __name__ == "__main__":

@@ -79,7 +79,7 @@ def _solver_and_options(name: str):
             ("eps_dual_inf", 1e-10),
         ):
             opts.SetOption(sid, key, val)
-        opts.SetOption(sid, "polish", 1)
+        opts.SetOption(sid, "polishing", 1)
         opts.SetOption(sid, "max_iter", 20000)
     return solver, opts
 
@@ -114,7 +114,10 @@ class _Qp:
         self.cost.evaluator().UpdateCoefficients(2.0 * np.eye(len(u_nom)), -2.0 * u_nom)
         self._A[:, : A.shape[1]] = A
         self.rows.evaluator().UpdateCoefficients(self._A, lb, np.full(len(lb), np.inf))
-        result = solver.Solve(self.prog, None, opts)
+        try:
+            result = solver.Solve(self.prog, None, opts)
+        except RuntimeError:  # a solver error is a failed stage, never a crash
+            return None, None
         if not result.is_success():
             return None, None
         u = result.GetSolution(self.u)

@@ -1,0 +1,1 @@
+"""Worked examples beyond the paper's pair."""
