@@ -56,48 +56,65 @@ def machine() -> dict:
     }
 
 
-def world_with_obstacles(N: int, rng) -> Scenario:
-    """N spheres spread around a straight corridor, with the vehicle state near some."""
-    centers = rng.uniform([1, 1, 0.5], [19, 19, 3.5], size=(N, 3))
-    radii = rng.uniform(0.2, 0.6, N)
+def recorded_ticks(max_states: int = 40):
+    """States and nominal inputs of the default filtered flight at ticks where the filter
+    intervened (the QP is solved there), thinned to ``max_states``."""
+    from tcbf_drake.flight import fly
+
+    s = load_scenario("forest_demo")
+    r, _ = fly(s, use_filter=True)
+    active = np.flatnonzero(r.logs["intervention"][0] > 0)
+    idx = active[np.linspace(0, len(active) - 1, min(max_states, len(active))).astype(int)]
+    # the loggers publish at the end of a tick: state k pairs with the u_nom sampled at k+1
+    idx = idx[idx + 1 < r.logs["state"].shape[1]]
+    return s, r.logs["state"][:, idx].T, r.logs["u_nom"][:, idx + 1].T
+
+
+def world_with_obstacles(base: Scenario, N: int, rng) -> Scenario:
+    """``base``'s obstacles nearest to its start-goal line (N ≤ 12) or all of them plus
+    N − 12 random spheres placed at least 1.5 m from every base obstacle surface."""
+    centers, radii = base.centers, base.radii
+    if N <= len(centers):
+        a, g = np.asarray(base.start), np.asarray(base.goal)
+        t = np.clip((centers - a) @ (g - a) / ((g - a) @ (g - a)), 0, 1)
+        dist = np.linalg.norm(a + t[:, None] * (g - a) - centers, axis=1) - radii
+        keep = np.argsort(dist)[:N]
+        centers, radii = centers[keep], radii[keep]
+    else:
+        extra_c, extra_r = [], []
+        lo, hi = np.array([-30.0, -30.0, -10.0]), np.array([40.0, 40.0, 14.0])
+        while len(extra_c) < N - len(base.centers):
+            c, r = rng.uniform(lo, hi), rng.uniform(0.2, 1.0)
+            if np.all(np.linalg.norm(base.centers - c, axis=1) - base.radii - r > 1.5):
+                extra_c.append(c)
+                extra_r.append(r)
+        centers = np.vstack([centers, extra_c])
+        radii = np.concatenate([radii, extra_r])
     return Scenario(
         name=f"bench{N}",
-        bounds=Bounds([0, 0, 0], [20, 20, 4]),
-        start=[0.1, 0.1, 0.1],
-        goal=[19.9, 19.9, 3.9],
+        bounds=Bounds([-30, -30, -10], [40, 40, 14]),
+        start=base.start,
+        goal=base.goal,
         obstacles=[Obstacle(c.tolist(), float(r)) for c, r in zip(centers, radii, strict=True)],
     )
 
 
 def bench_filter_tick(Ns, repeats, quick) -> dict:
-    """One filter tick (witness map, rows, QP, residual) vs N and solver; states sampled next
-    to an obstacle, moving towards it, so that rows are active (a worst case: the nominal input
-    is infeasible and the QP is solved)."""
-    from tcbf_drake.quadrotor.state import QuadrotorState
-
+    """One filter tick (witness map, rows, QP, residual) vs N and solver, on states recorded
+    from the default filtered flight where the filter intervened (so the QP is solved)."""
     out = {}
     rng = np.random.default_rng(0)
+    base, states, unoms = recorded_ticks(15 if quick else 40)
     for N in Ns:
-        s = world_with_obstacles(N, rng)
+        s = world_with_obstacles(base, N, rng)
         params = s.vehicle_params()
         transfer = make_transfer(s, params)
         G, h, vertices = rotor_polytope(params)
-        rho = s.inflated_radii(params)
-        states, unoms = [], []
-        while len(states) < 20:
-            i = rng.integers(N)
-            d = rng.normal(size=3)
-            d /= np.linalg.norm(d)
-            p = s.centers[i] + d * (rho[i] + rng.uniform(0.1, 0.6))
-            x = QuadrotorState.hover(p)
-            x[3:6] = -d * rng.uniform(0.5, 2.0)  # moving towards the obstacle
-            states.append(x)
-            unoms.append(np.array([params.mass * params.gravity * 1.3, 0.01, -0.01, 0.0]))
         for solver in SOLVERS:
             filt = TcbfFilter(transfer, G, h, FilterConfig(solver=solver), vertices)
             for x, u in zip(states, unoms, strict=True):  # warm-up
                 filt.filter(x, u)
-            times, exact, active = [], 0, 0
+            times, exact, active, stages = [], 0, 0, []
             for _ in range(repeats):
                 for x, u in zip(states, unoms, strict=True):
                     t0 = time.perf_counter()
@@ -110,12 +127,14 @@ def bench_filter_tick(Ns, repeats, quick) -> dict:
                     )
                     exact += res <= 1e-6
                     active += r["intervention"] > 0
+                    stages.append(r["status"])
             out[f"{solver}/N={N}"] = {
                 **stats(times),
                 "solver": solver,
                 "N": N,
                 "exact_fraction": exact / len(times),
                 "active_fraction": active / len(times),
+                "slack_fraction": float(np.mean(np.array(stages) == 1)),
             }
     return out
 
@@ -304,7 +323,7 @@ def main(argv=None):
     out.mkdir(parents=True, exist_ok=True)
     q = args.quick
     results = {"machine": machine(), "targets": TARGETS}
-    print("filter tick ...", flush=True)
+    print("filter tick (records the default flight first) ...", flush=True)
     results["filter_tick"] = bench_filter_tick([1, 10, 50, 200], 3 if q else 25, q)
     print("minimum snap ...", flush=True)
     results["minimum_snap"] = bench_minsnap([5, 20, 50], 3 if q else 15)

@@ -1,6 +1,7 @@
 """The ``tcbf-drake`` command line.
 
-Subcommands: ``fly`` (the main job: nominal and filtered flights on a scenario).
+Subcommands: ``fly`` (the main job: nominal and filtered flights on a scenario) and
+``campaign`` (Monte-Carlo flights over random worlds on Dask).
 Errors in user input (scenario files, options) exit with code 2 and a one-line message.
 """
 
@@ -24,6 +25,10 @@ def build_parser() -> argparse.ArgumentParser:
 
     fly = sub.add_parser("fly", help="fly the nominal and the filtered flight on a scenario")
     add_fly_arguments(fly)
+    from tcbf_drake.campaign import add_campaign_arguments
+
+    camp = sub.add_parser("campaign", help="Monte-Carlo flights over random worlds (Dask)")
+    add_campaign_arguments(camp)
     return parser
 
 
@@ -37,6 +42,10 @@ def main(argv: list[str] | None = None) -> int:
         from tcbf_drake.flight import run_fly_command
 
         return run_fly_command(args)
+    if args.command == "campaign":
+        from tcbf_drake.campaign import run_campaign_command
+
+        return run_campaign_command(args)
     parser.error(f"unknown command {args.command!r}")
     return 2
 

@@ -114,7 +114,49 @@ def paper_instance(
     barrier = SphereExponentialCBF(centers, inflated_radii, gains.k_b1, gains.k_b2)
     if phi is None:
         phi = Prop1Margin(c_b=gains.k_b2, c_V=V.c_V, eta=gains.eta, s0=gains.s0)
-    return TransferredBarrier(sigma1, sigma2, V, witness, interface, barrier, phi)
+    return PaperTransferredBarrier(
+        sigma1, sigma2, V, witness, interface, barrier, phi, params=params
+    )
+
+
+class PaperTransferredBarrier(TransferredBarrier):
+    """The paper's instance with a vectorized closed form of its QP rows.
+
+    With ``Π(x2) = (p, v)`` the error ``z`` vanishes, so ``V(Π(x2), x2) = 0``,
+    ``∇V(Π(x2), x2) = 0`` and ``φ(0) = 0``: ``b2 = b1(p, v)`` and, with ``d_i = p − c_i``,
+
+    ``A_i = (2 d_i·R e3 / m, 0, 0, 0)``,
+    ``b_i = −k_b2 b1_i − (2v + 2k_b1 d_i)·v + 2 g d_i,z + r(0)``.
+
+    :meth:`fast_qp_rows` evaluates this in a few vectorized operations; it equals the generic
+    :meth:`TransferredBarrier.qp_rows` (tested), which stays available.
+    """
+
+    def __init__(self, *args, params: QuadrotorParams, **kwargs):
+        super().__init__(*args, **kwargs)
+        self._m, self._g = params.mass, params.gravity
+        self._c = self.barrier.centers
+        self._rho2 = self.barrier.radii**2
+        self._k1, self._k2 = self.barrier.k_b1, self.barrier.k_b2
+        self._r0 = float(self.r(0.0))  # r(V̄) with V̄ = 0
+        self._phi0 = float(self.phi(0.0))  # φ(V̄) with V̄ = 0 (0 for φ ∈ K∞)
+        self._linear_alpha = self.alpha_e == self.barrier.alpha  # α_e(s) = k_b2 s
+
+    def fast_qp_rows(self, x2):
+        """``(A, b, b2)`` of eq. (14) for the paper's instance (see class docstring)."""
+        x2 = np.asarray(x2, dtype=float)
+        if x2.shape != (qs.NUM_STATES,):
+            raise ValueError(f"x2: expected a vector of length 18, got shape {x2.shape}")
+        p, v, z = x2[0:3], x2[3:6], x2[qs.BODY_Z]
+        d = p - self._c
+        dv = d @ v
+        b1 = 2.0 * dv + self._k1 * (np.einsum("ij,ij->i", d, d) - self._rho2)
+        b2 = b1 - self._phi0
+        A = np.zeros((len(b1), 4))
+        A[:, 0] = (2.0 / self._m) * (d @ z)
+        alpha = self._k2 * b2 if self._linear_alpha else self.alpha_e(b2)
+        b = (self._r0 - 2.0 * (v @ v)) - alpha - (2.0 * self._k1) * dv + (2.0 * self._g) * d[:, 2]
+        return A, b, b2
 
 
 def unicycle_system(lookahead: float = 0.2) -> ControlAffineSystem:

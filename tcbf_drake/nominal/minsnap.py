@@ -195,7 +195,9 @@ def minimum_snap(
         T = np.asarray(durations, dtype=float)
     else:
         T = allocate_times(w, config.v_max, config.a_max)
-    if T.shape != (w.shape[0] - 1,) or np.any(T <= 0):
+    if not np.all(np.isfinite(w)):
+        raise ValueError("minimum_snap: waypoints must be finite numbers")
+    if T.shape != (w.shape[0] - 1,) or not np.all(np.isfinite(T) & (T > 0)):
         raise ValueError(f"minimum_snap: durations must be {w.shape[0] - 1} positive numbers")
     if np.any(np.linalg.norm(np.diff(w, axis=0), axis=1) <= 0):
         raise ValueError("minimum_snap: consecutive waypoints must differ")

@@ -19,6 +19,7 @@ except that ``ψ̈_d`` is neglected). ``R_d`` itself uses the feedback ``F_d``.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -42,30 +43,50 @@ class SE3Gains:
     k_Omega: float = 35.0
 
 
-def _unit(v):
-    n = np.linalg.norm(v)
-    return v / n, n
+def _dot(a, b):
+    return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
+
+
+def _cross(a, b):
+    return (a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0])
+
+
+def _frame(F, Fdot, psi, psi_dot):
+    """Columns ``(b_x, b_y, b_z)`` of ``R_d`` and their rates, in scalar float math (this runs
+    three times per control tick; numpy's small-array calls would cost ~10× more)."""
+    n = math.sqrt(_dot(F, F))
+    bz = (F[0] / n, F[1] / n, F[2] / n)
+    k = _dot(bz, Fdot)
+    bzd = ((Fdot[0] - k * bz[0]) / n, (Fdot[1] - k * bz[1]) / n, (Fdot[2] - k * bz[2]) / n)
+    cp, sp = math.cos(psi), math.sin(psi)
+    sig = (cp, sp, 0.0)
+    sigd = (-psi_dot * sp, psi_dot * cp, 0.0)
+    c = _cross(bz, sig)
+    nc = math.sqrt(_dot(c, c))
+    by = (c[0] / nc, c[1] / nc, c[2] / nc)
+    c1, c2 = _cross(bzd, sig), _cross(bz, sigd)
+    cd = (c1[0] + c2[0], c1[1] + c2[1], c1[2] + c2[2])
+    k = _dot(by, cd)
+    byd = ((cd[0] - k * by[0]) / nc, (cd[1] - k * by[1]) / nc, (cd[2] - k * by[2]) / nc)
+    bx = _cross(by, bz)
+    d1, d2 = _cross(byd, bz), _cross(by, bzd)
+    bxd = (d1[0] + d2[0], d1[1] + d2[1], d1[2] + d2[2])
+    return (bx, by, bz), (bxd, byd, bzd)
 
 
 def desired_frame(F, Fdot, psi, psi_dot):
     """``R_d`` and ``Ṙ_d`` from the force direction ``F``, its rate and the yaw (Sec. 4.3)."""
-    bz, nF = _unit(F)
-    bz_dot = (Fdot - (bz @ Fdot) * bz) / nF
-    sigma = np.array([np.cos(psi), np.sin(psi), 0.0])
-    sigma_dot = psi_dot * np.array([-np.sin(psi), np.cos(psi), 0.0])
-    c = qs.cross(bz, sigma)
-    by, nc = _unit(c)
-    c_dot = qs.cross(bz_dot, sigma) + qs.cross(bz, sigma_dot)
-    by_dot = (c_dot - (by @ c_dot) * by) / nc
-    bx = qs.cross(by, bz)
-    bx_dot = qs.cross(by_dot, bz) + qs.cross(by, bz_dot)
-    return np.column_stack([bx, by, bz]), np.column_stack([bx_dot, by_dot, bz_dot])
+    cols, rates = _frame(tuple(map(float, F)), tuple(map(float, Fdot)), float(psi), float(psi_dot))
+    return np.array(cols).T, np.array(rates).T
 
 
 def flat_angular_velocity(a, j, psi, psi_dot, g):
-    """``Ω_d`` of the reference alone: ``R_dᵀ Ṙ_d = [Ω_d]∧`` with ``F ∝ a + g e3``."""
-    Rd, Rd_dot = desired_frame(a + g * E3, j, psi, psi_dot)
-    return qs.vee(Rd.T @ Rd_dot)
+    """``Ω_d`` of the reference alone: ``R_dᵀ Ṙ_d = [Ω_d]∧`` with ``F ∝ a + g e3``.
+
+    ``(R_dᵀṘ_d)_{ik} = b_i·ḃ_k``, so ``Ω_d = (b_z·ḃ_y, b_x·ḃ_z, b_y·ḃ_x)``.
+    """
+    (bx, by, bz), (bxd, byd, bzd) = _frame((a[0], a[1], a[2] + g), (j[0], j[1], j[2]), psi, psi_dot)
+    return np.array([_dot(bz, byd), _dot(bx, bzd), _dot(by, bxd)])
 
 
 class SE3Controller(LeafSystem):

@@ -24,8 +24,10 @@ def yaw_profile(
     ``ψ̇ = clip(k_ψ · w · wrap(atan2(v_y, v_x) − ψ), ±ψ̇_max)`` with the weight
     ``w = min(1, ‖v_xy‖/v_thr)`` — the yaw is held where the speed is near zero. ψ_d starts at
     the first heading whose speed exceeds ``v_thr`` (so a flight starting at that yaw has no
-    jump). Returned as a cubic Hermite spline through samples every ``dt`` with the filter's
-    rate as derivative data.
+    jump). Integrated with Heun's method and returned as a cubic Hermite spline through samples
+    every ``dt`` with the filter's rate as derivative data; since each step's increment is the
+    trapezoid of its end rates, the spline's ψ̇ is their linear interpolation, so
+    ``|ψ̇| ≤ ψ̇_max`` holds everywhere, not only at the samples.
 
     Args:
         speed_threshold: v_thr [m/s].  yaw_gain: k_ψ [1/s].  max_yaw_rate: ψ̇_max [rad/s].
@@ -40,12 +42,16 @@ def yaw_profile(
     psi = np.zeros_like(ts)
     rate = np.zeros_like(ts)
     psi[0] = heading[int(np.argmax(moving))] if np.any(moving) else 0.0
-    for k in range(len(ts)):
-        if k > 0:
-            psi[k] = psi[k - 1] + h * rate[k - 1]
-        err = np.arctan2(np.sin(heading[k] - psi[k]), np.cos(heading[k] - psi[k]))
+
+    def filter_rate(k, psi_k):
+        err = np.arctan2(np.sin(heading[k] - psi_k), np.cos(heading[k] - psi_k))
         w = min(1.0, speed[k] / speed_threshold)
-        rate[k] = np.clip(yaw_gain * w * err, -max_yaw_rate, max_yaw_rate)
+        return float(np.clip(yaw_gain * w * err, -max_yaw_rate, max_yaw_rate))
+
+    rate[0] = filter_rate(0, psi[0])
+    for k in range(1, len(ts)):  # Heun's method: the spline's ψ̇ is then the linear
+        rate[k] = filter_rate(k, psi[k - 1] + h * rate[k - 1])  # interpolation of the
+        psi[k] = psi[k - 1] + 0.5 * h * (rate[k - 1] + rate[k])  # clipped rates, ≤ ψ̇_max
     return PiecewisePolynomial.CubicHermite(ts, psi.reshape(1, -1), rate.reshape(1, -1))
 
 

@@ -5,9 +5,14 @@ Every control tick (default 500 Hz, zero-order hold) it solves
     u_safe = argmin_u ‖u − u_nom‖²   s.t.   A(x2) u ≥ b(x2)   (one row per obstacle, eq. 14)
                                             G u ≤ h           (input polytope, e.g. rotor limits)
 
-with the rows from :meth:`TransferredBarrier.qp_rows`. Two ``MathematicalProgram`` s are built
-once; each tick only updates coefficients (``UpdateCoefficients``) and calls an explicitly
-chosen Drake solver with tight tolerances. Infeasibility is handled in stages:
+with the rows from :meth:`TransferredBarrier.qp_rows` (or the transfer's vectorized
+``fast_qp_rows`` when it has one). Two ``MathematicalProgram`` s are built once (hard and
+slack); with ``solver="clarabel"`` or ``"osqp"`` each tick only updates their coefficients
+(``UpdateCoefficients``) and calls that Drake solver with tight tolerances. The default
+``solver="active_set"`` solves the very same problems exactly as least-distance programs
+(Lawson-Hanson NNLS, :mod:`tcbf_drake.safety.ldp`) — ~10 µs instead of ~80 µs per solve — and
+falls back to Clarabel on the ``MathematicalProgram`` if that fails. Every stage's result is
+accepted only after the residual check. Infeasibility is handled in stages:
 
 0. **hard** — the QP above (skipped, with ``u_safe = u_nom`` exactly, when ``u_nom`` already
    satisfies every row). Accepted if the solver succeeds *and* the residual
@@ -35,9 +40,10 @@ from pydrake.solvers import ClarabelSolver, MathematicalProgram, OsqpSolver, Sol
 from pydrake.systems.framework import BasicVector, LeafSystem
 
 from tcbf_drake.core.transfer import TransferredBarrier
+from tcbf_drake.safety import ldp
 
 STATUS_HARD, STATUS_SLACK, STATUS_FALLBACK = 0, 1, 2
-SOLVERS = {"clarabel": ClarabelSolver, "osqp": OsqpSolver}
+SOLVERS = {"active_set": ClarabelSolver, "clarabel": ClarabelSolver, "osqp": OsqpSolver}
 
 
 @dataclass
@@ -46,15 +52,17 @@ class FilterConfig:
 
     Attributes:
         rate: control rate [Hz] (default 500).
-        solver: one of ``"clarabel"`` (default, interior point) or ``"osqp"`` (with tightened
-            tolerances and polishing).
+        solver: ``"active_set"`` (default): exact least-distance projection by Lawson-Hanson
+            NNLS on the same problem data, with Clarabel on the ``MathematicalProgram`` as the
+            fallback when it fails; ``"clarabel"`` (interior point, tolerances 1e-10) or
+            ``"osqp"`` (tolerances 1e-10, polishing) on the ``MathematicalProgram``.
         residual_tol: accepted constraint residual (1e-6).
         slack_penalty: ρ of stage 1.
         prune_rows: relax rows that cannot be active over the input polytope.
     """
 
     rate: float = 500.0
-    solver: str = "clarabel"
+    solver: str = "active_set"
     residual_tol: float = 1e-6
     slack_penalty: float = 1e6
     prune_rows: bool = True
@@ -68,7 +76,7 @@ def _solver_and_options(name: str):
         raise RuntimeError(f"TcbfFilter: solver {name!r} is not available in this Drake build")
     opts = SolverOptions()
     sid = solver.solver_id()
-    if name == "clarabel":
+    if name in ("clarabel", "active_set"):
         for key in ("tol_gap_abs", "tol_gap_rel", "tol_feas", "tol_ktratio"):
             opts.SetOption(sid, key, 1e-10)
     else:
@@ -80,6 +88,7 @@ def _solver_and_options(name: str):
         ):
             opts.SetOption(sid, key, val)
         opts.SetOption(sid, "polishing", 1)
+        opts.SetOption(sid, "verbose", 0)
         opts.SetOption(sid, "max_iter", 20000)
     return solver, opts
 
@@ -189,8 +198,10 @@ class TcbfFilter(LeafSystem):
                 raise ValueError("TcbfFilter: the input polytope G u <= h has a zero row")
             self.G = G / scale[:, None]
             self.h = np.asarray(h, dtype=float).reshape(-1) / scale
+            self._negG, self._negh = -self.G, -self.h
         self._vertices = None if vertices is None else np.asarray(vertices, float).reshape(-1, m)
         self._solver, self._opts = _solver_and_options(self.config.solver)
+        self._active_set = self.config.solver == "active_set"
         self._hard = _Qp(m, N, self.G, self.h)
         self._soft = _Qp(m, N, self.G, self.h, slack_penalty=self.config.slack_penalty)
         self._layout = {
@@ -257,57 +268,114 @@ class TcbfFilter(LeafSystem):
 
     # -- the filter -------------------------------------------------------------------------
     def _residual(self, A, b, u):
-        r = np.max(b - A @ u) if len(b) else -np.inf
+        r = float((b - A @ u).max()) if len(b) else -np.inf
         if self.G is not None:
-            r = max(r, float(np.max(self.G @ u - self.h)))
-        return float(r)
+            r = max(r, float((self.G @ u - self.h).max()))
+        return r
+
+    # -- the three stages, for either solver path -----------------------------------------
+    def _stage_hard(self, u_nom, A, lb):
+        """Stage 0: ``min ‖u − u_nom‖² s.t. A u ≥ lb, G u ≤ h``; ``u`` or ``None``."""
+        if self._active_set:
+            keep = np.isfinite(lb)
+            C, d = A[keep], lb[keep]
+            if self.G is not None:
+                C, d = np.concatenate([C, self._negG]), np.concatenate([d, self._negh])
+            u, status = ldp.project(u_nom, C, d)
+            if status != ldp.FAILED:
+                return u
+        u, _ = self._hard.solve(self._solver, self._opts, u_nom, A, lb)
+        return u
+
+    def _stage_slack(self, u_nom, A, lb):
+        """Stage 1: ``min ‖u − u_nom‖² + ρσ² s.t. A u + σ ≥ lb, σ ≥ 0, G u ≤ h``."""
+        if self._active_set:
+            keep = np.isfinite(lb)
+            w = 1.0 / np.sqrt(self.config.slack_penalty)  # z = (u, √ρ σ): σ = w z[-1]
+            C = np.hstack([A[keep], np.full((int(keep.sum()), 1), w)])
+            d = lb[keep]
+            extra = [np.eye(1, self.m + 1, self.m)]  # z[-1] ≥ 0
+            dextra = [np.zeros(1)]
+            if self.G is not None:
+                extra.append(np.hstack([-self.G, np.zeros((len(self.h), 1))]))
+                dextra.append(-self.h)
+            z, status = ldp.project(
+                np.concatenate([u_nom, [0.0]]), np.vstack([C, *extra]), np.concatenate([d, *dextra])
+            )
+            if status == ldp.OK:
+                return z[: self.m], float(w * z[-1])
+            if status == ldp.INFEASIBLE:
+                return None, None
+        return self._soft.solve(self._solver, self._opts, u_nom, A, lb)
+
+    def _stage_project(self, u_nom):
+        """Stage 2 (fallback): ``u_nom`` projected onto ``G u ≤ h`` (or ``u_nom``)."""
+        if self.G is None:
+            return u_nom
+        u = ldp.project(u_nom, -self.G, -self.h)[0] if self._active_set else None
+        if u is None:
+            u, _ = self._soft.solve(
+                self._solver,
+                self._opts,
+                u_nom,
+                np.zeros((self.N, self.m)),
+                np.full(self.N, -np.inf),
+            )
+        return u if u is not None and np.all(np.isfinite(u)) else u_nom
+
+    def _rows(self, x2):
+        """``(A, b, b2)``: the transfer's fast path when it has one, else ``qp_rows``."""
+        fast = getattr(self.transfer, "fast_qp_rows", None)
+        if fast is not None:
+            return fast(x2)
+        A, b, ev = self.transfer.qp_rows(x2)
+        return A, b, np.asarray(ev.b2, dtype=float)
 
     def filter(self, x2, u_nom) -> dict:
         """Run one tick of the filter; returns a dict with the output values (all finite)."""
         x2 = np.asarray(x2, dtype=float)
         u_nom = np.asarray(u_nom, dtype=float)
+        u_nom_finite = (
+            u_nom if np.isfinite(u_nom.sum()) else np.where(np.isfinite(u_nom), u_nom, 0.0)
+        )
         tol = self.config.residual_tol
-        A, b, ev = self.transfer.qp_rows(x2)
-        b2 = np.asarray(ev.b2, dtype=float)
-        finite = np.all(np.isfinite(A)) and np.all(np.isfinite(b)) and np.all(np.isfinite(u_nom))
+        try:
+            A, b, b2 = self._rows(x2)
+            # one reduction: a sum is finite iff every term is (or overflows, → fallback)
+            finite = bool(np.isfinite(A.sum() + b.sum() + x2.sum() + u_nom.sum()))
+        except (ValueError, RuntimeError, ArithmeticError, np.linalg.LinAlgError):
+            A, b, b2, finite = None, None, np.full(self.N, -np.inf), False
         u, sigma, status = None, 0.0, STATUS_FALLBACK
         if finite:
-            lb = b.copy()
-            if self.config.prune_rows and self._vertices is not None:
-                never_active = np.min(A @ self._vertices.T, axis=1) >= b + tol
-                lb[never_active] = -np.inf
             if self._residual(A, b, u_nom) <= 0.0:
                 u = u_nom.copy()  # u_nom is feasible: it is the QP's minimizer, exactly
             else:
-                u, _ = self._hard.solve(self._solver, self._opts, u_nom, A, lb)
+                lb = b.copy()
+                if self.config.prune_rows and self._vertices is not None:
+                    never_active = np.min(A @ self._vertices.T, axis=1) >= b + tol
+                    lb[never_active] = -np.inf
+                u = self._stage_hard(u_nom, A, lb)
             if u is not None and np.all(np.isfinite(u)) and self._residual(A, b, u) <= tol:
                 status = STATUS_HARD
             else:
-                u, sigma = self._soft.solve(self._solver, self._opts, u_nom, A, lb)
+                u, sigma = self._stage_slack(u_nom, A, lb)
                 ok = u is not None and np.all(np.isfinite(u)) and np.isfinite(sigma)
                 if ok and self._residual(A, b - sigma, u) <= tol:
                     status = STATUS_SLACK
                 else:
                     u, sigma = None, 0.0
         if u is None:
-            u_fb = np.where(np.isfinite(u_nom), u_nom, 0.0)
-            if finite:
-                u_proj, _ = self._soft.solve(
-                    self._solver, self._opts, u_fb, np.zeros_like(A), np.full(len(b), -np.inf)
-                )
-                if u_proj is not None and np.all(np.isfinite(u_proj)):
-                    u_fb = u_proj
-            u = u_fb
+            u = self._stage_project(u_nom_finite)
         margin = A @ u - b if finite else np.full(self.N, np.inf)
-        b2_safe = np.where(np.isfinite(b2), b2, -1e300)
+        b2_safe = b2 if np.isfinite(b2.sum()) else np.where(np.isfinite(b2), b2, -1e300)
         return {
             "u_safe": u,
             "status": float(status),
             "slack": float(max(sigma, 0.0)),
-            "min_b2": float(np.min(b2_safe)) if self.N else np.inf,
-            "active_rows": float(np.sum(np.abs(margin) <= tol)),
-            "intervention": float(np.linalg.norm(u - np.where(np.isfinite(u_nom), u_nom, 0.0))),
-            "u_nom_sampled": np.where(np.isfinite(u_nom), u_nom, 0.0),
+            "min_b2": float(b2_safe.min()) if self.N else np.inf,
+            "active_rows": float(np.count_nonzero(np.abs(margin) <= tol)),
+            "intervention": float(np.linalg.norm(u - u_nom_finite)),
+            "u_nom_sampled": u_nom_finite,
             "b2": b2_safe,
         }
 

@@ -1,0 +1,175 @@
+"""Safety campaigns: random worlds, Dask execution, resume, worker death, report."""
+
+import csv
+import os
+
+import numpy as np
+import pytest
+
+from tcbf_drake import campaign as C
+from tcbf_drake.builder import plan_nominal
+from tcbf_drake.cli import main
+from tcbf_drake.nominal.planner import segment_sphere_clearance
+from tcbf_drake.scenario import ScenarioError, load_scenario
+
+TIMING = {"wall_time", "real_time_factor", "attempt_pid"}
+
+
+def test_same_seed_same_worlds_and_valid_yaml(tmp_path):
+    a = C.random_world(7, 3).to_yaml()
+    assert a == C.random_world(7, 3).to_yaml()
+    assert a != C.random_world(8, 3).to_yaml()
+    assert a != C.random_world(7, 4).to_yaml()
+    path = tmp_path / "w.yaml"
+    path.write_text(a)
+    s = load_scenario(path)  # what `tcbf-drake fly --scenario` reads
+    assert s.name == "world_0003" and 6 <= len(s.obstacles) <= 14
+    for o in s.obstacles:
+        assert 0.4 <= o.radius <= 1.0
+
+
+@pytest.mark.parametrize("index", range(4))
+def test_worlds_have_a_free_path_that_rrt_star_finds(index):
+    s = C.random_world(11, index)
+    params = s.vehicle_params()
+    plan = plan_nominal(s)
+    for a, b in zip(plan.waypoints[:-1], plan.waypoints[1:], strict=True):
+        assert np.all(segment_sphere_clearance(a, b, s.centers, s.planner_radii(params)) > 0)
+
+
+def test_param_parsing_and_errors():
+    combos = C.parse_params(["gains.k_b1=1,2", "filter.margin=0.1"])
+    assert combos == [
+        {"gains.k_b1": "1", "filter.margin": "0.1"},
+        {"gains.k_b1": "2", "filter.margin": "0.1"},
+    ]
+    s = C.random_world(0, 0)
+    C.set_param(s, "gains.k_b1", "2.5")
+    assert s.gains.k_b1 == 2.5
+    with pytest.raises(ScenarioError, match="unknown field 'nope'"):
+        C.set_param(s, "gains.nope", "1")
+    with pytest.raises(ScenarioError, match="cannot parse 'abc'"):
+        C.set_param(s, "gains.k_b1", "abc")
+    with pytest.raises(ScenarioError, match="expected NAME=V1"):
+        C.parse_params(["k_b1"])
+
+
+def test_wilson_interval_known_values():
+    lo, hi = C.wilson_interval(0, 10)
+    assert lo == 0.0 and hi == pytest.approx(0.2775, abs=1e-4)
+    lo, hi = C.wilson_interval(5, 10)
+    assert (lo, hi) == (pytest.approx(0.2366, abs=1e-4), pytest.approx(0.7634, abs=1e-4))
+
+
+def test_cli_rejects_bad_param(tmp_path, capsys):
+    code = main(["campaign", "--worlds", "1", "--param", "gains.bogus=1", "--out", str(tmp_path)])
+    assert code == 2
+    assert "bogus" in capsys.readouterr().err
+
+
+@pytest.fixture(scope="module")
+def client():
+    import dask
+    from distributed import Client, LocalCluster
+
+    dask.config.set({"distributed.scheduler.allowed-failures": 1})
+    cluster = LocalCluster(
+        n_workers=2, threads_per_worker=1, processes=True, dashboard_address=":0", silence_logs=40
+    )
+    c = Client(cluster)
+    yield c
+    c.close()
+    cluster.close()
+
+
+def _rows(path):
+    with open(path, newline="") as f:
+        return list(csv.DictReader(f))
+
+
+@pytest.mark.slow
+def test_tiny_campaign_resume_and_determinism(tmp_path, client):
+    out = tmp_path / "camp"
+    seen = []
+    csv_path = C.run_campaign(
+        2,
+        5,
+        out,
+        duration=4.0,
+        client=client,
+        progress=lambda done, total, skipped: seen.append((done, total, skipped)),
+    )
+    rows = _rows(csv_path)
+    assert len(rows) == 4 and all(r["status"] == "ok" for r in rows)
+    assert {r["mode"] for r in rows} == {"nominal", "filtered"}
+    assert seen[-1] == (4, 4, 0)
+    # interrupt: lose the last row, then rerun: only that flight is flown again
+    lost = rows[-1]
+    with open(csv_path, "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=C.FIELDS)
+        w.writeheader()
+        w.writerows(rows[:-1])
+    seen.clear()
+    C.run_campaign(
+        2,
+        5,
+        out,
+        duration=4.0,
+        client=client,
+        progress=lambda done, total, skipped: seen.append((done, total, skipped)),
+    )
+    assert seen[-1] == (1, 1, 3)
+    again = _rows(csv_path)
+    assert [r["key"] for r in again[:-1]] == [r["key"] for r in rows[:-1]]
+    redo = again[-1]
+    assert redo["key"] == lost["key"]
+    for k in C.FIELDS:  # same seed, same flight: same row up to timing
+        if k not in TIMING:
+            assert redo[k] == lost[k], k
+    report = C.summarize(csv_path)
+    assert "collision rate (95% CI)" in report and (out / "report.md").is_file()
+    assert (out / "campaign_distributions.png").is_file()
+    # a rerun of a complete campaign flies nothing
+    seen.clear()
+    C.run_campaign(
+        2,
+        5,
+        out,
+        duration=4.0,
+        client=client,
+        progress=lambda done, total, skipped: seen.append((done, total, skipped)),
+    )
+    assert seen == [(0, 0, 4)]
+
+
+@pytest.mark.slow
+def test_killed_worker_loses_no_flight(tmp_path):
+    """A worker dies mid-flight on a two-worker LocalCluster: the flight is retried on a
+    fresh worker and recorded; nothing is dropped."""
+    import dask
+    from distributed import Client, LocalCluster
+
+    marker = tmp_path / "killed.pid"
+    os.environ["TCBF_CAMPAIGN_TEST_KILL"] = f"{marker}::world_0001/filtered"
+    try:
+        dask.config.set({"distributed.scheduler.allowed-failures": 1})
+        cluster = LocalCluster(
+            n_workers=2,
+            threads_per_worker=1,
+            processes=True,
+            dashboard_address=":0",
+            silence_logs=50,
+        )
+        with Client(cluster) as c:
+            csv_path = C.run_campaign(
+                2, 9, tmp_path / "camp", duration=3.0, client=c, progress=lambda *a: None
+            )
+        cluster.close()
+    finally:
+        del os.environ["TCBF_CAMPAIGN_TEST_KILL"]
+    assert marker.is_file(), "the test hook did not kill a worker"
+    rows = _rows(csv_path)
+    assert len(rows) == 4
+    killed = [r for r in rows if r["world"] == "world_0001" and r["mode"] == "filtered"]
+    assert len(killed) == 1 and killed[0]["status"] == "ok"
+    assert killed[0]["attempt_pid"] != marker.read_text()
