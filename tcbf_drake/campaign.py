@@ -160,18 +160,28 @@ def parse_params(specs: list[str]) -> list[dict[str, str]]:
     return [dict(combo) for combo in itertools.product(*axes)] if axes else [{}]
 
 
-def run_flight(world_yaml: str, mode: str, params: dict, duration: float | None = None) -> dict:
-    """Fly one world in one mode (runs on a worker). Returns the metrics and the worker pid."""
+def run_flight(
+    world_yaml: str, world: str, mode: str, params: dict, duration: float | None = None
+) -> dict:
+    """Fly one world in one mode (runs on a worker). Returns the metrics and the worker pid.
+
+    ``world_yaml`` is the scenario *text*, so workers need no shared file system.
+    """
+    import tempfile
+
     from tcbf_drake.builder import plan_nominal
     from tcbf_drake.flight import fly
 
     hook = os.environ.get("TCBF_CAMPAIGN_TEST_KILL")  # test hook: die once on this flight
     if hook:
         marker, target = hook.split("::", 1)
-        if target == f"{Path(world_yaml).stem}/{mode}" and not Path(marker).exists():
+        if target == f"{world}/{mode}" and not Path(marker).exists():
             Path(marker).write_text(str(os.getpid()))
             os._exit(1)
-    scenario = load_scenario(world_yaml)
+    with tempfile.TemporaryDirectory() as tmp:
+        path = Path(tmp) / f"{world}.yaml"
+        path.write_text(world_yaml)
+        scenario = load_scenario(path)
     for name, value in params.items():
         set_param(scenario, name, value)
     plan = plan_nominal(scenario)
@@ -282,7 +292,15 @@ def run_campaign(
             futures = {}
             for key, i, combo, mode, path in todo:
                 fut = client.submit(
-                    run_flight, path, mode, combo, duration, key=key, retries=1, pure=False
+                    run_flight,
+                    Path(path).read_text(),
+                    f"world_{i:04d}",
+                    mode,
+                    combo,
+                    duration,
+                    key=key,
+                    retries=1,
+                    pure=False,
                 )
                 futures[fut] = (key, i, combo, mode)
             finished = 0
