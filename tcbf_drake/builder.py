@@ -154,7 +154,7 @@ def MakeNavigationDiagram(
     loggers = {}
     filt = None
     if use_filter:
-        G, h, vertices = rotor_polytope(params)
+        G, h, vertices = rotor_polytope(params, scenario.filter.rotor_floor)
         filt = builder.AddNamedSystem(
             "tcbf_filter", TcbfFilter(transfer, G, h, scenario.filter.config(), vertices)
         )

@@ -60,12 +60,19 @@ def compute_metrics(nav, logs, scenario: Scenario, wall_time: float, filtered: b
     u_nom, u_app = logs["u_nom"], logs["u_applied"]
     interv = np.linalg.norm(u_app - u_nom, axis=0)
     so3 = [qs.so3_error(x) for x in X.T]
+    lo, hi = np.asarray(scenario.bounds.lower, float), np.asarray(scenario.bounds.upper, float)
+    out_of_bounds = bool(np.any(p < lo[None, :]) or np.any(p > hi[None, :]))
+    below_ground = bool(np.any(p[:, 2] < lo[2]))  # z = bounds.lower[2] is the ground
+    tilt = np.degrees(np.arccos(np.clip(X[qs.BODY_Z[2]], -1.0, 1.0)))  # angle of body z to up
     goal = np.asarray(scenario.goal, dtype=float)
     final_err = float(np.linalg.norm(p[-1] - goal))
     sim_time = float(t[-1] - t[0])
     status = logs.get("status")
     return {
         "collided": bool(np.min(clear_true) < 0.0),
+        "out_of_bounds": out_of_bounds,
+        "below_ground": below_ground,
+        "max_tilt_deg": float(np.max(tilt)),
         "min_clearance_true": float(np.min(clear_true)),
         "min_clearance_inflated": float(np.min(clear_infl)),
         "min_b2": float(np.min(b2)),
@@ -172,6 +179,8 @@ def add_fly_arguments(p: argparse.ArgumentParser) -> None:
 
 SUMMARY_KEYS = (
     "collided",
+    "below_ground",
+    "max_tilt_deg",
     "min_clearance_true",
     "min_clearance_inflated",
     "min_b2",

@@ -40,7 +40,7 @@ from tcbf_drake.quadrotor.params import (
     params_from_dict,
 )
 from tcbf_drake.resources import resolve_uri, scenarios_dir
-from tcbf_drake.safety.filter import SOLVERS, FilterConfig
+from tcbf_drake.safety.filter import ROTOR_FLOOR_FRACTION, SOLVERS, FilterConfig
 
 
 class ScenarioError(ValueError):
@@ -95,12 +95,15 @@ class GainsSection:
 
 @dataclass
 class FilterSection:
-    """``margin`` [m] is added to obstacle + body radius to give the inflated ρ_i."""
+    """``margin`` [m] is added to obstacle + body radius to give the inflated ρ_i;
+    ``rotor_floor`` is the filter's lowest rotor command as a fraction of hover
+    (see :func:`tcbf_drake.safety.filter.rotor_polytope`)."""
 
     rate: float = FilterConfig.rate
     solver: str = FilterConfig.solver
     margin: float = 0.1
     slack_penalty: float = FilterConfig.slack_penalty
+    rotor_floor: float = ROTOR_FLOOR_FRACTION
 
     def config(self) -> FilterConfig:
         return FilterConfig(rate=self.rate, solver=self.solver, slack_penalty=self.slack_penalty)
@@ -225,6 +228,8 @@ def validate_scenario(s: Scenario) -> Scenario:
     for name in ("time_budget", "v_max", "a_max"):
         if not getattr(s.planner, name) > 0:
             raise ScenarioError(f"planner.{name}: must be > 0, got {getattr(s.planner, name)}")
+    if not 0.0 <= s.filter.rotor_floor < 1.0:
+        raise ScenarioError(f"filter.rotor_floor: must be in [0, 1), got {s.filter.rotor_floor}")
     if s.filter.margin < 0 or s.planner.margin < 0:
         raise ScenarioError("filter.margin and planner.margin must be >= 0")
     params = s.vehicle_params()
@@ -243,6 +248,54 @@ def validate_scenario(s: Scenario) -> Scenario:
                     f"(center {s.obstacles[i].center}, inflated radius {rho[i]:.3f} m)"
                 )
     return s
+
+
+def _type_errors(raw, schema, where: str):
+    """Check a raw YAML mapping against the dataclass ``schema``; raise naming the field."""
+    import typing
+
+    hints = typing.get_type_hints(schema)
+    for key, value in raw.items():
+        name = f"{where}{key}"
+        if key not in hints:
+            valid = sorted(hints)
+            raise ScenarioError(f"{name}: unknown key {key!r}; valid keys are {valid}")
+        tp = hints[key]
+        if typing.get_origin(tp) is typing.Union:  # Optional[X]
+            if value is None:
+                continue
+            tp = next(a for a in typing.get_args(tp) if a is not type(None))
+        _check_value(value, tp, name)
+
+
+def _check_value(value, tp, name):
+    import typing
+
+    origin = typing.get_origin(tp)
+    if dataclasses.is_dataclass(tp):
+        if not isinstance(value, dict):
+            raise ScenarioError(f"{name}: expected a mapping, got {value!r}")
+        _type_errors(value, tp, f"{name}.")
+    elif origin is list:
+        if not isinstance(value, list):
+            raise ScenarioError(f"{name}: expected a list, got {value!r}")
+        (item,) = typing.get_args(tp)
+        for i, v in enumerate(value):
+            _check_value(v, item, f"{name}[{i}]")
+    elif tp is float:
+        if isinstance(value, str):  # YAML 1.1 reads 1.0e5 (no sign) as a string
+            try:
+                float(value)
+                return
+            except ValueError:
+                pass
+        if isinstance(value, bool) or not isinstance(value, int | float):
+            raise ScenarioError(f"{name}: expected a number, got {value!r}")
+    elif tp is int:
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise ScenarioError(f"{name}: expected an integer, got {value!r}")
+    elif tp is str and not isinstance(value, str):
+        raise ScenarioError(f"{name}: expected a string, got {value!r}")
 
 
 def load_scenario(path) -> Scenario:
@@ -265,6 +318,10 @@ def load_scenario(path) -> Scenario:
     missing = [k for k in REQUIRED if k not in raw]
     if missing:
         raise ScenarioError(f"{p}: missing required field(s) {missing}")
+    try:
+        _type_errors(raw, Scenario, "")
+    except ScenarioError as e:
+        raise ScenarioError(f"{p}: {e}") from None
     try:
         scenario = yaml_load_typed(schema=Scenario, filename=str(p))
     except Exception as e:

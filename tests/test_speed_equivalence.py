@@ -25,7 +25,12 @@ def recorded():
 
 
 def reference_solve(A, b, G, h, u_nom):
-    """A fresh MathematicalProgram per call, Clarabel at tight tolerance: the plain solve."""
+    """A fresh MathematicalProgram per call, Clarabel at tight tolerance: the plain solve.
+    (Rows scaled to unit norm — the same set — so the tolerances mean the same in every row.)"""
+    sa = np.maximum(np.linalg.norm(A, axis=1), 1e-12)
+    A, b = A / sa[:, None], b / sa
+    sg = np.linalg.norm(G, axis=1)
+    G, h = G / sg[:, None], h / sg
     prog = MathematicalProgram()
     u = prog.NewContinuousVariables(4, "u")
     prog.AddQuadraticCost(2 * np.eye(4), -2 * u_nom, u)

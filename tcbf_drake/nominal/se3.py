@@ -3,7 +3,8 @@ Mellinger & Kumar 2011).
 
 With ``e_p = p − p_d``, ``e_v = v − v_d``:
 
-* ``F_d = m (a_d + g e3) − k_p e_p − k_v e_v``; thrust ``f = F_dᵀ R e3``.
+* ``F_d = m (a_d + g e3) − k_p e_p − k_v e_v``, limited to a thrust cone (vertical part
+  ≥ 0.2 m g, tilt ≤ 60°; inactive on feasible references); thrust ``f = F_dᵀ R e3``.
 * ``b_{z,d} = F_d/‖F_d‖``, ``σ = (cos ψ_d, sin ψ_d, 0)``, ``b_{y,d} = b_{z,d} × σ / ‖·‖``,
   ``b_{x,d} = b_{y,d} × b_{z,d}``, ``R_d = [b_{x,d}, b_{y,d}, b_{z,d}]``.
 * ``e_R = ½ [R_dᵀR − RᵀR_d]∨``, ``e_Ω = Ω − RᵀR_d Ω_d``.
@@ -106,6 +107,8 @@ class SE3Controller(LeafSystem):
     Args:
         params: vehicle parameters (m, g, J).  gains: :class:`SE3Gains`.
         flatness_step: h [s] of the central difference for ``Ω̇_d``.
+        max_tilt: [rad] largest tilt of ``b_{z,d}`` from vertical (see :meth:`thrust_cone`).
+        f_min_fraction: smallest vertical component of ``F_d`` as a fraction of ``m g``.
     """
 
     def __init__(
@@ -113,15 +116,35 @@ class SE3Controller(LeafSystem):
         params: QuadrotorParams | None = None,
         gains: SE3Gains = SE3Gains(),
         flatness_step: float = 1e-3,
+        max_tilt: float = math.radians(60.0),
+        f_min_fraction: float = 0.2,
     ):
         super().__init__()
         self.params = params if params is not None else load_vehicle()
         self.gains = gains
         self.h = float(flatness_step)
+        self.max_tilt = float(max_tilt)
+        self.f_min_fraction = float(f_min_fraction)
         self._J = self.params.J
         self._state = self.DeclareVectorInputPort("state", qs.NUM_STATES)
         self._ref = self.DeclareVectorInputPort("reference", ref.REFERENCE_SIZE)
         self._out = self.DeclareVectorOutputPort("u_nom", ref.U_NOM_SIZE, self._calc)
+
+    def thrust_cone(self, F: np.ndarray) -> np.ndarray:
+        """Limit the desired force to a cone about ``e3``: ``F_z ≥ f_min_fraction · m g`` and
+        a tilt of ``b_{z,d}`` of at most ``max_tilt`` [rad] (horizontal part scaled down).
+
+        Large tracking errors (e.g. after a safety filter held the vehicle back) would
+        otherwise ask for a horizontal or downward body axis, and the vehicle flips.
+        """
+        p = self.params
+        if not np.all(np.isfinite(F)):
+            return np.array([0.0, 0.0, p.mass * p.gravity])
+        Fz = max(float(F[2]), self.f_min_fraction * p.mass * p.gravity)
+        horizontal = math.hypot(F[0], F[1])
+        limit = math.tan(self.max_tilt) * Fz
+        scale = 1.0 if horizontal <= limit else limit / horizontal
+        return np.array([F[0] * scale, F[1] * scale, Fz])
 
     def get_state_input_port(self):
         return self._state
@@ -142,16 +165,17 @@ class SE3Controller(LeafSystem):
         psi, psi_dot = r[ref.YAW], r[ref.YAW_RATE]
         e_p = X.p - r[ref.P_D]
         e_v = X.v - r[ref.V_D]
-        F = p.mass * (a + g * E3) - k.k_p * e_p - k.k_v * e_v
-        if F @ E3 <= 1e-6 * p.mass * g or not np.all(np.isfinite(F)):
-            F = np.array([F[0], F[1], 1e-6 * p.mass * g])  # never command a downward body axis
+        F = self.thrust_cone(p.mass * (a + g * E3) - k.k_p * e_p - k.k_v * e_v)
         f = float(F @ R[:, 2])
-        Rd, _ = desired_frame(F, np.zeros(3), psi, 0.0)
+        Rd = np.array(_frame(tuple(F.tolist()), (0.0, 0.0, 0.0), float(psi), 0.0)[0]).T
         h = self.h
+        a, j, s = a.tolist(), j.tolist(), s.tolist()
+        ap, am = [a[i] + h * j[i] for i in range(3)], [a[i] - h * j[i] for i in range(3)]
+        jp, jm = [j[i] + h * s[i] for i in range(3)], [j[i] - h * s[i] for i in range(3)]
         Om_d = flat_angular_velocity(a, j, psi, psi_dot, g)
         Om_d_dot = (
-            flat_angular_velocity(a + h * j, j + h * s, psi + h * psi_dot, psi_dot, g)
-            - flat_angular_velocity(a - h * j, j - h * s, psi - h * psi_dot, psi_dot, g)
+            flat_angular_velocity(ap, jp, psi + h * psi_dot, psi_dot, g)
+            - flat_angular_velocity(am, jm, psi - h * psi_dot, psi_dot, g)
         ) / (2 * h)
         RtRd = R.T @ Rd
         e_R = 0.5 * qs.vee(Rd.T @ R - R.T @ Rd)

@@ -18,7 +18,9 @@ accepted only after the residual check. Infeasibility is handled in stages:
    satisfies every row). Accepted if the solver succeeds *and* the residual
    ``max(b − A u, G u − h)`` is ≤ ``residual_tol`` (1e-6).
 1. **slack** — ``min ‖u − u_nom‖² + ρ σ²`` s.t. ``A u + σ 1 ≥ b``, ``σ ≥ 0``, ``G u ≤ h``
-   (ρ = ``slack_penalty``), the input polytope stays hard. Reported slack is σ.
+   (ρ = ``slack_penalty``), the input polytope stays hard. The reported slack is the smallest
+   σ that makes the returned ``u`` feasible, ``max(0, max_i (b_i − A_i u))`` (the optimum's σ
+   up to rounding for exact solvers; for OSQP it repairs the solver's inexactness).
 2. **fallback** — if both fail (solver error, non-finite data, residual too large): ``u_nom``
    projected onto the input polytope by the second program with the barrier rows removed;
    if even that fails, ``u_nom`` itself (clipped by the mixer downstream).
@@ -94,7 +96,12 @@ def _solver_and_options(name: str):
 
 
 class _Qp:
-    """One QP ``min ‖u − u_nom‖² (+ ρσ²)`` with rows ``A u (+ σ) ≥ b`` and ``G u ≤ h``."""
+    """One QP ``min ‖u − u_nom‖² (+ ρσ²)`` with rows ``A u (+ σ) ≥ b`` and ``G u ≤ h``.
+
+    The slack enters scaled, ``σ̃ = √ρ σ``: cost ``‖u − u_nom‖² + σ̃²`` (identity Hessian) and
+    rows ``A u + σ̃/√ρ ≥ b`` — the same problem, but well conditioned for the solvers'
+    relative tolerances (with ρ = 1e6 unscaled, OSQP stalls and Clarabel's moments drift).
+    """
 
     def __init__(self, m, N, G, h, slack_penalty=None):
         self.prog = MathematicalProgram()
@@ -102,12 +109,11 @@ class _Qp:
         self.with_slack = slack_penalty is not None
         vars_ = self.u
         if self.with_slack:
-            self.sigma = self.prog.NewContinuousVariables(1, "sigma")
+            self.w = 1.0 / np.sqrt(slack_penalty)
+            self.sigma = self.prog.NewContinuousVariables(1, "sigma_scaled")
             vars_ = np.concatenate([self.u, self.sigma])
             self.prog.AddBoundingBoxConstraint(0.0, np.inf, self.sigma)
-            self.prog.AddQuadraticCost(
-                np.array([[2.0 * slack_penalty]]), [0.0], self.sigma, is_convex=True
-            )
+            self.prog.AddQuadraticCost(np.array([[2.0]]), [0.0], self.sigma, is_convex=True)
         self.cost = self.prog.AddQuadraticCost(2.0 * np.eye(m), np.zeros(m), self.u, is_convex=True)
         self.n = vars_.size
         self.rows = self.prog.AddLinearConstraint(
@@ -117,7 +123,7 @@ class _Qp:
             self.prog.AddLinearConstraint(G, np.full(len(h), -np.inf), h, self.u)
         self._A = np.zeros((N, self.n))
         if self.with_slack:
-            self._A[:, -1] = 1.0
+            self._A[:, -1] = self.w
 
     def solve(self, solver, opts, u_nom, A, lb):
         self.cost.evaluator().UpdateCoefficients(2.0 * np.eye(len(u_nom)), -2.0 * u_nom)
@@ -130,7 +136,7 @@ class _Qp:
         if not result.is_success():
             return None, None
         u = result.GetSolution(self.u)
-        sigma = float(result.GetSolution(self.sigma)[0]) if self.with_slack else 0.0
+        sigma = self.w * float(result.GetSolution(self.sigma)[0]) if self.with_slack else 0.0
         return u, sigma
 
 
@@ -282,30 +288,41 @@ class TcbfFilter(LeafSystem):
             if self.G is not None:
                 C, d = np.concatenate([C, self._negG]), np.concatenate([d, self._negh])
             u, status = ldp.project(u_nom, C, d)
-            if status != ldp.FAILED:
+            if status == ldp.INFEASIBLE or (
+                status == ldp.OK and self._residual(A, lb, u) <= self.config.residual_tol
+            ):
                 return u
         u, _ = self._hard.solve(self._solver, self._opts, u_nom, A, lb)
         return u
 
     def _stage_slack(self, u_nom, A, lb):
-        """Stage 1: ``min ‖u − u_nom‖² + ρσ² s.t. A u + σ ≥ lb, σ ≥ 0, G u ≤ h``."""
-        if self._active_set:
-            keep = np.isfinite(lb)
-            w = 1.0 / np.sqrt(self.config.slack_penalty)  # z = (u, √ρ σ): σ = w z[-1]
-            C = np.hstack([A[keep], np.full((int(keep.sum()), 1), w)])
-            d = lb[keep]
-            extra = [np.eye(1, self.m + 1, self.m)]  # z[-1] ≥ 0
-            dextra = [np.zeros(1)]
-            if self.G is not None:
-                extra.append(np.hstack([-self.G, np.zeros((len(self.h), 1))]))
-                dextra.append(-self.h)
-            z, status = ldp.project(
-                np.concatenate([u_nom, [0.0]]), np.vstack([C, *extra]), np.concatenate([d, *dextra])
-            )
-            if status == ldp.OK:
-                return z[: self.m], float(w * z[-1])
-            if status == ldp.INFEASIBLE:
-                return None, None
+        """Stage 1: ``min ‖u − u_nom‖² + ρσ² s.t. A u + σ ≥ lb, σ ≥ 0, G u ≤ h``.
+
+        Solved by the exact active-set path for *every* solver choice, with the chosen Drake
+        solver as the fallback: with ρ = 1e6 the cost is dominated by ρσ², and interior-point
+        and ADMM solvers cannot resolve ``u`` to 1e-6 at their relative tolerances (measured:
+        Clarabel's moments off by up to 3e-2, OSQP at its iteration limit on most cases).
+        """
+        keep = np.isfinite(lb)
+        w = 1.0 / np.sqrt(self.config.slack_penalty)  # z = (u, √ρ σ): σ = w z[-1]
+        C = np.hstack([A[keep], np.full((int(keep.sum()), 1), w)])
+        extra, dextra = [np.eye(1, self.m + 1, self.m)], [np.zeros(1)]  # z[-1] ≥ 0
+        if self.G is not None:
+            extra.append(np.hstack([-self.G, np.zeros((len(self.h), 1))]))
+            dextra.append(-self.h)
+        z, status = ldp.project(
+            np.concatenate([u_nom, [0.0]]),
+            np.vstack([C, *extra]),
+            np.concatenate([lb[keep], *dextra]),
+        )
+        if status == ldp.OK:
+            u = z[: self.m]
+            # σ repaired from u (the relaxed rows then hold exactly); accept if the polytope holds
+            sigma = max(0.0, float((lb[keep] - A[keep] @ u).max())) if keep.any() else 0.0
+            if self.G is None or float((self.G @ u - self.h).max()) <= self.config.residual_tol:
+                return u, sigma
+        if status == ldp.INFEASIBLE:  # only the input polytope can make it infeasible
+            return None, None
         return self._soft.solve(self._solver, self._opts, u_nom, A, lb)
 
     def _stage_project(self, u_nom):
@@ -360,6 +377,8 @@ class TcbfFilter(LeafSystem):
             else:
                 u, sigma = self._stage_slack(u_nom, A, lb)
                 ok = u is not None and np.all(np.isfinite(u)) and np.isfinite(sigma)
+                if ok:  # the smallest σ that makes u feasible (= the optimum up to rounding;
+                    sigma = max(0.0, float((b - A @ u).max()))  # repairs inexact solvers)
                 if ok and self._residual(A, b - sigma, u) <= tol:
                     status = STATUS_SLACK
                 else:
@@ -387,13 +406,27 @@ class TcbfFilter(LeafSystem):
         discrete_state.get_mutable_vector().SetFromVector(vec)
 
 
-def rotor_polytope(params):
-    """``(G, h, vertices)`` of the rotor limits ``0 ≤ mixer⁻¹ (f, M) ≤ ω²_max`` on ``(f, M)``."""
+#: Default rotor floor of the filter's input set, as a fraction of the hover command ω²_hover.
+ROTOR_FLOOR_FRACTION = 0.25
+
+
+def rotor_polytope(params, floor_fraction: float = ROTOR_FLOOR_FRACTION):
+    """``(G, h, vertices)`` of the filter's input set on ``(f, M)``: the rotor box
+    ``ω²_min ≤ mixer⁻¹ (f, M) ≤ ω²_max`` with ``ω²_min = floor_fraction · mg/(4k_F)``.
+
+    Why a floor: the rotor limits ``[0, ω²_max]`` would let the slack stage cut the thrust to
+    0 N, and at zero thrust the box leaves no moment authority, so the attitude loop is lost
+    and the vehicle tumbles (seen in forest_c). With the floor, every stage keeps
+    ``f ≥ 4 k_F ω²_min`` and moments around it. ``floor_fraction = 0`` gives the plain limits.
+    """
     from tcbf_drake.quadrotor.params import mixer_matrix
 
+    if not 0.0 <= floor_fraction < 1.0:
+        raise ValueError(f"rotor_polytope: floor_fraction must be in [0, 1), got {floor_fraction}")
     Mx = mixer_matrix(params)
     Minv = np.linalg.inv(Mx)
+    lo = floor_fraction * params.hover_omega2
     G = np.vstack([Minv, -Minv])
-    h = np.concatenate([np.full(4, params.omega2_max), np.zeros(4)])
-    corners = np.array(list(itertools.product([0.0, params.omega2_max], repeat=4)))
+    h = np.concatenate([np.full(4, params.omega2_max), np.full(4, -lo)])
+    corners = np.array(list(itertools.product([lo, params.omega2_max], repeat=4)))
     return G, h, corners @ Mx.T
