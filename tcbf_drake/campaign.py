@@ -56,6 +56,8 @@ FIELDS = [
     "status",
     "error",
     "collided",
+    "below_ground",
+    "max_tilt_deg",
     "min_clearance_true",
     "min_clearance_inflated",
     "min_b2",
@@ -434,6 +436,7 @@ def summarize(csv_path: Path, out: Path | None = None) -> str:
 
 
 def add_campaign_arguments(p) -> None:
+    """Add the ``tcbf-drake campaign`` options to the argparse parser ``p``."""
     p.add_argument("--worlds", type=int, required=True, help="number of random worlds")
     p.add_argument("--seed", type=int, default=0, help="campaign seed")
     p.add_argument(
@@ -455,6 +458,7 @@ def add_campaign_arguments(p) -> None:
 
 
 def run_campaign_command(args) -> int:
+    """Entry point of ``tcbf-drake campaign``; exit code 2 on bad input."""
     try:
         if args.worlds < 1:
             raise ScenarioError(f"--worlds: must be >= 1, got {args.worlds}")

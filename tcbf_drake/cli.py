@@ -14,6 +14,7 @@ from tcbf_drake import __version__
 
 
 def build_parser() -> argparse.ArgumentParser:
+    """The argparse parser of ``tcbf-drake`` with its subcommands."""
     parser = argparse.ArgumentParser(
         prog="tcbf-drake",
         description="Transferred control barrier functions on Drake: plan, fly and "
@@ -33,6 +34,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
+    """Run ``tcbf-drake`` with ``argv`` (default ``sys.argv[1:]``); returns the exit code."""
     parser = build_parser()
     args = parser.parse_args(argv)
     if args.command is None:

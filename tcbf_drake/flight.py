@@ -155,6 +155,7 @@ def fly_both(scenario: Scenario, controller="se3", duration=None, meshcat=None, 
 
 
 def add_fly_arguments(p: argparse.ArgumentParser) -> None:
+    """Add the ``tcbf-drake fly`` options to the argparse parser ``p``."""
     p.add_argument(
         "--scenario",
         default=None,
@@ -197,6 +198,7 @@ SUMMARY_KEYS = (
 
 
 def summary_table(runs: dict[str, dict]) -> str:
+    """A fixed-width table of :data:`SUMMARY_KEYS` for each run (column) in ``runs``."""
     names = list(runs)
     lines = [f"{'metric':28s}" + "".join(f"{n:>14s}" for n in names)]
     for k in SUMMARY_KEYS:

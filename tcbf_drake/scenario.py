@@ -331,4 +331,5 @@ def load_scenario(path) -> Scenario:
 
 
 def default_scenario_path() -> Path:
+    """The default scenario, ``models/scenarios/forest_demo.yaml``."""
     return scenarios_dir() / "forest_demo.yaml"
