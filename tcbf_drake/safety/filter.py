@@ -18,9 +18,11 @@ accepted only after the residual check. Infeasibility is handled in stages:
    satisfies every row). Accepted if the solver succeeds *and* the residual
    ``max(b − A u, G u − h)`` is ≤ ``residual_tol`` (1e-6).
 1. **slack** — ``min ‖u − u_nom‖² + ρ σ²`` s.t. ``A u + σ 1 ≥ b``, ``σ ≥ 0``, ``G u ≤ h``
-   (ρ = ``slack_penalty``), the input polytope stays hard. The reported slack is the smallest
-   σ that makes the returned ``u`` feasible, ``max(0, max_i (b_i − A_i u))`` (the optimum's σ
-   up to rounding for exact solvers; for OSQP it repairs the solver's inexactness).
+   (ρ = ``slack_penalty``), the input polytope stays hard. Solved by the exact active-set
+   path for every solver choice (the chosen Drake solver is its fallback): under the ρσ² cost
+   neither Clarabel nor OSQP resolves ``u`` to 1e-6 at their relative tolerances. The
+   reported slack is the smallest σ that makes the returned ``u`` feasible,
+   ``max(0, max_i (b_i − A_i u))`` (the optimum's σ up to rounding).
 2. **fallback** — if both fail (solver error, non-finite data, residual too large): ``u_nom``
    projected onto the input polytope by the second program with the barrier rows removed;
    if even that fails, ``u_nom`` itself (clipped by the mixer downstream).
