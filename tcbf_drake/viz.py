@@ -32,7 +32,8 @@ def _line(meshcat, path, points, rgba, width=3.0):
 
 
 def draw_scene(meshcat: Meshcat, scenario, nav, runs: dict, sphere_spacing: float = 0.25):
-    """Obstacles (red), RRT* path (green), nominal minimum-snap trajectory (black), the
+    """Obstacles (red), RRT* path (green line, waypoints as green dots), nominal minimum-snap
+    trajectory (black), the
     filtered flight as semi-transparent purple spheres of body radius (every
     ``sphere_spacing`` s), and the nominal flight actually flown (orange)."""
     meshcat.Delete("/tcbf")
@@ -44,6 +45,9 @@ def draw_scene(meshcat: Meshcat, scenario, nav, runs: dict, sphere_spacing: floa
         meshcat.SetObject(f"/tcbf/obstacles/{i}", Sphere(float(r)), RED)
         meshcat.SetTransform(f"/tcbf/obstacles/{i}", RigidTransform(c))
     _line(meshcat, "/tcbf/rrt_path", nav.plan.waypoints, GREEN, 4.0)
+    for k, w in enumerate(nav.plan.waypoints):  # WebGL draws lines 1 px wide: mark waypoints
+        meshcat.SetObject(f"/tcbf/rrt_waypoints/{k}", Sphere(0.08), GREEN)
+        meshcat.SetTransform(f"/tcbf/rrt_waypoints/{k}", RigidTransform(w))
     traj = nav.plan.trajectory
     ts = np.linspace(traj.start_time(), traj.end_time(), 400)
     _line(meshcat, "/tcbf/minimum_snap", traj.vector_values(ts).T, BLACK, 3.0)
