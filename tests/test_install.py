@@ -1,0 +1,42 @@
+"""The installed package works from any directory and finds its models via Drake's PackageMap."""
+
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+from pydrake.multibody.parsing import PackageMap
+
+import tcbf_drake
+from tcbf_drake.resources import ConfigurePackageMap, models_dir
+
+
+def test_package_map_resolves_models():
+    pm = ConfigurePackageMap(PackageMap())
+    assert pm.Contains("tcbf_drake")
+    urdf = Path(pm.ResolveUrl("package://tcbf_drake/vehicles/quadrotor.urdf"))
+    assert urdf.is_file() and urdf.parent.parent == models_dir()
+    assert (models_dir() / "scenarios" / "forest_demo.yaml").is_file()
+
+
+def test_models_ship_inside_an_installed_package():
+    here = Path(tcbf_drake.__file__).resolve().parent
+    if "site-packages" not in str(here):
+        pytest.skip("tcbf_drake is imported from a source tree, not from an installed wheel")
+    assert models_dir() == here / "models"
+
+
+@pytest.mark.parametrize(
+    "args", [["--help"], ["--version"], ["fly", "--help"], ["campaign", "--help"]]
+)
+def test_console_script_from_another_directory(tmp_path, args):
+    exe = shutil.which("tcbf-drake") or str(Path(sys.executable).parent / "tcbf-drake")
+    if not Path(exe).exists():
+        pytest.skip("the tcbf-drake console script is not installed")
+    r = subprocess.run([exe, *args], cwd=tmp_path, capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stderr
+    out = r.stdout
+    assert ("tcbf-drake" in out) or ("usage" in out)
+    if args == ["--version"]:
+        assert tcbf_drake.__version__ in out
