@@ -3,7 +3,7 @@
 The method is Bousias, Stamouli, Tsiamis, Pappas, "On transferring safety certificates
 across dynamical systems": a CBF ``b1`` designed on an abstract system Σ1 is transferred to a
 concrete system Σ2 through a simulation function ``V``, a witness map ``Π`` and a margin ``φ``,
-``b2(x2) = b1(Π(x2)) − φ(V(Π(x2), x2))`` (eq. 9), and enforced by a QP safety filter
+``b2(x2) = b1(Π(x2)) − φ(V(Π(x2), x2))`` (eq. 8), and enforced by a QP safety filter
 (Algorithm 1).
 
 Sub-packages

@@ -143,7 +143,7 @@ class PaperTransferredBarrier(TransferredBarrier):
         self._linear_alpha = self.alpha_e == self.barrier.alpha  # α_e(s) = k_b2 s
 
     def fast_qp_rows(self, x2):
-        """``(A, b, b2)`` of eq. (14) for the paper's instance (see class docstring)."""
+        """``(A, b, b2)`` of eq. (19) for the paper's instance (see class docstring)."""
         x2 = np.asarray(x2, dtype=float)
         if x2.shape != (qs.NUM_STATES,):
             raise ValueError(f"x2: expected a vector of length 18, got shape {x2.shape}")

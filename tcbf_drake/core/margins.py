@@ -9,9 +9,9 @@ the anchor ``s0`` where ``φ(s0) = η`` (Theorem 2).
   both ``λ ≠ 1`` and the logarithmic ``λ = 1`` case).
 * :class:`LinearMargin` — Appendix E: ``φ = c_φ s`` absorbs ``r = c_φ (c_V − c_b) s``;
   it needs ``c_V > c_b``.
-* :class:`ComparisonOdeMargin` — the minimal solution of the comparison ODE (eq. 11,
+* :class:`ComparisonOdeMargin` — the minimal solution of the comparison ODE (eq. 12,
   Theorem 2) for arbitrary class-K callables, by a numerical ODE solve (SciPy, RK DOP853).
-* :class:`PicardMargin` — the same minimal solution by the Picard iteration of eq. (12),
+* :class:`PicardMargin` — the same minimal solution by the Picard iteration of eq. (14),
   an independent method.
 * :func:`check_assumption2` — evaluates Assumption 2 for any φ on a grid.
 
@@ -205,7 +205,7 @@ class _TabulatedMargin(Margin):
             raise ValueError(f"{owner}: s_max must exceed s0 = {self.s0}, got {self.s_max}")
 
     def rhs(self, s, y):
-        """Right-hand side λ(s, y) = (α_b(y) + r(s)) / α_V(s) of eq. (11)."""
+        """Right-hand side λ(s, y) = (α_b(y) + r(s)) / α_V(s) of eq. (12)."""
         return (np.asarray(self.alpha_b(y)) + np.asarray(self.r(s))) / np.asarray(self.alpha_V(s))
 
     def _tabulate(self, s_grid, y_grid):
@@ -256,7 +256,7 @@ class ComparisonOdeMargin(_TabulatedMargin):
 
 
 class PicardMargin(_TabulatedMargin):
-    """The minimal φ by the Picard iteration of eq. (12):
+    """The minimal φ by the Picard iteration of eq. (14):
     ``y_{k+1}(s) = η + ∫_{s0}^{s} (α_b(y_k(τ)) + r(τ))/α_V(τ) dτ``, ``y_0 ≡ η``.
 
     The integral is evaluated with the composite Simpson rule in ``σ = log s`` on a uniform

@@ -1,6 +1,6 @@
 """Simulation functions ``V(x1, x2)`` from Σ2 to Σ1 (Definition 2).
 
-``V`` must satisfy the output bound ``‖y1 − y2‖ ≤ γ(V)`` and the decay inequality (eq. 2)
+``V`` must satisfy the output bound ``‖y1 − y2‖ ≤ γ(V)`` and the decay inequality (eq. 3)
 ``∇x1V·f1(x1, F(x1, x2, u2)) + ∇x2V·f2(x2, u2) ≤ −α_V(V)`` for an interface ``F``.
 
 Two constructions are provided:
@@ -33,7 +33,7 @@ class SimulationFunction(ABC):
 
     Subclasses give :meth:`value`; gradients and Hessians default to ``AutoDiffXd``
     (gradients, exact) and central differences of the autodiff gradient (Hessians, ~1e-9).
-    ``alpha_V`` is the decay rate function α_V ∈ K∞ of eq. (2); ``gamma`` the output bound γ.
+    ``alpha_V`` is the decay rate function α_V ∈ K∞ of eq. (3); ``gamma`` the output bound γ.
     """
 
     num_x1: int
@@ -45,7 +45,7 @@ class SimulationFunction(ABC):
 
     @abstractmethod
     def alpha_V(self, s):
-        """Decay rate α_V(s) of eq. (2) (class K∞), vectorized over ``s``."""
+        """Decay rate α_V(s) of eq. (3) (class K∞), vectorized over ``s``."""
 
     def gamma(self, s):
         """Output bound γ(s) with ``‖y1 − y2‖ ≤ γ(V)``; ``None``-like subclasses raise."""
@@ -87,8 +87,8 @@ class UserSimulationFunction(SimulationFunction):
     Args:
         fn: ``fn(x1, x2) -> scalar``, written for any scalar type (float, AutoDiffXd).
         num_x1, num_x2: state dimensions of Σ1 and Σ2.
-        alpha_V: decay rate α_V ∈ K∞ of eq. (2) (callable, vectorized over ``s``).
-        gamma: optional output bound γ ∈ K∞ of eq. (1).
+        alpha_V: decay rate α_V ∈ K∞ of eq. (3) (callable, vectorized over ``s``).
+        gamma: optional output bound γ ∈ K∞ of eq. (2).
     """
 
     def __init__(

@@ -1,5 +1,5 @@
-"""The transferred barrier ``b2(x2) = b1(Π(x2)) − φ(V(Π(x2), x2))`` (eq. 9) and the
-affine rows of the tCBF-QP (eq. 14, Algorithm 1).
+"""The transferred barrier ``b2(x2) = b1(Π(x2)) − φ(V(Π(x2), x2))`` (eq. 8) and the
+affine rows of the tCBF-QP (eq. 19, Algorithm 1).
 """
 
 from __future__ import annotations
@@ -51,7 +51,7 @@ class TransferredBarrier:
     Args:
         sigma1, sigma2: the abstract and concrete systems (control-affine).
         V: simulation function from Σ2 to Σ1 (Definition 2).
-        witness: the witness map Π (eq. 3).
+        witness: the witness map Π (eq. 4).
         interface: ``F(x1, x2, u2) -> u1`` (Definition 2), used by :meth:`mismatch`.
         barrier: abstract barrier with ``value``, ``gradient``, ``alpha`` (α_b).
         phi: margin φ satisfying Assumption 2.
@@ -126,7 +126,7 @@ class TransferredBarrier:
         )
 
     def value(self, x2) -> np.ndarray:
-        """``b2(x2)`` (eq. 9), shape (N,)."""
+        """``b2(x2)`` (eq. 8), shape (N,)."""
         x2 = as_vector(x2, self.sigma2.num_states, "x2").astype(float)
         x1 = self.witness(x2)
         return self.barrier.value(x1) - float(self.phi(max(float(self.V.value(x1, x2)), 0.0)))
@@ -144,7 +144,7 @@ class TransferredBarrier:
         return self.witness.jacobian(x2) @ self.sigma2.f(x2, u2) - self.sigma1.f(x1, u1)
 
     def decay_margin(self, x1, x2, u2) -> float:
-        """``−α_V(V) − V̇`` along (f1(x1, F), f2(x2, u2)); ≥ 0 iff the decay inequality (eq. 2)
+        """``−α_V(V) − V̇`` along (f1(x1, F), f2(x2, u2)); ≥ 0 iff the decay inequality (eq. 3)
         of Definition 2 holds at this sample."""
         x1 = as_vector(x1, self.sigma1.num_states, "x1").astype(float)
         x2 = as_vector(x2, self.sigma2.num_states, "x2").astype(float)
@@ -155,11 +155,11 @@ class TransferredBarrier:
         return float(-self.V.alpha_V(float(self.V.value(x1, x2))) - Vdot)
 
     def qp_rows(self, x2, evaluation: TransferEvaluation | None = None):
-        """Affine rows ``A(x2) u2 ≥ b(x2)`` of the tCBF-QP (eq. 14), one per obstacle.
+        """Affine rows ``A(x2) u2 ≥ b(x2)`` of the tCBF-QP (eq. 19), one per obstacle.
 
         ``A = ∇b2ᵀ f2,1(x2)``, ``b = −α_e(b2) + r(V̄) − ∇b2ᵀ f2,0(x2)``, i.e. the row encodes
         ``ḃ2(x2, u2) ≥ −α_e(b2(x2)) + r(V̄)``. Identical to the paper's A, b when
-        ``∇x1V(Π, x2) = 0`` (eq. 4); otherwise the ∇x1V term is kept.
+        ``∇x1V(Π, x2) = 0`` (eq. 5); otherwise the ∇x1V term is kept.
 
         Returns:
             ``(A, b, evaluation)`` with ``A`` (N, m2), ``b`` (N,).

@@ -1,4 +1,4 @@
-"""Witness maps ``Π(x2) ∈ argmin_x1 V(x1, x2)`` (eq. 3) and their Jacobians ``DΠ``.
+"""Witness maps ``Π(x2) ∈ argmin_x1 V(x1, x2)`` (eq. 4) and their Jacobians ``DΠ``.
 
 Not to be confused with Drake's ``MakeWitnessFunction`` (zero-crossing event detection): a
 witness *map* pairs each concrete state with its closest abstract state under ``V``.

@@ -2,7 +2,7 @@
 
 Every control tick (default 500 Hz, zero-order hold) it solves
 
-    u_safe = argmin_u ‖u − u_nom‖²   s.t.   A(x2) u ≥ b(x2)   (one row per obstacle, eq. 14)
+    u_safe = argmin_u ‖u − u_nom‖²   s.t.   A(x2) u ≥ b(x2)   (one row per obstacle, eq. 19)
                                             G u ≤ h           (input polytope, e.g. rotor limits)
 
 with the rows from :meth:`TransferredBarrier.qp_rows` (or the transfer's vectorized
@@ -143,7 +143,7 @@ class _Qp:
 
 
 class TcbfFilter(LeafSystem):
-    """The tCBF-QP safety filter (Algorithm 1, eq. 14) at a fixed control rate.
+    """The tCBF-QP safety filter (Algorithm 1, eq. 19) at a fixed control rate.
 
     .. pydrake_system::
 
@@ -164,7 +164,7 @@ class TcbfFilter(LeafSystem):
     * ``state`` (n2), ``u_nom`` (m2): the concrete state and the nominal input.
     * ``u_safe`` (m2): the filtered input (held between ticks).
     * ``status`` (1): 0 hard QP, 1 slack QP, 2 fallback (see module docstring).
-    * ``slack`` (1): σ of stage 1 (0 otherwise).  ``b2`` (N), ``min_b2`` (1): eq. (9).
+    * ``slack`` (1): σ of stage 1 (0 otherwise).  ``b2`` (N), ``min_b2`` (1): eq. (8).
     * ``active_rows`` (1): rows with ``A_i u − b_i ≤ 1e-6``.
     * ``intervention`` (1): ``‖u_safe − u_nom‖``.
     * ``u_nom_sampled`` (m2): the nominal input sampled at the tick (for logging).

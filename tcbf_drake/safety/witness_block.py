@@ -1,7 +1,7 @@
 """``WitnessMapBlock``: the witness map and simulation function of a transfer as a LeafSystem.
 
 Not a Drake witness *function* (``MakeWitnessFunction``, zero-crossing detection): this block
-evaluates the witness *map* ``Π`` of eq. (3) and the simulation function at ``(Π(x2), x2)``.
+evaluates the witness *map* ``Π`` of eq. (4) and the simulation function at ``(Π(x2), x2)``.
 """
 
 from __future__ import annotations
@@ -31,7 +31,7 @@ class WitnessMapBlock(LeafSystem):
 
     * ``x1_bar`` (n1): ``Π(x2)``.  ``V`` (1): ``V(Π(x2), x2)``.
     * ``grad_x2_V`` (n2): ``∇x2 V(Π(x2), x2)``.  ``D_pi`` (n1·n2): ``DΠ(x2)`` row-major.
-    * ``b2`` (N): the transferred barrier per obstacle (eq. 9).
+    * ``b2`` (N): the transferred barrier per obstacle (eq. 8).
     * ``evaluation`` (abstract): the full :class:`TransferEvaluation`.
 
     All outputs share one cached evaluation per state.
