@@ -16,7 +16,7 @@ Random worlds (:func:`random_world`), with ``rng = numpy.random.default_rng([see
   ``[2.5, 7.5] × [0.5, 9.5] × [0.3, 3.7]``, rejected (and redrawn, at most 2000 draws) if it
   violates the free path or comes within 0.5 m of start or goal (inflated);
 * the RRT* seed is the world index. Worlds are written as scenario YAML that ``tcbf-drake fly``
-  accepts (``DIR/worlds/world_XXXX.yaml``).
+  accepts (``DIR/worlds/world_0000.yaml``, ``world_0001.yaml``, …).
 
 Execution: a Dask ``LocalCluster`` with one single-threaded worker process per core by default
 (``--workers``), or an existing cluster (``--scheduler tcp://host:8786``). A flight that
@@ -37,6 +37,7 @@ from pathlib import Path
 
 import numpy as np
 
+from tcbf_drake.flight import RUN_KEYS
 from tcbf_drake.scenario import (
     Bounds,
     Obstacle,
@@ -47,6 +48,7 @@ from tcbf_drake.scenario import (
     validate_scenario,
 )
 
+#: Columns of results.csv: the flight's identity, then every RUN metric of metrics.json.
 FIELDS = [
     "key",
     "world",
@@ -55,23 +57,7 @@ FIELDS = [
     "mode",
     "status",
     "error",
-    "collided",
-    "below_ground",
-    "max_tilt_deg",
-    "min_clearance_true",
-    "min_clearance_inflated",
-    "min_b2",
-    "reached_goal",
-    "final_goal_error",
-    "max_intervention",
-    "intervention_fraction",
-    "qp_failures",
-    "slack_ticks",
-    "slack_max",
-    "rotor_saturation_fraction",
-    "sim_time",
-    "wall_time",
-    "real_time_factor",
+    *(k for k in RUN_KEYS if k != "filtered"),
     "attempt_pid",
 ]
 MODES = ("nominal", "filtered")

@@ -41,6 +41,33 @@ def _log_arrays(nav, context) -> dict[str, np.ndarray]:
     return out
 
 
+#: Keys of the RUN record of metrics.json, in order (see :func:`compute_metrics`).
+RUN_KEYS = (
+    "collided",
+    "out_of_bounds",
+    "below_ground",
+    "max_tilt_deg",
+    "min_clearance_true",
+    "min_clearance_inflated",
+    "min_b2",
+    "reached_goal",
+    "final_goal_error",
+    "max_intervention",
+    "intervention_fraction",
+    "qp_failures",
+    "slack_ticks",
+    "slack_max",
+    "active_rows_max",
+    "active_fraction",
+    "rotor_saturation_fraction",
+    "so3_error_max",
+    "sim_time",
+    "wall_time",
+    "real_time_factor",
+    "filtered",
+)
+
+
 def compute_metrics(nav, logs, scenario: Scenario, wall_time: float, filtered: bool) -> dict:
     """The RUN record of metrics.json from the logs (see README for definitions)."""
     X = logs["state"]
@@ -270,5 +297,5 @@ def run_fly_command(args) -> int:
             while True:
                 time.sleep(1.0)
         except KeyboardInterrupt:
-            pass
+            print("[tcbf-drake] meshcat stopped", flush=True)
     return 0

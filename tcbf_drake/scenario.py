@@ -268,6 +268,14 @@ def _type_errors(raw, schema, where: str):
         _check_value(value, tp, name)
 
 
+def _parses_as_float(text: str) -> bool:
+    try:
+        float(text)
+    except ValueError:
+        return False
+    return True
+
+
 def _check_value(value, tp, name):
     import typing
 
@@ -283,12 +291,8 @@ def _check_value(value, tp, name):
         for i, v in enumerate(value):
             _check_value(v, item, f"{name}[{i}]")
     elif tp is float:
-        if isinstance(value, str):  # YAML 1.1 reads 1.0e5 (no sign) as a string
-            try:
-                float(value)
-                return
-            except ValueError:
-                pass
+        if isinstance(value, str) and _parses_as_float(value):
+            return  # YAML 1.1 reads 1.0e5 (no sign) as a string; Drake converts it
         if isinstance(value, bool) or not isinstance(value, int | float):
             raise ScenarioError(f"{name}: expected a number, got {value!r}")
     elif tp is int:

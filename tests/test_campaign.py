@@ -173,3 +173,11 @@ def test_killed_worker_loses_no_flight(tmp_path):
     killed = [r for r in rows if r["world"] == "world_0001" and r["mode"] == "filtered"]
     assert len(killed) == 1 and killed[0]["status"] == "ok"
     assert killed[0]["attempt_pid"] != marker.read_text()
+
+
+def test_run_keys_are_the_metrics_and_results_columns():
+    from tcbf_drake.flight import RUN_KEYS, fly
+
+    result, _ = fly(load_scenario("overhang"), duration=1.0)
+    assert tuple(result.metrics) == RUN_KEYS
+    assert set(RUN_KEYS) - {"filtered"} <= set(C.FIELDS)

@@ -21,7 +21,6 @@ from __future__ import annotations
 
 import numpy as np
 from pydrake.systems.controllers import LinearQuadraticRegulator
-from pydrake.systems.framework import BasicVector, LeafSystem
 from pydrake.systems.primitives import Linearize
 
 from tcbf_drake.nominal import reference as ref
@@ -61,7 +60,7 @@ def hover_linearization(params: QuadrotorParams):
     return Tp @ lin.A() @ T, Tp @ B18
 
 
-class LqrController(LeafSystem):
+class LqrController(ref.NominalController):
     """LQR about hover tracking the flat-output reference (see module docstring).
 
     .. pydrake_system::
@@ -89,18 +88,6 @@ class LqrController(LeafSystem):
         R = np.diag([1.0, 100.0, 100.0, 100.0]) if R is None else R
         self.A, self.B = A, B
         self.K, self.S = LinearQuadraticRegulator(A, B, np.asarray(Q), np.asarray(R))
-        self._state = self.DeclareVectorInputPort("state", qs.NUM_STATES)
-        self._ref = self.DeclareVectorInputPort("reference", ref.REFERENCE_SIZE)
-        self._out = self.DeclareVectorOutputPort("u_nom", ref.U_NOM_SIZE, self._calc)
-
-    def get_state_input_port(self):
-        return self._state
-
-    def get_reference_input_port(self):
-        return self._ref
-
-    def get_u_nom_output_port(self):
-        return self._out
 
     def compute(self, x, r) -> np.ndarray:
         X = qs.QuadrotorState(x)
@@ -117,6 +104,3 @@ class LqrController(LeafSystem):
         )
         u0 = np.array([self.params.mass * (self.params.gravity + r[ref.A_D][2]), 0.0, 0.0, 0.0])
         return u0 - self.K @ xi
-
-    def _calc(self, context, output: BasicVector):
-        output.SetFromVector(self.compute(self._state.Eval(context), self._ref.Eval(context)))

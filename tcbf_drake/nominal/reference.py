@@ -24,17 +24,44 @@ with
   and moment in the body frame,
 
 and accessors ``get_state_input_port()``, ``get_reference_input_port()``,
-``get_u_nom_output_port()``. :func:`check_controller_contract` verifies a system against it.
+``get_u_nom_output_port()``. :class:`NominalController` provides all of that for a subclass
+that implements ``compute(x, r)``; :func:`check_controller_contract` verifies any system.
 """
 
 from __future__ import annotations
 
 import numpy as np
+from pydrake.systems.framework import BasicVector, LeafSystem
 
 REFERENCE_SIZE = 17
 P_D, V_D, A_D, J_D, S_D = slice(0, 3), slice(3, 6), slice(6, 9), slice(9, 12), slice(12, 15)
 YAW, YAW_RATE = 15, 16
 U_NOM_SIZE = 4
+
+
+class NominalController(LeafSystem):
+    """Base class that declares the contract's ports and accessors; a subclass implements
+    :meth:`compute` ``(x (18), r (17)) -> u_nom (4)``."""
+
+    def __init__(self):
+        super().__init__()
+        if not callable(getattr(self, "compute", None)):
+            raise TypeError(f"{type(self).__name__}: a NominalController defines compute(x, r)")
+        self._state = self.DeclareVectorInputPort("state", 18)
+        self._ref = self.DeclareVectorInputPort("reference", REFERENCE_SIZE)
+        self._out = self.DeclareVectorOutputPort("u_nom", U_NOM_SIZE, self._calc_u_nom)
+
+    def get_state_input_port(self):
+        return self._state
+
+    def get_reference_input_port(self):
+        return self._ref
+
+    def get_u_nom_output_port(self):
+        return self._out
+
+    def _calc_u_nom(self, context, output: BasicVector):
+        output.SetFromVector(self.compute(self._state.Eval(context), self._ref.Eval(context)))
 
 
 def check_controller_contract(system) -> None:

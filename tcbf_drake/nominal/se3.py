@@ -24,7 +24,6 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from pydrake.systems.framework import BasicVector, LeafSystem
 
 from tcbf_drake.nominal import reference as ref
 from tcbf_drake.quadrotor import state as qs
@@ -90,7 +89,7 @@ def flat_angular_velocity(a, j, psi, psi_dot, g):
     return np.array([_dot(bz, byd), _dot(bx, bzd), _dot(by, bxd)])
 
 
-class SE3Controller(LeafSystem):
+class SE3Controller(ref.NominalController):
     """Geometric SE(3) tracking controller (see module docstring).
 
     .. pydrake_system::
@@ -126,9 +125,6 @@ class SE3Controller(LeafSystem):
         self.max_tilt = float(max_tilt)
         self.f_min_fraction = float(f_min_fraction)
         self._J = self.params.J
-        self._state = self.DeclareVectorInputPort("state", qs.NUM_STATES)
-        self._ref = self.DeclareVectorInputPort("reference", ref.REFERENCE_SIZE)
-        self._out = self.DeclareVectorOutputPort("u_nom", ref.U_NOM_SIZE, self._calc)
 
     def thrust_cone(self, F: np.ndarray) -> np.ndarray:
         """Limit the desired force to a cone about ``e3``: ``F_z ≥ f_min_fraction · m g`` and
@@ -145,15 +141,6 @@ class SE3Controller(LeafSystem):
         limit = math.tan(self.max_tilt) * Fz
         scale = 1.0 if horizontal <= limit else limit / horizontal
         return np.array([F[0] * scale, F[1] * scale, Fz])
-
-    def get_state_input_port(self):
-        return self._state
-
-    def get_reference_input_port(self):
-        return self._ref
-
-    def get_u_nom_output_port(self):
-        return self._out
 
     def compute(self, x, r) -> np.ndarray:
         """``u_nom = (f, M)`` for state ``x`` (18) and reference ``r`` (17)."""
@@ -186,6 +173,3 @@ class SE3Controller(LeafSystem):
             - J @ (qs.hat(Om) @ RtRd @ Om_d - RtRd @ Om_d_dot)
         )
         return np.concatenate([[f], M])
-
-    def _calc(self, context, output: BasicVector):
-        output.SetFromVector(self.compute(self._state.Eval(context), self._ref.Eval(context)))

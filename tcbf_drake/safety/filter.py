@@ -282,20 +282,24 @@ class TcbfFilter(LeafSystem):
         return r
 
     # -- the three stages, for either solver path -----------------------------------------
-    def _stage_hard(self, u_nom, A, lb):
-        """Stage 0: ``min ‖u − u_nom‖² s.t. A u ≥ lb, G u ≤ h``; ``u`` or ``None``."""
+    def _stage_hard(self, u_nom, A, lb, b):
+        """Stage 0: ``min ‖u − u_nom‖² s.t. A u ≥ lb, G u ≤ h`` (``lb``: ``b`` with the pruned
+        rows relaxed). Returns ``(u, accepted)``: ``accepted`` iff ``u`` passes the residual
+        check against the full rows ``b`` (checked once, here)."""
+        tol = self.config.residual_tol
         if self._active_set:
             keep = np.isfinite(lb)
             C, d = A[keep], lb[keep]
             if self.G is not None:
                 C, d = np.concatenate([C, self._negG]), np.concatenate([d, self._negh])
             u, status = ldp.project(u_nom, C, d)
-            if status == ldp.INFEASIBLE or (
-                status == ldp.OK and self._residual(A, lb, u) <= self.config.residual_tol
-            ):
-                return u
+            if status == ldp.INFEASIBLE:
+                return None, False
+            if status == ldp.OK and self._residual(A, b, u) <= tol:
+                return u, True
         u, _ = self._hard.solve(self._solver, self._opts, u_nom, A, lb)
-        return u
+        ok = u is not None and bool(np.all(np.isfinite(u))) and self._residual(A, b, u) <= tol
+        return u, ok
 
     def _stage_slack(self, u_nom, A, lb):
         """Stage 1: ``min ‖u − u_nom‖² + ρσ² s.t. A u + σ ≥ lb, σ ≥ 0, G u ≤ h``.
@@ -366,15 +370,15 @@ class TcbfFilter(LeafSystem):
             A, b, b2, finite = None, None, np.full(self.N, -np.inf), False
         u, sigma, status = None, 0.0, STATUS_FALLBACK
         if finite:
+            lb = b.copy()
             if self._residual(A, b, u_nom) <= 0.0:
-                u = u_nom.copy()  # u_nom is feasible: it is the QP's minimizer, exactly
+                u, accepted = u_nom.copy(), True  # u_nom is feasible: the QP's minimizer
             else:
-                lb = b.copy()
                 if self.config.prune_rows and self._vertices is not None:
                     never_active = np.min(A @ self._vertices.T, axis=1) >= b + tol
                     lb[never_active] = -np.inf
-                u = self._stage_hard(u_nom, A, lb)
-            if u is not None and np.all(np.isfinite(u)) and self._residual(A, b, u) <= tol:
+                u, accepted = self._stage_hard(u_nom, A, lb, b)
+            if accepted:
                 status = STATUS_HARD
             else:
                 u, sigma = self._stage_slack(u_nom, A, lb)
