@@ -1,6 +1,8 @@
 """``MakeNavigationDiagram``: the whole navigation diagram from a scenario (Sec. 4).
 
-planner output → ``MinimumSnapSource`` → nominal controller (swappable) → ``TcbfFilter``
+planner output → ``MinimumSnapSource`` → nominal controller (swappable) → ``TcbfFilter`` in
+the scenario's formulation (``filter.formulation``: ``acceleration`` or ``paper``; the
+controller's optional ``a_nom`` output feeds the acceleration formulation)
 (or a ``ZeroOrderHold`` at the same rate when the filter is off) → ``RotorMixer`` →
 ``QuadrotorPlant``; a ``WitnessMapBlock`` monitors ``b2`` in both cases; ``SceneGraph`` and
 ``MeshcatVisualizer`` are optional; every subsystem is named and signals are logged with
@@ -28,7 +30,14 @@ from tcbf_drake.nominal.se3 import SE3Controller
 from tcbf_drake.nominal.source import MinimumSnapSource
 from tcbf_drake.quadrotor.params import QuadrotorParams
 from tcbf_drake.quadrotor.plant import QuadrotorGeometry, QuadrotorPlant, RotorMixer
+from tcbf_drake.core.reduced_order import SphereAccelerationRows
 from tcbf_drake.safety.filter import TcbfFilter, rotor_polytope
+from tcbf_drake.safety.formulations import (
+    FORMULATIONS,
+    AccelerationFormulation,
+    PaperFormulation,
+    ThrustVectorSet,
+)
 from tcbf_drake.safety.witness_block import WitnessMapBlock
 from tcbf_drake.scenario import Scenario
 
@@ -78,6 +87,26 @@ def make_transfer(scenario: Scenario, params: QuadrotorParams) -> TransferredBar
     """The paper's instance for the scenario's obstacles (inflated radii ρ_i)."""
     return paper_instance(
         params, scenario.centers, scenario.inflated_radii(params), scenario.gains.transfer()
+    )
+
+
+def make_formulation(scenario: Scenario, params: QuadrotorParams, transfer: TransferredBarrier):
+    """The filter's formulation named by ``scenario.filter.formulation`` (see
+    :mod:`tcbf_drake.safety.formulations`), on the obstacles of ``transfer``."""
+    sec = scenario.filter
+    if sec.formulation == "paper":
+        G, h, vertices = rotor_polytope(params, sec.rotor_floor)
+        return PaperFormulation(transfer, G, h, vertices)
+    if sec.formulation == "acceleration":
+        rows = SphereAccelerationRows(
+            transfer.sigma1, transfer.barrier, transfer.witness, sec.epsilon
+        )
+        thrust_set = ThrustVectorSet(floor_fraction=sec.rotor_floor, max_tilt_deg=sec.max_tilt_deg)
+        return AccelerationFormulation(
+            rows, params, thrust_set, k_R=scenario.gains.k_R, circulation=sec.circulation
+        )
+    raise ValueError(
+        f"unknown formulation {sec.formulation!r}; valid names are {list(FORMULATIONS)}"
     )
 
 
@@ -154,15 +183,27 @@ def MakeNavigationDiagram(
     loggers = {}
     filt = None
     if use_filter:
-        G, h, vertices = rotor_polytope(params, scenario.filter.rotor_floor)
+        formulation = make_formulation(scenario, params, transfer)
         filt = builder.AddNamedSystem(
-            "tcbf_filter", TcbfFilter(transfer, G, h, scenario.filter.config(), vertices)
+            "tcbf_filter", TcbfFilter(formulation, config=scenario.filter.config())
         )
         builder.Connect(plant.get_state_output_port(), filt.get_state_input_port())
         builder.Connect(ctrl.get_u_nom_output_port(), filt.get_u_nom_input_port())
+        a_in = filt.get_a_nom_input_port()
+        if a_in is not None and ctrl.HasOutputPort("a_nom"):
+            builder.Connect(ctrl.GetOutputPort("a_nom"), a_in)
         u_out = filt.get_u_safe_output_port()
         u_nom_log = filt.get_u_nom_sampled_output_port()
-        for name in ("status", "slack", "min_b2", "active_rows", "intervention", "b2"):
+        for name in (
+            "status",
+            "slack",
+            "min_b2",
+            "active_rows",
+            "intervention",
+            "b2",
+            "qp_solution",
+            "realisation_error",
+        ):
             loggers[name] = LogVectorOutput(filt.GetOutputPort(name), builder, log_period)
     else:
         zoh = builder.AddNamedSystem("control_hold", ZeroOrderHold(period, 4))

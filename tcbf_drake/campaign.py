@@ -439,8 +439,33 @@ def add_campaign_arguments(p) -> None:
         default=[],
         help="sweep NAME=V1,V2,... (dotted scenario field, e.g. gains.k_b1=1,2)",
     )
+    p.add_argument(
+        "--formulation",
+        default=None,
+        help="tCBF-QP formulation(s) for the filtered flights, comma-separated "
+        "(e.g. paper,acceleration; a sweep over filter.formulation)",
+    )
+    p.add_argument(
+        "--planner",
+        default=None,
+        choices=("rrt_star", "straight"),
+        help="nominal planner for every world (straight: the segment start → goal, through "
+        "the obstacles, so that the filter alone must avoid them)",
+    )
     p.add_argument("--duration", type=float, default=None, help="simulated seconds per flight")
     p.add_argument("--out", required=True, help="output folder")
+
+
+def campaign_params(args) -> list[str]:
+    """The ``--param`` sweeps with ``--formulation`` and ``--planner`` folded in (as the
+    fields ``filter.formulation`` and ``planner.algorithm``, so they are recorded in the
+    ``params`` column of results.csv and reruns tell them apart)."""
+    params = list(args.param or [])
+    if getattr(args, "formulation", None):
+        params.append(f"filter.formulation={args.formulation}")
+    if getattr(args, "planner", None):
+        params.append(f"planner.algorithm={args.planner}")
+    return params
 
 
 def run_campaign_command(args) -> int:
@@ -448,11 +473,12 @@ def run_campaign_command(args) -> int:
     try:
         if args.worlds < 1:
             raise ScenarioError(f"--worlds: must be >= 1, got {args.worlds}")
-        parse_params(args.param)
-        probe = random_world(args.seed, 0)
-        for combo in parse_params(args.param):
+        params = campaign_params(args)
+        for combo in parse_params(params):
+            probe = random_world(args.seed, 0)
             for name, value in combo.items():
                 set_param(probe, name, value)
+            validate_scenario(probe)
     except ScenarioError as e:
         print(f"tcbf-drake campaign: error: {e}", file=sys.stderr)
         return 2
@@ -463,7 +489,7 @@ def run_campaign_command(args) -> int:
         Path(args.out),
         args.workers,
         args.scheduler,
-        args.param,
+        params,
         args.duration,
     )
     print(summarize(csv_path))

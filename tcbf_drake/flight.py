@@ -16,6 +16,7 @@ import numpy as np
 from tcbf_drake.builder import CONTROLLERS, MakeNavigationDiagram, NominalPlan, plan_nominal
 from tcbf_drake.nominal.planner import PlanningError
 from tcbf_drake.quadrotor import state as qs
+from tcbf_drake.safety.formulations import DEFAULT_FORMULATION, FORMULATIONS
 from tcbf_drake.scenario import Scenario, ScenarioError, default_scenario_path, load_scenario
 from tcbf_drake.simconfig import make_simulator
 
@@ -196,6 +197,13 @@ def add_fly_arguments(p: argparse.ArgumentParser) -> None:
         help="nominal controller (default se3)",
     )
     p.add_argument("--no-filter", action="store_true", help="fly only the nominal flight")
+    p.add_argument(
+        "--formulation",
+        default=None,
+        choices=FORMULATIONS,
+        help="tCBF-QP formulation (default: the scenario's filter.formulation, "
+        f"else {DEFAULT_FORMULATION})",
+    )
     p.add_argument("--duration", type=float, default=None, help="simulated time [s]")
     p.add_argument("--seed", type=int, default=None, help="planner seed (overrides scenario)")
     p.add_argument(
@@ -248,6 +256,8 @@ def run_fly_command(args) -> int:
         scenario = load_scenario(args.scenario or default_scenario_path())
         if args.seed is not None:
             scenario.seed = int(args.seed)
+        if args.formulation is not None:
+            scenario.filter.formulation = args.formulation
         if args.duration is not None and not args.duration > 0:
             raise ScenarioError(f"--duration: must be > 0 seconds, got {args.duration}")
         out = Path(args.out) if args.out else Path("tcbf_out") / scenario.name
@@ -279,6 +289,7 @@ def run_fly_command(args) -> int:
     metrics = {
         "scenario": scenario.name,
         "controller": args.controller,
+        "formulation": scenario.filter.formulation,
         **{k: r.metrics for k, r in runs.items()},
     }
     (out / "metrics.json").write_text(json.dumps(metrics, indent=2))
@@ -287,8 +298,14 @@ def run_fly_command(args) -> int:
     )
     viz.draw_scene(meshcat, scenario, nav, runs)
     nav.visualizer.PublishRecording()
-    (out / "replay.html").write_text(meshcat.StaticHtml())
+    (out / "replay.html").write_text(
+        viz.titled_html(
+            meshcat.StaticHtml(),
+            f"tcbf-drake: {scenario.name} ({scenario.filter.formulation} formulation)",
+        )
+    )
     viz.save_plots(out, scenario, nav, runs)
+    print(f"scenario {scenario.name}, formulation {scenario.filter.formulation}")
     print(summary_table({k: r.metrics for k, r in runs.items()}))
     print(f"[tcbf-drake] wrote {out}/ (metrics.json, replay.html, signals.npz, *.png)")
     if args.serve:

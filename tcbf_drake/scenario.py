@@ -14,7 +14,8 @@ Schema (metres, world frame, z up)::
     vehicle: {file: package://tcbf_drake/vehicles/hummingbird.yaml, mass: 0.5, ...}
     gains: {Kp: 4.0, Kv: 4.0, Q: 1.0, k_b1: 1.5, k_b2: 3.0, eta: 0.5, s0: 1.0,
             k_p: 8.0, k_v: 4.0, k_R: 300.0, k_Omega: 35.0}
-    filter: {rate: 500.0, solver: clarabel, margin: 0.1, slack_penalty: 1.0e6}
+    filter: {rate: 500.0, solver: clarabel, margin: 0.1, slack_penalty: 1.0e6,
+             formulation: acceleration, epsilon: 0.5, max_tilt_deg: 45.0}
     planner: {algorithm: rrt_star, time_budget: 2.0, max_iterations: 3000, margin: 0.3,
               v_max: 1.5, a_max: 2.0}
 
@@ -41,6 +42,13 @@ from tcbf_drake.quadrotor.params import (
 )
 from tcbf_drake.resources import resolve_uri, scenarios_dir
 from tcbf_drake.safety.filter import ROTOR_FLOOR_FRACTION, SOLVERS, FilterConfig
+from tcbf_drake.safety.formulations import (
+    DEFAULT_CIRCULATION,
+    DEFAULT_EPSILON,
+    DEFAULT_FORMULATION,
+    FORMULATIONS,
+    ThrustVectorSet,
+)
 
 
 class ScenarioError(ValueError):
@@ -97,13 +105,24 @@ class GainsSection:
 class FilterSection:
     """``margin`` [m] is added to obstacle + body radius to give the inflated ρ_i;
     ``rotor_floor`` is the filter's lowest rotor command as a fraction of hover
-    (see :func:`tcbf_drake.safety.filter.rotor_polytope`)."""
+    (see :func:`tcbf_drake.safety.filter.rotor_polytope`; in the acceleration formulation, the
+    lowest vertical specific thrust as a fraction of g).
+
+    ``formulation``: ``acceleration`` (default; the QP solves for the thrust vector, see
+    :mod:`tcbf_drake.safety.formulations`) or ``paper`` (the paper's QP on ``(f, M)``).
+    ``epsilon`` [m/s²]: the bound on the realisation error compensated in the acceleration
+    formulation's rows; ``max_tilt_deg``: the tilt limit of its thrust-vector set.
+    """
 
     rate: float = FilterConfig.rate
     solver: str = FilterConfig.solver
     margin: float = 0.1
     slack_penalty: float = FilterConfig.slack_penalty
     rotor_floor: float = ROTOR_FLOOR_FRACTION
+    formulation: str = DEFAULT_FORMULATION
+    epsilon: float = DEFAULT_EPSILON
+    max_tilt_deg: float = ThrustVectorSet.max_tilt_deg
+    circulation: float = DEFAULT_CIRCULATION
 
     def config(self) -> FilterConfig:
         return FilterConfig(rate=self.rate, solver=self.solver, slack_penalty=self.slack_penalty)
@@ -220,6 +239,19 @@ def validate_scenario(s: Scenario) -> Scenario:
     for name in ("rate", "slack_penalty"):
         if not getattr(s.filter, name) > 0:
             raise ScenarioError(f"filter.{name}: must be > 0, got {getattr(s.filter, name)}")
+    if s.filter.formulation not in FORMULATIONS:
+        raise ScenarioError(
+            f"filter.formulation: unknown formulation {s.filter.formulation!r}; valid names "
+            f"are {list(FORMULATIONS)}"
+        )
+    if not (np.isfinite(s.filter.epsilon) and s.filter.epsilon >= 0):
+        raise ScenarioError(f"filter.epsilon: must be finite and >= 0 m/s², got {s.filter.epsilon}")
+    if not (np.isfinite(s.filter.circulation) and s.filter.circulation >= 0):
+        raise ScenarioError(f"filter.circulation: must be finite and >= 0, got {s.filter.circulation}")
+    if not 0 < s.filter.max_tilt_deg < 90:
+        raise ScenarioError(
+            f"filter.max_tilt_deg: must be in (0, 90) degrees, got {s.filter.max_tilt_deg}"
+        )
     if s.planner.algorithm not in PLANNERS:
         raise ScenarioError(
             f"planner.algorithm: unknown planner {s.planner.algorithm!r}; valid "

@@ -31,6 +31,17 @@ def _line(meshcat, path, points, rgba, width=3.0):
     meshcat.SetLine(path, pts, line_width=width, rgba=rgba)
 
 
+def titled_html(html: str, title: str) -> str:
+    """``html`` (meshcat's ``StaticHtml()``) with its ``<title>`` set to ``title``."""
+    import html as html_lib
+    import re
+
+    tag = f"<title>{html_lib.escape(title)}</title>"
+    if re.search(r"<title>.*?</title>", html, flags=re.S):
+        return re.sub(r"<title>.*?</title>", tag, html, count=1, flags=re.S)
+    return html.replace("<head>", f"<head>{tag}", 1)
+
+
 def draw_scene(meshcat: Meshcat, scenario, nav, runs: dict, sphere_spacing: float = 0.25):
     """Obstacles (red), RRT* path (green line, waypoints as green dots), nominal minimum-snap
     trajectory (black), the
@@ -84,7 +95,8 @@ def save_plots(out: Path, scenario, nav, runs: dict) -> list[Path]:
             ax[0].plot(t, b2[:, i], lw=1.0, alpha=0.8)
         ax[0].plot(t, b2.min(axis=1), "k--", lw=2.0, label="min_i b2,i")
         ax[0].axhline(0.0, color="grey", lw=0.8)
-        ax[0].set(xlabel="t [s]", ylabel="b2 [m²/s]", title=f"transferred barriers ({run.label})")
+        ax[0].set(xlabel="t [s]", ylabel="b2 [m²/s]", title=f"transferred barriers ({run.label}, {scenario.filter.formulation})",
+        )
         ax[0].set_ylim(min(-1.0, b2.min() * 1.1), np.percentile(b2, 60) * 1.2 + 1)
         ax[0].legend()
         ax[1].plot(t, true_c, label="true clearance")
@@ -130,7 +142,12 @@ def save_plots(out: Path, scenario, nav, runs: dict) -> list[Path]:
         if name in runs:
             Xr = runs[name].logs["state"]
             ax.plot(Xr[0], Xr[1], Xr[2], color=style[0], lw=2, label=style[1])
-    ax.set(xlabel="x [m]", ylabel="y [m]", zlabel="z [m]", title=scenario.name)
+    ax.set(
+        xlabel="x [m]",
+        ylabel="y [m]",
+        zlabel="z [m]",
+        title=f"{scenario.name} ({scenario.filter.formulation} formulation)",
+    )
     lo, hi = np.asarray(scenario.bounds.lower), np.asarray(scenario.bounds.upper)
     ax.set_xlim(lo[0], hi[0])
     ax.set_ylim(lo[1], hi[1])
@@ -149,7 +166,9 @@ def save_plots(out: Path, scenario, nav, runs: dict) -> list[Path]:
         axs[i].set_ylabel(labels[i])
     axs[0].legend()
     axs[-1].set_xlabel("t [s]")
-    fig.suptitle(f"nominal and filtered inputs ({run.label} flight)")
+    fig.suptitle(
+        f"nominal and filtered inputs ({run.label} flight, {scenario.filter.formulation})"
+    )
     fig.tight_layout()
     files.append(out / "inputs.png")
     fig.savefig(files[-1], dpi=110)

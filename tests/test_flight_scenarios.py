@@ -1,4 +1,6 @@
-"""Closed-loop flights (Sec. 4.4) of every shipped scenario with ``flight.fly_both``: the
+"""Closed-loop flights (Sec. 4.4) of the original shipped scenarios with ``flight.fly_both``
+in the **paper's formulation** (``filter.formulation: paper``; the acceleration formulation,
+now the default, is tested in ``test_flight_acceleration.py``): the
 nominal flight collides, the filtered flight is collision-free, reaches the goal and never
 falls back, the filter intervenes only when the nominal input violates a row (or the rotor
 box) and only near obstacles, and logged ticks replay exactly to a certified QP optimum.
@@ -72,6 +74,7 @@ def flown(name):
     if name not in _CACHE:
         base, _, solver = name.partition("@")
         scenario = load_scenario(base)
+        scenario.filter.formulation = "paper"  # this file tests the paper's formulation
         if solver:
             scenario.filter.solver = solver
         nominal, filtered, nav = fly_both(scenario)

@@ -331,6 +331,8 @@ def test_port_names_and_sizes(transfer, polytope):
         "active_rows": 1,
         "intervention": 1,
         "u_nom_sampled": 4,
+        "qp_solution": 4,  # the paper's formulation solves for u2 itself
+        "realisation_error": 1,
     }
     outputs = {
         filt.get_output_port(i).get_name(): filt.get_output_port(i).size()

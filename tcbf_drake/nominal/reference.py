@@ -24,8 +24,15 @@ with
   and moment in the body frame,
 
 and accessors ``get_state_input_port()``, ``get_reference_input_port()``,
-``get_u_nom_output_port()``. :class:`NominalController` provides all of that for a subclass
-that implements ``compute(x, r)``; :func:`check_controller_contract` verifies any system.
+``get_u_nom_output_port()``. Optionally:
+
+* output port ``a_nom`` (3) (optional): the desired acceleration ``a`` [m/s²] in W, gravity
+  included (the SE(3) controller's ``F_d/m − g e3``), read by the ``acceleration`` formulation
+  of the filter; without it the filter uses the acceleration ``u_nom`` realises,
+  ``(f/m) R e3 − g e3``. Accessor ``get_a_nom_output_port()``.
+ :class:`NominalController` provides all of that for a subclass
+that implements ``compute(x, r)`` (and the optional ``a_nom`` port when it also implements
+``desired_acceleration(x, r)``); :func:`check_controller_contract` verifies any system.
 """
 
 from __future__ import annotations
@@ -37,11 +44,13 @@ REFERENCE_SIZE = 17
 P_D, V_D, A_D, J_D, S_D = slice(0, 3), slice(3, 6), slice(6, 9), slice(9, 12), slice(12, 15)
 YAW, YAW_RATE = 15, 16
 U_NOM_SIZE = 4
+A_NOM_SIZE = 3
 
 
 class NominalController(LeafSystem):
     """Base class that declares the contract's ports and accessors; a subclass implements
-    :meth:`compute` ``(x (18), r (17)) -> u_nom (4)``."""
+    :meth:`compute` ``(x (18), r (17)) -> u_nom (4)``, and optionally
+    ``desired_acceleration(x, r) -> a_nom (3)``, which adds the ``a_nom`` output port."""
 
     def __init__(self):
         super().__init__()
@@ -50,6 +59,9 @@ class NominalController(LeafSystem):
         self._state = self.DeclareVectorInputPort("state", 18)
         self._ref = self.DeclareVectorInputPort("reference", REFERENCE_SIZE)
         self._out = self.DeclareVectorOutputPort("u_nom", U_NOM_SIZE, self._calc_u_nom)
+        self._a_out = None
+        if callable(getattr(self, "desired_acceleration", None)):
+            self._a_out = self.DeclareVectorOutputPort("a_nom", A_NOM_SIZE, self._calc_a_nom)
 
     def get_state_input_port(self):
         return self._state
@@ -60,8 +72,17 @@ class NominalController(LeafSystem):
     def get_u_nom_output_port(self):
         return self._out
 
+    def get_a_nom_output_port(self):
+        """The optional ``a_nom`` output (``None`` when the controller has none)."""
+        return self._a_out
+
     def _calc_u_nom(self, context, output: BasicVector):
         output.SetFromVector(self.compute(self._state.Eval(context), self._ref.Eval(context)))
+
+    def _calc_a_nom(self, context, output: BasicVector):
+        output.SetFromVector(
+            self.desired_acceleration(self._state.Eval(context), self._ref.Eval(context))
+        )
 
 
 def check_controller_contract(system) -> None:
@@ -79,6 +100,9 @@ def check_controller_contract(system) -> None:
             raise TypeError(f"input port '{name}' must have size {size}, got {got}")
     if not system.HasOutputPort("u_nom") or system.GetOutputPort("u_nom").size() != U_NOM_SIZE:
         raise TypeError("the contract needs an output port 'u_nom' of size 4 (f, M)")
+    if system.HasOutputPort("a_nom") and system.GetOutputPort("a_nom").size() != A_NOM_SIZE:
+        got = system.GetOutputPort("a_nom").size()
+        raise TypeError(f"the optional output port 'a_nom' must have size 3 (m/s²), got {got}")
     for accessor in ("get_state_input_port", "get_reference_input_port", "get_u_nom_output_port"):
         if not hasattr(system, accessor):
             raise TypeError(f"nominal controller lacks the accessor {accessor}()")

@@ -100,6 +100,7 @@ class SE3Controller(ref.NominalController):
         - reference
         output_ports:
         - u_nom
+        - a_nom
 
     Meets the nominal-controller contract of :mod:`tcbf_drake.nominal.reference`.
 
@@ -141,6 +142,16 @@ class SE3Controller(ref.NominalController):
         limit = math.tan(self.max_tilt) * Fz
         scale = 1.0 if horizontal <= limit else limit / horizontal
         return np.array([F[0] * scale, F[1] * scale, Fz])
+
+    def desired_acceleration(self, x, r) -> np.ndarray:
+        """``a_nom = F_d/m − g e3`` [m/s²] (``F_d`` after the thrust cone): the acceleration
+        this controller asks for, the ``a_nom`` output read by the acceleration formulation."""
+        p, g, k = self.params, self.params.gravity, self.gains
+        X = qs.QuadrotorState(x)
+        e_p = X.p - r[ref.P_D]
+        e_v = X.v - r[ref.V_D]
+        F = self.thrust_cone(p.mass * (r[ref.A_D] + g * E3) - k.k_p * e_p - k.k_v * e_v)
+        return F / p.mass - g * E3
 
     def compute(self, x, r) -> np.ndarray:
         """``u_nom = (f, M)`` for state ``x`` (18) and reference ``r`` (17)."""

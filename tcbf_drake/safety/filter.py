@@ -45,6 +45,7 @@ from pydrake.systems.framework import BasicVector, LeafSystem
 
 from tcbf_drake.core.transfer import TransferredBarrier
 from tcbf_drake.safety import ldp
+from tcbf_drake.safety.formulations import PaperFormulation
 
 STATUS_HARD, STATUS_SLACK, STATUS_FALLBACK = 0, 1, 2
 SOLVERS = {"active_set": ClarabelSolver, "clarabel": ClarabelSolver, "osqp": OsqpSolver}
@@ -181,21 +182,32 @@ class TcbfFilter(LeafSystem):
 
     def __init__(
         self,
-        transfer: TransferredBarrier,
+        transfer,
         G=None,
         h=None,
         config: FilterConfig | None = None,
         vertices=None,
     ):
         super().__init__()
-        self.transfer = transfer
+        if isinstance(transfer, TransferredBarrier):
+            form = PaperFormulation(transfer)
+        else:
+            form = transfer
+            if G is not None or vertices is not None:
+                raise ValueError(
+                    f"TcbfFilter: the {form.name!r} formulation carries its own input set; "
+                    "pass G, h and vertices only with a TransferredBarrier"
+                )
+            G, h, vertices = form.G, form.h, form.vertices
+        self.formulation = form
+        self.transfer = getattr(form, "transfer", None)
         self.config = config or FilterConfig()
         if not self.config.rate > 0:
             raise ValueError(f"TcbfFilter: rate must be > 0 Hz, got {self.config.rate}")
         self.period = 1.0 / self.config.rate
-        n2, m = transfer.sigma2.num_states, transfer.sigma2.num_inputs
-        N = transfer.num_constraints
-        self.m, self.N = m, N
+        n2, m, m2 = form.num_x2, form.num_decision, form.num_u2
+        N = form.num_rows
+        self.m, self.m2, self.N = m, m2, N
         if (G is None) != (h is None):
             raise ValueError("TcbfFilter: give both G and h, or neither")
         self.G = self.h = None
@@ -212,20 +224,28 @@ class TcbfFilter(LeafSystem):
         self._active_set = self.config.solver == "active_set"
         self._hard = _Qp(m, N, self.G, self.h)
         self._soft = _Qp(m, N, self.G, self.h, slack_penalty=self.config.slack_penalty)
-        self._layout = {
-            "u_safe": slice(0, m),
-            "status": slice(m, m + 1),
-            "slack": slice(m + 1, m + 2),
-            "min_b2": slice(m + 2, m + 3),
-            "active_rows": slice(m + 3, m + 4),
-            "intervention": slice(m + 4, m + 5),
-            "u_nom_sampled": slice(m + 5, 2 * m + 5),
-            "b2": slice(2 * m + 5, 2 * m + 5 + N),
+        sizes = {
+            "u_safe": m2,
+            "status": 1,
+            "slack": 1,
+            "min_b2": 1,
+            "active_rows": 1,
+            "intervention": 1,
+            "u_nom_sampled": m2,
+            "b2": N,
+            "qp_solution": m,
+            "realisation_error": 1,
         }
-        self._size = 2 * m + 5 + N
+        self._layout, start = {}, 0
+        for name, size in sizes.items():
+            self._layout[name] = slice(start, start + size)
+            start += size
+        self._size = start
         self._xs = self.DeclareDiscreteState(self._size)
         self._state = self.DeclareVectorInputPort("state", n2)
-        self._u_nom = self.DeclareVectorInputPort("u_nom", m)
+        self._u_nom = self.DeclareVectorInputPort("u_nom", m2)
+        k = form.nominal_input_size
+        self._a_nom = self.DeclareVectorInputPort("a_nom", k) if k else None
         self.DeclarePeriodicDiscreteUpdateEvent(self.period, 0.0, self._update)
         self.DeclareInitializationDiscreteUpdateEvent(self._update)
         self._outs = {}
@@ -250,6 +270,10 @@ class TcbfFilter(LeafSystem):
     def get_u_nom_input_port(self):
         return self._u_nom
 
+    def get_a_nom_input_port(self):
+        """The optional nominal abstract input (``None`` for formulations without one)."""
+        return self._a_nom
+
     def get_u_safe_output_port(self):
         return self._outs["u_safe"]
 
@@ -273,6 +297,12 @@ class TcbfFilter(LeafSystem):
 
     def get_u_nom_sampled_output_port(self):
         return self._outs["u_nom_sampled"]
+
+    def get_qp_solution_output_port(self):
+        return self._outs["qp_solution"]
+
+    def get_realisation_error_output_port(self):
+        return self._outs["realisation_error"]
 
     # -- the filter -------------------------------------------------------------------------
     def _residual(self, A, b, u):
@@ -346,16 +376,12 @@ class TcbfFilter(LeafSystem):
             )
         return u if u is not None and np.all(np.isfinite(u)) else u_nom
 
-    def _rows(self, x2):
-        """``(A, b, b2)``: the transfer's fast path when it has one, else ``qp_rows``."""
-        fast = getattr(self.transfer, "fast_qp_rows", None)
-        if fast is not None:
-            return fast(x2)
-        A, b, ev = self.transfer.qp_rows(x2)
-        return A, b, np.asarray(ev.b2, dtype=float)
+    def filter(self, x2, u_nom, a_nom=None) -> dict:
+        """Run one tick of the filter; returns a dict with the output values (all finite).
 
-    def filter(self, x2, u_nom) -> dict:
-        """Run one tick of the filter; returns a dict with the output values (all finite)."""
+        ``a_nom``: the nominal abstract input for formulations that take one (else ignored;
+        ``None`` lets the formulation derive it from ``u_nom``)."""
+        form = self.formulation
         x2 = np.asarray(x2, dtype=float)
         u_nom = np.asarray(u_nom, dtype=float)
         u_nom_finite = (
@@ -363,35 +389,52 @@ class TcbfFilter(LeafSystem):
         )
         tol = self.config.residual_tol
         try:
-            A, b, b2 = self._rows(x2)
+            w_nom = np.asarray(form.nominal(x2, u_nom_finite, a_nom), dtype=float)
+            A, b, b2 = form.rows(x2)
             # one reduction: a sum is finite iff every term is (or overflows, → fallback)
-            finite = bool(np.isfinite(A.sum() + b.sum() + x2.sum() + u_nom.sum()))
+            finite = bool(np.isfinite(A.sum() + b.sum() + x2.sum() + u_nom.sum() + w_nom.sum()))
         except (ValueError, RuntimeError, ArithmeticError, np.linalg.LinAlgError):
             A, b, b2, finite = None, None, np.full(self.N, -np.inf), False
-        u, sigma, status = None, 0.0, STATUS_FALLBACK
+            w_nom = u_nom_finite if self.m == self.m2 else np.zeros(self.m)
+        w, sigma, status, passed = None, 0.0, STATUS_FALLBACK, False
         if finite:
             lb = b.copy()
-            if self._residual(A, b, u_nom) <= 0.0:
-                u, accepted = u_nom.copy(), True  # u_nom is feasible: the QP's minimizer
+            if self._residual(A, b, w_nom) <= 0.0:
+                w, accepted, passed = w_nom.copy(), True, True  # feasible: the QP's minimizer
             else:
+                adjust = getattr(form, "adjust_nominal", None)
+                if adjust is not None:
+                    w_nom = np.asarray(adjust(x2, w_nom, A, b), dtype=float)
                 if self.config.prune_rows and self._vertices is not None:
                     never_active = np.min(A @ self._vertices.T, axis=1) >= b + tol
                     lb[never_active] = -np.inf
-                u, accepted = self._stage_hard(u_nom, A, lb, b)
+                w, accepted = self._stage_hard(w_nom, A, lb, b)
             if accepted:
                 status = STATUS_HARD
             else:
-                u, sigma = self._stage_slack(u_nom, A, lb)
-                ok = u is not None and np.all(np.isfinite(u)) and np.isfinite(sigma)
-                if ok:  # the smallest σ that makes u feasible (= the optimum up to rounding;
-                    sigma = max(0.0, float((b - A @ u).max()))  # repairs inexact solvers)
-                if ok and self._residual(A, b - sigma, u) <= tol:
+                w, sigma = self._stage_slack(w_nom, A, lb)
+                ok = w is not None and np.all(np.isfinite(w)) and np.isfinite(sigma)
+                if ok:  # the smallest σ that makes w feasible (= the optimum up to rounding;
+                    sigma = max(0.0, float((b - A @ w).max()))  # repairs inexact solvers)
+                if ok and self._residual(A, b - sigma, w) <= tol:
                     status = STATUS_SLACK
                 else:
-                    u, sigma = None, 0.0
-        if u is None:
-            u = self._stage_project(u_nom_finite)
-        margin = A @ u - b if finite else np.full(self.N, np.inf)
+                    w, sigma = None, 0.0
+        if w is None:
+            if not np.all(np.isfinite(w_nom)):
+                w_nom = u_nom_finite if self.m == self.m2 else np.zeros(self.m)
+            w = self._stage_project(w_nom)
+        if passed:  # u_nom itself, bit for bit
+            u, err = u_nom.copy(), form.error_of(x2, u_nom, w)
+        else:
+            try:
+                u, err = form.realise(x2, u_nom_finite, w_nom, w)
+                u = np.asarray(u, dtype=float)
+                if not np.all(np.isfinite(u)):
+                    raise ValueError("non-finite realisation")
+            except (ValueError, RuntimeError, ArithmeticError, np.linalg.LinAlgError):
+                u, err, status = u_nom_finite.copy(), np.inf, STATUS_FALLBACK
+        margin = A @ w - b if finite else np.full(self.N, np.inf)
         b2_safe = b2 if np.isfinite(b2.sum()) else np.where(np.isfinite(b2), b2, -1e300)
         return {
             "u_safe": u,
@@ -402,10 +445,15 @@ class TcbfFilter(LeafSystem):
             "intervention": float(np.linalg.norm(u - u_nom_finite)),
             "u_nom_sampled": u_nom_finite,
             "b2": b2_safe,
+            "qp_solution": w,
+            "realisation_error": float(err) if np.isfinite(err) else 1e300,
         }
 
     def _update(self, context, discrete_state):
-        out = self.filter(self._state.Eval(context), self._u_nom.Eval(context))
+        a_nom = None
+        if self._a_nom is not None and self._a_nom.HasValue(context):
+            a_nom = self._a_nom.Eval(context)
+        out = self.filter(self._state.Eval(context), self._u_nom.Eval(context), a_nom)
         vec = np.zeros(self._size)
         for name, sl in self._layout.items():
             vec[sl] = out[name]
