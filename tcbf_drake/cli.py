@@ -1,7 +1,8 @@
 """The ``tcbf-drake`` command line.
 
-Subcommands: ``fly`` (the main job: nominal and filtered flights on a scenario) and
-``campaign`` (Monte-Carlo flights over random worlds on Dask).
+Subcommands: ``fly`` (the main job: nominal and filtered flights on a scenario),
+``campaign`` (Monte-Carlo flights over random worlds on Dask) and ``certify`` (sampled check
+of CBF validity, Definition 1, for a formulation's QP rows).
 Errors in user input (scenario files, options) exit with code 2 and a one-line message.
 """
 
@@ -30,6 +31,10 @@ def build_parser() -> argparse.ArgumentParser:
 
     camp = sub.add_parser("campaign", help="Monte-Carlo flights over random worlds (Dask)")
     add_campaign_arguments(camp)
+    from tcbf_drake.certify import add_certify_arguments
+
+    cert = sub.add_parser("certify", help="sampled check of CBF validity (Definition 1)")
+    add_certify_arguments(cert)
     return parser
 
 
@@ -48,6 +53,10 @@ def main(argv: list[str] | None = None) -> int:
         from tcbf_drake.campaign import run_campaign_command
 
         return run_campaign_command(args)
+    if args.command == "certify":
+        from tcbf_drake.certify import run_certify_command
+
+        return run_certify_command(args)
     parser.error(f"unknown command {args.command!r}")
     return 2
 

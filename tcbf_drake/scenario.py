@@ -15,7 +15,8 @@ Schema (metres, world frame, z up)::
     gains: {Kp: 4.0, Kv: 4.0, Q: 1.0, k_b1: 1.5, k_b2: 3.0, eta: 0.5, s0: 1.0,
             k_p: 8.0, k_v: 4.0, k_R: 300.0, k_Omega: 35.0}
     filter: {rate: 500.0, solver: clarabel, margin: 0.1, slack_penalty: 1.0e6,
-             formulation: acceleration, epsilon: 0.5, max_tilt_deg: 45.0}
+             formulation: acceleration, epsilon: 0.1, max_tilt_deg: 45.0,
+             circulation: 0.5}
     planner: {algorithm: rrt_star, time_budget: 2.0, max_iterations: 3000, margin: 0.3,
               v_max: 1.5, a_max: 2.0}
 

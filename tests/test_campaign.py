@@ -181,3 +181,30 @@ def test_run_keys_are_the_metrics_and_results_columns():
     result, _ = fly(load_scenario("overhang"), duration=1.0)
     assert tuple(result.metrics) == RUN_KEYS
     assert set(RUN_KEYS) - {"filtered"} <= set(C.FIELDS)
+
+
+def test_formulation_and_planner_options_become_recorded_params(tmp_path, capsys):
+    import argparse
+
+    from tcbf_drake.campaign import campaign_params, parse_params, run_flight
+
+    args = argparse.Namespace(
+        param=["gains.k_b1=1,2"], formulation="paper,acceleration", planner="straight"
+    )
+    params = campaign_params(args)
+    combos = parse_params(params)
+    assert len(combos) == 4
+    assert {c["filter.formulation"] for c in combos} == {"paper", "acceleration"}
+    assert all(c["planner.algorithm"] == "straight" for c in combos)
+    code = main(["campaign", "--worlds", "1", "--formulation", "banana", "--out", str(tmp_path)])
+    assert code == 2 and "valid names are" in capsys.readouterr().err
+    # a straight-planner flight of a random world flies the segment start → goal
+    world = C.random_world(2026, 3)
+    m = run_flight(
+        world.to_yaml(),
+        "world_0003",
+        "filtered",
+        {"planner.algorithm": "straight", "filter.formulation": "paper"},
+        2.0,
+    )
+    assert m["sim_time"] == pytest.approx(2.0, abs=0.01)

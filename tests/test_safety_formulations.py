@@ -245,8 +245,11 @@ def test_single_row_closed_form(params, transfer):
     assert out["status"] == 0.0 and out["active_rows"] == 1.0
 
 
-def test_deadlock_breaking_adds_the_circulation_term(params, transfer):
+def test_deadlock_breaking_adds_the_circulation_term(params):
     """κ c_i (e3 × n_i) added to a nominal that pushes straight at a sphere (head-on)."""
+    from tcbf_drake.core.instances import paper_instance
+
+    transfer = paper_instance(params, [[5.0, 5.0, 2.0]], [1.2])
     form0 = make_acc(transfer, params)
     form = make_acc(transfer, params, circulation=0.5)
     c, rho = transfer.barrier.centers[0], transfer.barrier.radii[0]
@@ -267,6 +270,11 @@ def test_deadlock_breaking_adds_the_circulation_term(params, transfer):
     f0 = TcbfFilter(form0).filter(x, np.array([5.0, 0, 0, 0]), a_nom)["qp_solution"]
     f1 = TcbfFilter(form).filter(x, np.array([5.0, 0, 0, 0]), a_nom)["qp_solution"]
     assert abs(f0[1]) < 1e-9 and f1 @ np.cross(E3, n) > 0.1
+    # the realisation starts from the *unadjusted* a_nom (the one u_nom belongs to)
+    u_nom = np.array([5.0, 0.01, -0.02, 0.0])
+    out = TcbfFilter(form).filter(x, u_nom, a_nom)
+    want, _ = form.realise(x, u_nom, a_nom, out["qp_solution"])
+    np.testing.assert_array_equal(out["u_safe"], want)
     # a vehicle already moving around the sphere (tangential drive ≥ κ c_0) gets no push
     x[4] = 0.5 * c0 / transfer.barrier.k_b1 + 1.0
     A, b, _ = form.rows(x)

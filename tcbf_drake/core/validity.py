@@ -312,9 +312,7 @@ def _eval_rows(rows, x, n_rows, m, where):
     except (ValueError, TypeError) as e:
         raise type(e)(f"rows({where}) raised: {e}") from None
     if not isinstance(out, (tuple, list)) or len(out) < 2:
-        raise TypeError(
-            f"rows({where}): expected a tuple (A, b[, ...]), got {type(out).__name__}"
-        )
+        raise TypeError(f"rows({where}): expected a tuple (A, b[, ...]), got {type(out).__name__}")
     A = np.asarray(out[0], dtype=float)
     b = np.asarray(out[1], dtype=float).reshape(-1)
     if A.ndim == 1 and b.shape == (1,):
@@ -329,9 +327,7 @@ def _eval_rows(rows, x, n_rows, m, where):
             f"rows({where}): expected {n_rows} rows as at the first state, got {A.shape[0]}"
         )
     if m is not None and A.shape[1] != m:
-        raise ValueError(
-            f"rows({where}): A has {A.shape[1]} columns but the input set is in R^{m}"
-        )
+        raise ValueError(f"rows({where}): A has {A.shape[1]} columns but the input set is in R^{m}")
     if not (np.isfinite(A).all() and np.isfinite(b).all()):
         raise ValueError(f"rows({where}): A and b must be finite, got non-finite values")
     return A, b
@@ -436,7 +432,10 @@ def _falsify(worst_of, perturb, dim, starts, sampled_worst, evals, step, rng, to
 
     def make_objective(x0):
         def objective(z):
-            x = np.asarray(perturb(x0, np.asarray(z, dtype=float)), dtype=float).reshape(-1)
+            x = perturb(x0, np.asarray(z, dtype=float))
+            if x is None:  # z leaves the set being certified
+                return _CLIP
+            x = np.asarray(x, dtype=float).reshape(-1)
             if x.shape != (n,) or not np.isfinite(x).all():
                 raise ValueError(
                     f"perturb(x0, z): expected a finite state of length {n}, got shape "
@@ -523,7 +522,8 @@ def check_cbf_validity(
         falsify_evals: margin evaluations per descent (Nelder–Mead ``maxfev``).
         falsify_step: size of the initial simplex in ``z`` (units of ``perturb``'s ``z``).
         perturb: ``perturb(x0, z) -> x``, a state near ``x0`` on the set being certified for a
-            low-dimensional ``z`` (``perturb(x0, 0)`` should give ``x0``).
+            low-dimensional ``z`` (``perturb(x0, 0)`` should give ``x0``), or ``None`` when ``z``
+            leaves that set (the descent then treats the point as +∞).
         perturb_dim: dimension of ``z``; default ``perturb.dim``.
         seed: seed of the random orientation of each descent's initial simplex.
         method: ``"auto"`` (vertices for a bounded polytope, LP otherwise) or ``"lp"`` (HiGHS
@@ -558,7 +558,10 @@ def check_cbf_validity(
             raise ValueError(f"G, h: expected shapes (k, m) and (k,), got {G.shape} and {h.shape}")
         if not (np.isfinite(G).all() and np.isfinite(h).all()):
             raise ValueError("G, h: expected finite values, got NaN or inf")
-    for name, value, valid in (("method", method, ("auto", "lp")), ("joint", joint, ("auto", "lp"))):
+    for name, value, valid in (
+        ("method", method, ("auto", "lp")),
+        ("joint", joint, ("auto", "lp")),
+    ):
         if value not in valid:
             raise ValueError(f"{name}: expected one of {list(valid)}, got {value!r}")
     if not (isinstance(tol, (int, float)) and math.isfinite(tol) and tol >= 0):

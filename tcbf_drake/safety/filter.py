@@ -397,22 +397,23 @@ class TcbfFilter(LeafSystem):
             A, b, b2, finite = None, None, np.full(self.N, -np.inf), False
             w_nom = u_nom_finite if self.m == self.m2 else np.zeros(self.m)
         w, sigma, status, passed = None, 0.0, STATUS_FALLBACK, False
+        w_target = w_nom  # the QP's target: w_nom, or w_nom with the formulation's adjustment
         if finite:
             lb = b.copy()
             if self._residual(A, b, w_nom) <= 0.0:
                 w, accepted, passed = w_nom.copy(), True, True  # feasible: the QP's minimizer
             else:
                 adjust = getattr(form, "adjust_nominal", None)
-                if adjust is not None:
-                    w_nom = np.asarray(adjust(x2, w_nom, A, b), dtype=float)
+                if adjust is not None:  # realise() still starts from the unadjusted w_nom
+                    w_target = np.asarray(adjust(x2, w_nom, A, b), dtype=float)
                 if self.config.prune_rows and self._vertices is not None:
                     never_active = np.min(A @ self._vertices.T, axis=1) >= b + tol
                     lb[never_active] = -np.inf
-                w, accepted = self._stage_hard(w_nom, A, lb, b)
+                w, accepted = self._stage_hard(w_target, A, lb, b)
             if accepted:
                 status = STATUS_HARD
             else:
-                w, sigma = self._stage_slack(w_nom, A, lb)
+                w, sigma = self._stage_slack(w_target, A, lb)
                 ok = w is not None and np.all(np.isfinite(w)) and np.isfinite(sigma)
                 if ok:  # the smallest σ that makes w feasible (= the optimum up to rounding;
                     sigma = max(0.0, float((b - A @ w).max()))  # repairs inexact solvers)

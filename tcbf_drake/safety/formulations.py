@@ -46,7 +46,7 @@ FORMULATIONS = ("paper", "acceleration")
 #: The default formulation (the one measured safest on the shipped scenarios; see README).
 DEFAULT_FORMULATION = "acceleration"
 #: Default ε [m/s²] of the acceleration formulation (see :class:`AccelerationFormulation`).
-DEFAULT_EPSILON = 0.5
+DEFAULT_EPSILON = 0.1
 #: Default κ of the acceleration formulation's deadlock breaking.
 DEFAULT_CIRCULATION = 0.5
 
