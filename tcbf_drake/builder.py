@@ -21,6 +21,7 @@ from pydrake.systems.primitives import LogVectorOutput, VectorLogSink, ZeroOrder
 from pydrake.trajectories import PiecewisePolynomial
 
 from tcbf_drake.core.instances import paper_instance
+from tcbf_drake.core.reduced_order import SphereAccelerationRows
 from tcbf_drake.core.transfer import TransferredBarrier
 from tcbf_drake.nominal.lqr import LqrController
 from tcbf_drake.nominal.minsnap import minimum_snap
@@ -30,7 +31,6 @@ from tcbf_drake.nominal.se3 import SE3Controller
 from tcbf_drake.nominal.source import MinimumSnapSource
 from tcbf_drake.quadrotor.params import QuadrotorParams
 from tcbf_drake.quadrotor.plant import QuadrotorGeometry, QuadrotorPlant, RotorMixer
-from tcbf_drake.core.reduced_order import SphereAccelerationRows
 from tcbf_drake.safety.filter import TcbfFilter, rotor_polytope
 from tcbf_drake.safety.formulations import (
     FORMULATIONS,

@@ -248,7 +248,9 @@ def validate_scenario(s: Scenario) -> Scenario:
     if not (np.isfinite(s.filter.epsilon) and s.filter.epsilon >= 0):
         raise ScenarioError(f"filter.epsilon: must be finite and >= 0 m/s², got {s.filter.epsilon}")
     if not (np.isfinite(s.filter.circulation) and s.filter.circulation >= 0):
-        raise ScenarioError(f"filter.circulation: must be finite and >= 0, got {s.filter.circulation}")
+        raise ScenarioError(
+            f"filter.circulation: must be finite and >= 0, got {s.filter.circulation}"
+        )
     if not 0 < s.filter.max_tilt_deg < 90:
         raise ScenarioError(
             f"filter.max_tilt_deg: must be in (0, 90) degrees, got {s.filter.max_tilt_deg}"

@@ -95,7 +95,10 @@ def save_plots(out: Path, scenario, nav, runs: dict) -> list[Path]:
             ax[0].plot(t, b2[:, i], lw=1.0, alpha=0.8)
         ax[0].plot(t, b2.min(axis=1), "k--", lw=2.0, label="min_i b2,i")
         ax[0].axhline(0.0, color="grey", lw=0.8)
-        ax[0].set(xlabel="t [s]", ylabel="b2 [m²/s]", title=f"transferred barriers ({run.label}, {scenario.filter.formulation})",
+        ax[0].set(
+            xlabel="t [s]",
+            ylabel="b2 [m²/s]",
+            title=f"transferred barriers ({run.label}, {scenario.filter.formulation})",
         )
         ax[0].set_ylim(min(-1.0, b2.min() * 1.1), np.percentile(b2, 60) * 1.2 + 1)
         ax[0].legend()
@@ -166,9 +169,7 @@ def save_plots(out: Path, scenario, nav, runs: dict) -> list[Path]:
         axs[i].set_ylabel(labels[i])
     axs[0].legend()
     axs[-1].set_xlabel("t [s]")
-    fig.suptitle(
-        f"nominal and filtered inputs ({run.label} flight, {scenario.filter.formulation})"
-    )
+    fig.suptitle(f"nominal and filtered inputs ({run.label} flight, {scenario.filter.formulation})")
     fig.tight_layout()
     files.append(out / "inputs.png")
     fig.savefig(files[-1], dpi=110)

@@ -83,13 +83,16 @@ def straight_forest(
             continue
         if min(np.linalg.norm(c - start), np.linalg.norm(c - goal)) < r + pad + 0.5:
             continue
-        if any(np.linalg.norm(c - q) < r + s + 2 * pad + gap for q, s in zip(centers, radii)):
+        if any(
+            np.linalg.norm(c - q) < r + s + 2 * pad + gap
+            for q, s in zip(centers, radii, strict=True)
+        ):
             continue
         centers.append(c)
         radii.append(r)
     if len(radii) < n_spheres:
         raise ValueError(f"straight_forest: placed {len(radii)} of {n_spheres} spheres")
-    base.obstacles = [Obstacle(c.tolist(), r) for c, r in zip(centers, radii)]
+    base.obstacles = [Obstacle(c.tolist(), r) for c, r in zip(centers, radii, strict=True)]
     return validate_scenario(base)
 
 
@@ -117,28 +120,24 @@ SHIPPED = {
     ),
     "straight_forest_30": (
         "30 spheres around an 18 m straight segment",
-        lambda: straight_forest(
-            "straight_forest_30", 30, 30, radius_range=(0.25, 0.5), tube=2.4
-        ),
+        lambda: straight_forest("straight_forest_30", 30, 30, radius_range=(0.25, 0.5), tube=2.4),
     ),
     "straight_forest_40": (
         "40 spheres around an 18 m straight segment",
-        lambda: straight_forest(
-            "straight_forest_40", 40, 40, radius_range=(0.2, 0.45), tube=2.8
-        ),
+        lambda: straight_forest("straight_forest_40", 40, 40, radius_range=(0.2, 0.45), tube=2.8),
     ),
     "straight_forest_tight": (
         "12 larger spheres in a narrower tube (gap between inflated shells 0.1 m or more)",
-        lambda: straight_forest(
-            "straight_forest_tight", 7, 12, radius_range=(0.5, 0.9), tube=1.4
-        ),
+        lambda: straight_forest("straight_forest_tight", 7, 12, radius_range=(0.5, 0.9), tube=1.4),
     ),
     "straight_passage": (
         "a passage between two spheres side by side; the path is 0.35 m off the gap's centre "
         "and cuts one of them (inflated clearance 0.15 m on each side at the gap's centre)",
         lambda: _single(
-            "straight_passage", [((5.0, 6.3, 2.0), 0.8), ((5.0, 3.7, 2.0), 0.8)],
-            start=(1.0, 5.35, 2.0), goal=(9.0, 5.35, 2.0),
+            "straight_passage",
+            [((5.0, 6.3, 2.0), 0.8), ((5.0, 3.7, 2.0), 0.8)],
+            start=(1.0, 5.35, 2.0),
+            goal=(9.0, 5.35, 2.0),
         ),
     ),
     "straight_sphere_below": (
@@ -154,7 +153,8 @@ SHIPPED = {
         lambda: _single(
             "straight_wall",
             [((5.0, 5.0 + 2.0 * k, 2.0), 0.6) for k in (-2, -1, 0, 1, 2)],
-            start=(1.0, 5.4, 2.0), goal=(9.0, 5.4, 2.0),
+            start=(1.0, 5.4, 2.0),
+            goal=(9.0, 5.4, 2.0),
         ),
     ),
 }

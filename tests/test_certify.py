@@ -131,6 +131,7 @@ def test_joint_infeasible_pair():
         np.testing.assert_allclose(rep.joint_margins, -0.5, atol=1e-9)
         assert rep.joint_exact.all()
     np.testing.assert_allclose(rep.margins, [[4.0, 5.0], [4.0, 5.0]], atol=1e-9)
+    assert rep.input_vertices == 2  # the interval's end points
     feasible = check_cbf_validity(_const_rows([[1.0], [-1.0]], [0.0, -1.0]), np.zeros((1, 1)))
     assert feasible.joint_violations == 0
     np.testing.assert_allclose(feasible.joint_margins, 0.5, atol=1e-9)

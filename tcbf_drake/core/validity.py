@@ -251,10 +251,10 @@ def _linprog(c, A_ub, b_ub, bounds):
 class _InputSet:
     """``U = {u : G u ≤ h}`` (or ``R^m``), with its vertices when bounded."""
 
-    def __init__(self, G, h, m: int | None, method: str):
+    def __init__(self, G, h, method: str):
         self.G = self.h = self.vertices = None
-        if G is None:
-            self.m, self.kind, self.bounded = m, "unbounded", False
+        if G is None:  # the dimension m is taken from the rows
+            self.m, self.kind, self.bounded = None, "unbounded", False
             return
         self.G, self.h = G, h
         self.m, self.kind = G.shape[1], "polytope"
@@ -270,6 +270,7 @@ class _InputSet:
             raise ValueError(f"input set: Chebyshev-centre LP failed ({res.message})")
         centre, radius = res.x[:k], res.x[-1]
         self.bounded = True
+        extremes = []
         for j in range(k):
             for sign in (1.0, -1.0):
                 e = np.zeros(k)
@@ -277,7 +278,11 @@ class _InputSet:
                 r = _linprog(e, G, h, [(None, None)] * k)
                 if r.status == 3:
                     self.bounded = False
-        if self.bounded and method == "auto" and radius > 1e-9:
+                elif r.status == 0:
+                    extremes.append(r.x)
+        if self.bounded and method == "auto" and k == 1:  # an interval: its two end points
+            self.vertices = np.array(extremes)
+        elif self.bounded and method == "auto" and radius > 1e-9:
             from scipy.spatial import HalfspaceIntersection, QhullError
 
             try:
@@ -288,9 +293,6 @@ class _InputSet:
                 self.vertices = V[np.sort(keep)]
             except QhullError:
                 self.vertices = None
-
-    def describe(self) -> str:
-        return self.kind
 
 
 def _as_matrix(value, name, shape_hint):
@@ -592,7 +594,7 @@ def check_cbf_validity(
             raise ValueError(f"perturb_dim: expected a positive integer, got {perturb_dim}")
 
     S, n = X.shape
-    U = _InputSet(G, h, None, method)
+    U = _InputSet(G, h, method)
     A0, b0 = _eval_rows(rows, X[0], None, U.m, "states[0]")
     N, m = A0.shape
     if U.m is None:
@@ -691,14 +693,14 @@ def check_cbf_validity(
         samples=S,
         rows=N,
         input_dim=m,
-        input_set=U.describe(),
+        input_set=U.kind,
         input_vertices=None if U.vertices is None else int(len(U.vertices)),
         tol=float(tol),
         violations=int(bad.sum()),
         violations_per_state=per_state,
         violating_states=violating_states,
         fraction=violating_states / S,
-        per_row_fraction=bad.mean(axis=0) if S else np.zeros(N),
+        per_row_fraction=bad.mean(axis=0),
         joint_violations=joint_bad,
         joint_fraction=joint_bad / S,
         worst=worst,
