@@ -41,6 +41,15 @@ SHIPPED = (
     "overhang",
     "narrow_passage",
     "climb_over",
+    "straight_forest_10",
+    "straight_forest_20",
+    "straight_forest_30",
+    "straight_forest_40",
+    "straight_forest_tight",
+    "straight_passage",
+    "straight_sphere_below",
+    "straight_offset_head_on",
+    "straight_wall",
 )
 
 
