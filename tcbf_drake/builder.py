@@ -20,6 +20,7 @@ from pydrake.systems.framework import Diagram, DiagramBuilder
 from pydrake.systems.primitives import LogVectorOutput, VectorLogSink, ZeroOrderHold
 from pydrake.trajectories import PiecewisePolynomial
 
+from tcbf_drake.core.backstep import BackstepBarrier, BackstepGains
 from tcbf_drake.core.instances import paper_instance
 from tcbf_drake.core.reduced_order import SphereAccelerationRows
 from tcbf_drake.core.transfer import TransferredBarrier
@@ -35,6 +36,7 @@ from tcbf_drake.safety.filter import TcbfFilter, rotor_polytope
 from tcbf_drake.safety.formulations import (
     FORMULATIONS,
     AccelerationFormulation,
+    BackstepFormulation,
     PaperFormulation,
     ThrustVectorSet,
 )
@@ -104,6 +106,29 @@ def make_formulation(scenario: Scenario, params: QuadrotorParams, transfer: Tran
         thrust_set = ThrustVectorSet(floor_fraction=sec.rotor_floor, max_tilt_deg=sec.max_tilt_deg)
         return AccelerationFormulation(
             rows, params, thrust_set, k_R=scenario.gains.k_R, circulation=sec.circulation
+        )
+    if sec.formulation == "backstep":
+        G, h, vertices = rotor_polytope(params, sec.rotor_floor)
+        k2 = scenario.gains.k_b2
+        barrier = BackstepBarrier(
+            transfer.barrier.centers,
+            transfer.barrier.radii,
+            scenario.gains.k_b1,
+            k2,
+            params.mass,
+            params.gravity,
+            params.J,
+            BackstepGains(mu=sec.mu, nu=sec.nu, gamma=k2),
+        )
+        return BackstepFormulation(
+            barrier,
+            params,
+            G,
+            h,
+            vertices,
+            period=1.0 / sec.rate,
+            circulation=sec.circulation,
+            k_R=scenario.gains.k_R,
         )
     raise ValueError(
         f"unknown formulation {sec.formulation!r}; valid names are {list(FORMULATIONS)}"

@@ -31,6 +31,7 @@ from typing import Optional
 import numpy as np
 from pydrake.common.yaml import yaml_load, yaml_load_typed
 
+from tcbf_drake.core.backstep import BackstepGains
 from tcbf_drake.core.instances import TransferGains
 from tcbf_drake.nominal.minsnap import MinimumSnapConfig
 from tcbf_drake.nominal.planner import PlannerConfig
@@ -113,6 +114,10 @@ class FilterSection:
     :mod:`tcbf_drake.safety.formulations`) or ``paper`` (the paper's QP on ``(f, M)``).
     ``epsilon`` [m/s²]: the bound on the realisation error compensated in the acceleration
     formulation's rows; ``max_tilt_deg``: the tilt limit of its thrust-vector set.
+    ``formulation: backstep`` is the backstepped barrier of :mod:`tcbf_drake.core.backstep`
+    (the moments enter the rows); ``mu`` [1/s³] and ``nu`` [1/(m² s)] are its linear margins
+    (``b2 = b1 − (n·(ξ − k))²/(2μ)``, ``b3 = b2 − ‖Ω⊥ − Ω_s‖²/(2ν)``; larger is thinner), and its
+    ``γ`` is ``gains.k_b2``.
     """
 
     rate: float = FilterConfig.rate
@@ -124,6 +129,8 @@ class FilterSection:
     epsilon: float = DEFAULT_EPSILON
     max_tilt_deg: float = ThrustVectorSet.max_tilt_deg
     circulation: float = DEFAULT_CIRCULATION
+    mu: float = BackstepGains.mu
+    nu: float = BackstepGains.nu
 
     def config(self) -> FilterConfig:
         return FilterConfig(rate=self.rate, solver=self.solver, slack_penalty=self.slack_penalty)
@@ -251,6 +258,10 @@ def validate_scenario(s: Scenario) -> Scenario:
         raise ScenarioError(
             f"filter.circulation: must be finite and >= 0, got {s.filter.circulation}"
         )
+    for name in ("mu", "nu"):
+        value = getattr(s.filter, name)
+        if not (np.isfinite(value) and value > 0):
+            raise ScenarioError(f"filter.{name}: must be finite and > 0, got {value}")
     if not 0 < s.filter.max_tilt_deg < 90:
         raise ScenarioError(
             f"filter.max_tilt_deg: must be in (0, 90) degrees, got {s.filter.max_tilt_deg}"

@@ -48,6 +48,8 @@ from tcbf_drake.safety import ldp
 from tcbf_drake.safety.formulations import PaperFormulation
 
 STATUS_HARD, STATUS_SLACK, STATUS_FALLBACK = 0, 1, 2
+#: Rounds of tangent cuts for formulations with a ``rows_and_correction`` (see formulations).
+MAX_CUT_ROUNDS = 24
 SOLVERS = {"active_set": ClarabelSolver, "clarabel": ClarabelSolver, "osqp": OsqpSolver}
 
 
@@ -130,6 +132,10 @@ class _Qp:
 
     def solve(self, solver, opts, u_nom, A, lb):
         self.cost.evaluator().UpdateCoefficients(2.0 * np.eye(len(u_nom)), -2.0 * u_nom)
+        if len(lb) < self._A.shape[0]:  # fewer rows than the capacity: pad with inactive rows
+            pad = self._A.shape[0] - len(lb)
+            A = np.vstack([A, np.zeros((pad, A.shape[1]))])
+            lb = np.concatenate([lb, np.full(pad, -np.inf)])
         self._A[:, : A.shape[1]] = A
         self.rows.evaluator().UpdateCoefficients(self._A, lb, np.full(len(lb), np.inf))
         try:
@@ -222,8 +228,13 @@ class TcbfFilter(LeafSystem):
         self._vertices = None if vertices is None else np.asarray(vertices, float).reshape(-1, m)
         self._solver, self._opts = _solver_and_options(self.config.solver)
         self._active_set = self.config.solver == "active_set"
-        self._hard = _Qp(m, N, self.G, self.h)
-        self._soft = _Qp(m, N, self.G, self.h, slack_penalty=self.config.slack_penalty)
+        self._with_correction = hasattr(form, "rows_and_correction")
+        # rows of the QP: the N barrier rows, and up to N tangent cuts per round
+        self._row_capacity = N * (1 + MAX_CUT_ROUNDS) if self._with_correction else N
+        self._hard = _Qp(m, self._row_capacity, self.G, self.h)
+        self._soft = _Qp(
+            m, self._row_capacity, self.G, self.h, slack_penalty=self.config.slack_penalty
+        )
         sizes = {
             "u_safe": m2,
             "status": 1,
@@ -241,7 +252,11 @@ class TcbfFilter(LeafSystem):
             self._layout[name] = slice(start, start + size)
             start += size
         self._size = start
-        self._xs = self.DeclareDiscreteState(self._size)
+        self._uses_prev = bool(getattr(form, "uses_previous_input", False))
+        initial = np.zeros(self._size)
+        if self._uses_prev:  # the dynamic extension's state before the first tick
+            initial[self._layout["u_safe"]] = np.asarray(form.initial_input, dtype=float)
+        self._xs = self.DeclareDiscreteState(initial)
         self._state = self.DeclareVectorInputPort("state", n2)
         self._u_nom = self.DeclareVectorInputPort("u_nom", m2)
         k = form.nominal_input_size
@@ -376,11 +391,33 @@ class TcbfFilter(LeafSystem):
             )
         return u if u is not None and np.all(np.isfinite(u)) else u_nom
 
-    def filter(self, x2, u_nom, a_nom=None) -> dict:
+    def _add_cuts(self, correction, w, A, b):
+        """Append the tangent cuts of the rows whose correction ``g(w) < −residual_tol``;
+        returns ``(A, b, added)`` (see the formulation protocol)."""
+        g, dg = correction(w)
+        bad = g < -self.config.residual_tol
+        if not bad.any() or len(b) + int(bad.sum()) > self._row_capacity:
+            return A, b, False
+        cut_A = dg[bad]
+        return np.vstack([A, cut_A]), np.concatenate([b, cut_A @ w - g[bad]]), True
+
+    def _fallback_nominal(self, x2, u_nom_finite):
+        """The formulation's nominal decision from ``u_nom`` alone, when its data failed."""
+        try:
+            w = np.asarray(self.formulation.nominal(x2, u_nom_finite, None), dtype=float)
+            if w.shape == (self.m,) and np.all(np.isfinite(w)):
+                return w
+        except (ValueError, RuntimeError, ArithmeticError, np.linalg.LinAlgError):
+            pass
+        return u_nom_finite if self.m == self.m2 else np.zeros(self.m)
+
+    def filter(self, x2, u_nom, a_nom=None, u_prev=None) -> dict:
         """Run one tick of the filter; returns a dict with the output values (all finite).
 
         ``a_nom``: the nominal abstract input for formulations that take one (else ignored;
-        ``None`` lets the formulation derive it from ``u_nom``)."""
+        ``None`` lets the formulation derive it from ``u_nom``). ``u_prev``: the input applied
+        at the previous tick, for formulations with ``uses_previous_input`` (``None``: their
+        ``initial_input``; ignored by the others)."""
         form = self.formulation
         x2 = np.asarray(x2, dtype=float)
         u_nom = np.asarray(u_nom, dtype=float)
@@ -388,28 +425,47 @@ class TcbfFilter(LeafSystem):
             u_nom if np.isfinite(u_nom.sum()) else np.where(np.isfinite(u_nom), u_nom, 0.0)
         )
         tol = self.config.residual_tol
+        correction = None
         try:
             w_nom = np.asarray(form.nominal(x2, u_nom_finite, a_nom), dtype=float)
-            A, b, b2 = form.rows(x2)
+            args = (x2,)
+            if self._uses_prev:
+                args = (x2, form.initial_input if u_prev is None else np.asarray(u_prev, float))
+            if self._with_correction:
+                A, b, b2, correction = form.rows_and_correction(*args)
+            else:
+                A, b, b2 = form.rows(*args)
             # one reduction: a sum is finite iff every term is (or overflows, → fallback)
             finite = bool(np.isfinite(A.sum() + b.sum() + x2.sum() + u_nom.sum() + w_nom.sum()))
         except (ValueError, RuntimeError, ArithmeticError, np.linalg.LinAlgError):
             A, b, b2, finite = None, None, np.full(self.N, -np.inf), False
-            w_nom = u_nom_finite if self.m == self.m2 else np.zeros(self.m)
+            w_nom = self._fallback_nominal(x2, u_nom_finite)
         w, sigma, status, passed = None, 0.0, STATUS_FALLBACK, False
         w_target = w_nom  # the QP's target: w_nom, or w_nom with the formulation's adjustment
         if finite:
+            feasible = self._residual(A, b, w_nom) <= 0.0
+            if feasible and correction is not None:
+                A, b, added = self._add_cuts(correction, w_nom, A, b)
+                feasible = not added
             lb = b.copy()
-            if self._residual(A, b, w_nom) <= 0.0:
+            if feasible:
                 w, accepted, passed = w_nom.copy(), True, True  # feasible: the QP's minimizer
             else:
                 adjust = getattr(form, "adjust_nominal", None)
                 if adjust is not None:  # realise() still starts from the unadjusted w_nom
-                    w_target = np.asarray(adjust(x2, w_nom, A, b), dtype=float)
+                    w_target = np.asarray(adjust(x2, w_nom, A, b, a_nom), dtype=float)
                 if self.config.prune_rows and self._vertices is not None:
                     never_active = np.min(A @ self._vertices.T, axis=1) >= b + tol
                     lb[never_active] = -np.inf
                 w, accepted = self._stage_hard(w_target, A, lb, b)
+                for _ in range(MAX_CUT_ROUNDS if correction is not None else 0):
+                    if not accepted:
+                        break
+                    A, b, added = self._add_cuts(correction, w, A, b)
+                    if not added:
+                        break
+                    lb = np.concatenate([lb, b[len(lb) :]])
+                    w, accepted = self._stage_hard(w_target, A, lb, b)
             if accepted:
                 status = STATUS_HARD
             else:
@@ -423,7 +479,7 @@ class TcbfFilter(LeafSystem):
                     w, sigma = None, 0.0
         if w is None:
             if not np.all(np.isfinite(w_nom)):
-                w_nom = u_nom_finite if self.m == self.m2 else np.zeros(self.m)
+                w_nom = self._fallback_nominal(x2, u_nom_finite)
             w = self._stage_project(w_nom)
         if passed:  # u_nom itself, bit for bit
             u, err = u_nom.copy(), form.error_of(x2, u_nom, w)
@@ -435,7 +491,7 @@ class TcbfFilter(LeafSystem):
                     raise ValueError("non-finite realisation")
             except (ValueError, RuntimeError, ArithmeticError, np.linalg.LinAlgError):
                 u, err, status = u_nom_finite.copy(), np.inf, STATUS_FALLBACK
-        margin = A @ w - b if finite else np.full(self.N, np.inf)
+        margin = A[: self.N] @ w - b[: self.N] if finite else np.full(self.N, np.inf)
         b2_safe = b2 if np.isfinite(b2.sum()) else np.where(np.isfinite(b2), b2, -1e300)
         return {
             "u_safe": u,
@@ -454,7 +510,10 @@ class TcbfFilter(LeafSystem):
         a_nom = None
         if self._a_nom is not None and self._a_nom.HasValue(context):
             a_nom = self._a_nom.Eval(context)
-        out = self.filter(self._state.Eval(context), self._u_nom.Eval(context), a_nom)
+        u_prev = None
+        if self._uses_prev:
+            u_prev = context.get_discrete_state_vector().value()[self._layout["u_safe"]]
+        out = self.filter(self._state.Eval(context), self._u_nom.Eval(context), a_nom, u_prev)
         vec = np.zeros(self._size)
         for name, sl in self._layout.items():
             vec[sl] = out[name]

@@ -16,6 +16,10 @@ name           decision ``w``                  rows
 ``acceleration``  ``u1 = a`` [m/s²]            abstract CBF condition at ``Π(x2)``, tightened
                                                by ``ε`` (:mod:`tcbf_drake.core.reduced_order`;
                                                :class:`AccelerationFormulation`)
+``backstep``   ``u2 = (f, M)`` [N, N m]        the backstepped barrier ``b3`` through the
+                                               thrust and attitude dynamics, valid by
+                                               construction (:mod:`tcbf_drake.core.backstep`;
+                                               :class:`BackstepFormulation`)
 =============  ==============================  ==========================================
 
 The protocol (duck-typed; see :class:`PaperFormulation` for the reference implementation):
@@ -26,9 +30,18 @@ The protocol (duck-typed; see :class:`PaperFormulation` for the reference implem
 * ``nominal_input_size``: size of an optional nominal-decision input port (0: none);
 * ``rows(x2) -> (A, b, barrier)``: barrier values are what the filter reports as ``b2``;
 * ``nominal(x2, u_nom, w_nom_or_None) -> w_nom``; optionally
-  ``adjust_nominal(x2, w_nom, A, b) -> w_nom`` (called only when ``w_nom`` violates a row);
+  ``adjust_nominal(x2, w_nom, A, b, a_nom) -> w_nom`` (called only when ``w_nom`` violates a
+  row; ``a_nom`` is the nominal-decision input, or ``None``);
 * ``realise(x2, u_nom, w_nom, w) -> (u2, realisation_error)`` and
-  ``error_of(x2, u2, w) -> realisation_error`` (for ``u2 = u_nom`` passed through).
+  ``error_of(x2, u2, w) -> realisation_error`` (for ``u2 = u_nom`` passed through);
+* optionally ``uses_previous_input = True`` with ``initial_input`` (``num_u2``): the rows depend
+  on the input applied at the previous tick (a dynamic extension); the filter then calls
+  ``rows(x2, u_prev)`` with the ``u2`` it applied last (``initial_input`` before the first
+  tick) and keeps it in its discrete state;
+* optionally ``rows_and_correction(x2, u_prev) -> (A, b, barrier, correction)``, with
+  ``correction(w) -> (g, ∇g)`` a concave condition ``g(w) ≥ 0`` per row that the first-order
+  rows relax: the filter then adds tangent cuts ``g(w_k) + ∇g(w_k)(w − w_k) ≥ 0`` at its
+  solution until ``g ≥ −residual_tol`` (Kelley's cutting planes; each cut keeps the exact set).
 """
 
 from __future__ import annotations
@@ -38,15 +51,18 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from tcbf_drake.core.backstep import BackstepBarrier
 from tcbf_drake.core.reduced_order import AbstractInputRows
 from tcbf_drake.core.transfer import TransferredBarrier
 
 #: Names of the formulations the builder, the scenario and the CLI accept.
-FORMULATIONS = ("paper", "acceleration")
+FORMULATIONS = ("paper", "acceleration", "backstep")
 #: The default formulation (the one measured safest on the shipped scenarios; see README).
 DEFAULT_FORMULATION = "acceleration"
 #: Default ε [m/s²] of the acceleration formulation (see :class:`AccelerationFormulation`).
 DEFAULT_EPSILON = 0.1
+#: Default thrust weight κ [m] of the backstep formulation's cost (see BackstepFormulation).
+DEFAULT_THRUST_WEIGHT = 30.0
 #: Default κ of the acceleration formulation's deadlock breaking.
 DEFAULT_CIRCULATION = 0.5
 
@@ -132,6 +148,48 @@ class ThrustVectorSet:
         G, h = G / np.linalg.norm(G, axis=1)[:, None], h / np.linalg.norm(G, axis=1)
         # on a = w − g e3: G w ≤ h  ⇔  G a ≤ h − g G e3
         return G, h - gravity * G[:, 2], pts[hull.vertices] - gravity * e3
+
+
+def circulation_push(a_nom, v, k_b1, kappa, normals, corrections):
+    """The deadlock-breaking push (:class:`AccelerationFormulation`): for each obstacle row
+    with outward unit normal ``n_i`` and correction ``c_i > 0`` [m/s²] that ``a_nom`` needs,
+    ``κ c_i max(0, 1 − ‖τ_i‖/(κ c_i)) (e3 × n_i)`` with the tangential drive
+    ``τ_i = (I − n_i n_iᵀ)(a_nom + k_b1 v)``; returns the sum [m/s²] (3,)."""
+    push = np.zeros(3)
+    if not kappa:
+        return push
+    drive = np.asarray(a_nom, dtype=float) + k_b1 * np.asarray(v, dtype=float)
+    for n, c in zip(normals, corrections, strict=True):
+        tau = drive - (n @ drive) * n
+        k = kappa * c - math.sqrt(tau @ tau)
+        if k > 0.0:  # e3 × n_i, scaled
+            push[0] -= k * n[1]
+            push[1] += k * n[0]
+    return push
+
+
+def _e_R(R, w, psi):
+    from tcbf_drake.nominal.se3 import desired_frame
+
+    Rd, _ = desired_frame(w, (0.0, 0.0, 0.0), psi, 0.0)
+    E = Rd.T @ R - R.T @ Rd
+    return 0.5 * np.array([E[2, 1], E[0, 2], E[1, 0]])
+
+
+def thrust_vector_correction(x2, u_nom, a_nom, a, mass, gravity, Jk):
+    """``u_nom`` corrected from the acceleration ``a_nom`` to ``a`` [m/s²] by the geometric
+    attitude map (:class:`AccelerationFormulation`): ``f = f_nom + m (a − a_nom)·R e3``,
+    ``M = M_nom − J k_R (e_R(R_d(a + g e3)) − e_R(R_d(a_nom + g e3)))``, with ``Jk = J k_R``;
+    ``a = a_nom`` gives ``u_nom`` back."""
+    R = x2[6:15].reshape(3, 3)
+    b3 = R[:, 2]
+    f = float(u_nom[0] + mass * ((a - a_nom) @ b3))
+    psi = math.atan2(R[1, 0], R[0, 0])
+    w, w_nom = np.array(a, dtype=float), np.array(a_nom, dtype=float)
+    w[2] += gravity
+    w_nom[2] += gravity
+    dM = Jk @ (_e_R(R, w, psi) - _e_R(R, w_nom, psi))
+    return np.array([f, u_nom[1] - dM[0], u_nom[2] - dM[1], u_nom[3] - dM[2]])
 
 
 class AccelerationFormulation:
@@ -240,44 +298,25 @@ class AccelerationFormulation:
         a[2] -= self._g
         return a
 
-    def adjust_nominal(self, x2, a_nom, A, b):
+    def adjust_nominal(self, x2, a_nom, A, b, a_in=None):
         """``a_nom`` with the deadlock-breaking tangential part (class docstring); called by
-        the filter only on ticks where ``a_nom`` violates a row."""
+        the filter only on ticks where ``a_nom`` violates a row (``a_in`` is not used: here
+        the decision is the acceleration itself)."""
         if not self.circulation:
             return a_nom
-        a = np.array(a_nom, dtype=float)
-        drive = a_nom + self._k1 * x2[3:6]
-        for i in np.flatnonzero(A @ a_nom < b):
-            norm = math.sqrt(A[i] @ A[i])
-            if norm == 0.0:
-                continue
-            n = A[i] / norm
-            want = self.circulation * (b[i] - A[i] @ a_nom) / norm
-            tau = drive - (n @ drive) * n
-            k = want - math.sqrt(tau @ tau)
-            if k > 0.0:  # e3 × n_i, scaled
-                a[0] -= k * n[1]
-                a[1] += k * n[0]
-        return a
-
-    def _e_R(self, R, w, psi):
-        from tcbf_drake.nominal.se3 import desired_frame
-
-        Rd, _ = desired_frame(w, (0.0, 0.0, 0.0), psi, 0.0)
-        E = Rd.T @ R - R.T @ Rd
-        return 0.5 * np.array([E[2, 1], E[0, 2], E[1, 0]])
+        bad = np.flatnonzero(A @ a_nom < b)
+        norms = np.sqrt(np.einsum("ij,ij->i", A[bad], A[bad]))
+        keep = norms > 0.0
+        bad, norms = bad[keep], norms[keep]
+        normals = A[bad] / norms[:, None]
+        corrections = (b[bad] - A[bad] @ a_nom) / norms
+        return a_nom + circulation_push(
+            a_nom, x2[3:6], self._k1, self.circulation, normals, corrections
+        )
 
     def realise(self, x2, u_nom, a_nom, a):
         """``(u2, ‖e_a‖)`` for the safe ``a`` (class docstring)."""
-        R = x2[6:15].reshape(3, 3)
-        b3 = R[:, 2]
-        f = float(u_nom[0] + self._m * ((a - a_nom) @ b3))
-        psi = math.atan2(R[1, 0], R[0, 0])
-        w, w_nom = a.copy(), np.asarray(a_nom, dtype=float).copy()
-        w[2] += self._g
-        w_nom[2] += self._g
-        dM = self._Jk @ (self._e_R(R, w, psi) - self._e_R(R, w_nom, psi))
-        u = np.array([f, u_nom[1] - dM[0], u_nom[2] - dM[1], u_nom[3] - dM[2]])
+        u = thrust_vector_correction(x2, u_nom, a_nom, a, self._m, self._g, self._Jk)
         return u, self.error_of(x2, u, a)
 
     def error_of(self, x2, u2, a) -> float:
@@ -285,3 +324,150 @@ class AccelerationFormulation:
         e = (u2[0] / self._m) * x2[[8, 11, 14]] - a
         e[2] -= self._g
         return float(math.sqrt(e @ e))
+
+
+class BackstepFormulation:
+    """The backstep formulation: the QP of Algorithm 1 on the concrete input with the rows of
+    the backstepped barrier ``b3`` (:mod:`tcbf_drake.core.backstep`), in which ``M`` enters.
+
+    The dynamic extension's state ``f`` is the thrust the filter applied at the previous tick
+    (``uses_previous_input``); over a tick of length ``Δt`` the thrust rate is
+    ``ḟ = (f − f_prev)/Δt`` (:meth:`~tcbf_drake.core.backstep.BackstepBarrier.filter_rows`).
+
+    **Decision and cost.** The QP solves for ``w = (κ f, M)``, i.e. it minimizes
+    ``κ² (f − f_nom)² + ‖M − M_nom‖²`` (*deviation from the paper*: its cost is ``‖u2 − u_nom‖²``,
+    ``κ = 1``). The thrust coefficient of a row is ``c_f/Δt``, 500 times the moments' at 500 Hz,
+    so with ``κ = 1`` the projection corrects through ``f`` alone, one tick at a time, and the
+    thrust chatters; ``b3`` is concave in ``f`` (``b2`` is a negative quadratic in ``ξ``), so
+    every such jump ``Δf`` loses ``~Δf²/(2 m² μ)`` that the first-order row does not see, and
+    ``b3`` drifts below 0 (measured on forest_demo with ``κ = 1``). ``κ`` [m] (default
+    :data:`DEFAULT_THRUST_WEIGHT`) makes the thrust the expensive lever and the moments the
+    cheap one; the rows, the set they keep and the input set do not change. The input set is
+    the rotor box with its floor (:func:`~tcbf_drake.safety.filter.rotor_polytope`), mapped to
+    ``w``; ``u2 = (w_0/κ, w_1:)`` is applied (realisation error 0), and where ``u_nom`` meets
+    every row it is returned bit for bit. The filter's ``b2`` output carries ``b3``, the
+    barrier whose set is kept invariant.
+
+    **Deadlock breaking** (outside the paper; ``circulation`` κ_c ≥ 0, 0 disables it): the
+    acceleration formulation's push (:func:`circulation_push`) on the nominal acceleration
+    ``a_nom`` (the controller's ``a_nom`` input, else ``(f_nom/m) R e3 − g e3``), for each
+    obstacle whose row ``u_nom`` violates, with ``n_i = d_i/‖d_i‖`` and the correction
+    ``c_i = max(0, −(ψ0_i + 2 d_i·a_nom)/(2‖d_i‖))`` that Σ1's CBF condition would make to
+    ``a_nom`` (:meth:`~tcbf_drake.core.backstep.BackstepBarrier.abstract_residual`); the
+    pushed acceleration is turned into a QP target on ``(f, M)`` by the geometric attitude map
+    (:func:`thrust_vector_correction`, stiffness ``k_R``).
+    Only the QP's target changes, and only on ticks where ``u_nom`` violates a row; the rows,
+    the input set and so the safety argument are untouched. (Tried and dropped: also aiming
+    the target at the solution of Σ1's CBF-QP; the target's thrust and attitude then pulled
+    against the rows and the flights became erratic, forest_demo leaving the bounds.)
+
+    Args:
+        barrier: :class:`~tcbf_drake.core.backstep.BackstepBarrier`.
+        params: vehicle parameters (``m g`` is the thrust assumed before the first tick).
+        G, h, vertices: the input polytope ``G (f, M) ≤ h`` and its vertices (or ``None``).
+        period: the filter's tick ``Δt`` [s].
+        thrust_weight: κ [m] > 0.
+        circulation: κ_c ≥ 0 of the deadlock breaking.  k_R: its attitude stiffness [1/s²].
+    """
+
+    name = "backstep"
+    nominal_input_size = 3
+    uses_previous_input = True
+
+    def __init__(
+        self,
+        barrier: BackstepBarrier,
+        params,
+        G=None,
+        h=None,
+        vertices=None,
+        *,
+        period,
+        thrust_weight: float | None = None,
+        circulation: float = 0.0,
+        k_R: float = 300.0,
+    ):
+        if not (np.isfinite(period) and period > 0):
+            raise ValueError(f"BackstepFormulation: period must be > 0 s, got {period}")
+        for name, value in (("circulation", circulation), ("k_R", k_R)):
+            if not (np.isfinite(value) and value >= 0):
+                raise ValueError(
+                    f"BackstepFormulation: {name} must be finite and >= 0, got {value}"
+                )
+        self.circulation = float(circulation)
+        self._m, self._g = params.mass, params.gravity
+        self._Jk = params.J * float(k_R)
+        kappa = DEFAULT_THRUST_WEIGHT if thrust_weight is None else float(thrust_weight)
+        if not (np.isfinite(kappa) and kappa > 0):
+            raise ValueError(f"BackstepFormulation: thrust_weight must be > 0, got {kappa}")
+        self.barrier = barrier
+        self.period = float(period)
+        self.kappa = kappa
+        self.num_x2, self.num_u2, self.num_decision = 18, 4, 4
+        self.num_rows = barrier.num_rows
+        self._scale = np.array([kappa, 1.0, 1.0, 1.0])  # w = scale * u2
+        self.G = None if G is None else np.asarray(G, dtype=float) / self._scale
+        self.h = h
+        self.vertices = None if vertices is None else np.asarray(vertices, float) * self._scale
+        self.initial_input = np.array([params.mass * params.gravity, 0.0, 0.0, 0.0])
+
+    @property
+    def gains(self):
+        return self.barrier.gains
+
+    def rows(self, x2, u_prev=None):
+        """``(A, b, b3)`` on ``w = (κ f, M)`` from the previous tick's ``u_prev`` (default:
+        the hover thrust)."""
+        return self.rows_and_correction(x2, u_prev)[:3]
+
+    def rows_and_correction(self, x2, u_prev=None):
+        """``(A, b, b3, correction)``: :meth:`rows` and ``correction(w) -> (g, ∇g)``, the
+        discrete-time condition of the tick on ``w``
+        (:class:`~tcbf_drake.core.backstep.TickCorrection`), which the filter enforces by
+        tangent cuts after solving with the first-order rows."""
+        f_prev = self.initial_input[0] if u_prev is None else float(u_prev[0])
+        A, b, b3, corr = self.barrier.filter_rows(x2, f_prev, self.period, with_correction=True)
+        A = A / self._scale
+        scale = self._scale
+
+        def correction(w):
+            g, grad = corr.value_and_gradient(A * scale, b, w / scale)
+            return g, grad / scale
+
+        return A, b, b3, correction
+
+    def nominal(self, x2, u_nom, a_nom=None):
+        return u_nom * self._scale
+
+    def adjust_nominal(self, x2, w_nom, A, b, a_nom=None):
+        """The QP target with the deadlock-breaking push (class docstring)."""
+        if not self.circulation:
+            return w_nom
+        u_nom = w_nom / self._scale
+        if a_nom is None or not np.isfinite(np.sum(a_nom)):
+            a_nom = (u_nom[0] / self._m) * x2[[8, 11, 14]] - np.array([0.0, 0.0, self._g])
+        a_nom = np.asarray(a_nom, dtype=float)
+        n_rows = self.num_rows
+        bad = np.flatnonzero(A[:n_rows] @ w_nom < b[:n_rows])
+        if not len(bad):
+            return w_nom
+        d, psi0 = self.barrier.abstract_residual(x2[0:3], x2[3:6])
+        d, psi0 = d[bad], psi0[bad]
+        nd = np.linalg.norm(d, axis=1)
+        normals = d / nd[:, None]
+        # the abstract row's correction at a_nom (Σ1's CBF condition ψ0 + 2 d·a ≥ 0) [m/s²]
+        corrections = np.maximum(0.0, -(psi0 + 2.0 * d @ a_nom) / (2.0 * nd))
+        push = circulation_push(
+            a_nom, x2[3:6], self.barrier.k1, self.circulation, normals, corrections
+        )
+        if not push.any():
+            return w_nom
+        u = thrust_vector_correction(x2, u_nom, a_nom, a_nom + push, self._m, self._g, self._Jk)
+        return u * self._scale
+
+    def realise(self, x2, u_nom, w_nom, w):
+        return w / self._scale, 0.0
+
+    def error_of(self, x2, u2, w) -> float:
+        """0: ``u2`` is the QP's solution itself."""
+        return 0.0
