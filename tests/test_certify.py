@@ -2,6 +2,7 @@
 the paper's rows on the rotor box (violations at d ⟂ R e3, checked independently), the
 acceleration rows, the falsifier and ``tcbf-drake certify``."""
 
+import dataclasses
 import itertools
 import json
 
@@ -9,7 +10,9 @@ import numpy as np
 import pytest
 
 from tcbf_drake.certify import (
+    BACKSTEP_THRUST_BOX,
     CERTIFY_FORMULATIONS,
+    CertifyProblem,
     LevelSetPerturbation,
     barrier_values,
     certify,
@@ -343,6 +346,60 @@ def test_acceleration_unbounded_has_no_single_row_violation(scenario, params):
         CERTIFY_FORMULATIONS["acceleration"](scenario, params, "box")
 
 
+def _backstep_barrier(scenario, params):
+    from tcbf_drake.builder import make_formulation, make_transfer
+
+    sc = dataclasses.replace(
+        scenario, filter=dataclasses.replace(scenario.filter, formulation="backstep")
+    )
+    return make_formulation(sc, params, make_transfer(sc, params)).barrier
+
+
+def test_backstep_samples_on_its_level_set_and_unbounded_has_no_violation(scenario, params):
+    """The backstep problem samples extended states ``(x2, f)`` on ``b3_i = 0`` (in the safe
+    set of the other obstacles, inside the box), and with unbounded inputs no row fails there
+    (validity by construction); the rows are the filter's own."""
+    prob = CERTIFY_FORMULATIONS["backstep"](scenario, params, "unbounded")
+    assert isinstance(prob, CertifyProblem) and prob.G is None
+    rng = np.random.default_rng(3)
+    box = dict(speed_max=3.0, tilt_max_deg=60.0, rate_max=2.0, safe_only=True)
+    X, angles, obst = prob.sample(400, rng, box)
+    assert X.shape == (400, 19) and angles.shape == (400,)
+    bar = _backstep_barrier(scenario, params)
+    b3 = bar.b3(X)
+    assert np.abs(b3[np.arange(400), obst]).max() < 1e-9
+    assert b3.min() >= -1e-9
+    mg = params.mass * params.gravity
+    assert X[:, 18].min() >= BACKSTEP_THRUST_BOX[0] * mg and X[:, 18].max() <= 1.5 * mg
+    assert tilt_deg(X[:, :18]).max() <= 60.0 + 1e-9 and np.abs(X[:, 15:18]).max() <= 2.0
+    rep = check_cbf_validity(prob.rows, X, None, None, falsify=False)
+    assert rep.violations == 0 and np.all(np.isposinf(rep.margins))
+    A, b = prob.rows(X[0])
+    A2, b2, _ = bar.filter_rows(X[0, :18], X[0, 18], 1.0 / scenario.filter.rate)
+    np.testing.assert_array_equal(A, A2)
+    np.testing.assert_array_equal(b, b2)
+    # the falsifier's move stays on the level set and in the box
+    perturb = prob.perturb(box)
+    z = np.random.default_rng(4).normal(scale=0.2, size=13)
+    x = perturb(X[0], z)
+    assert x is not None and np.abs(bar.b3(x)).min() < 1e-9
+    np.testing.assert_allclose(perturb(X[0], np.zeros(13)), X[0], atol=1e-9)
+
+
+def test_backstep_rotor_box_is_reported(scenario):
+    report, doc = certify(scenario, "backstep", samples=300, seed=2, falsify_starts=2)
+    assert doc["formulation"] == "backstep" and doc["input_set"] == "rotor"
+    assert len(doc["worst"]["state"]) == 19 and "b3" in doc["worst"] and "f" in doc["worst"]
+    assert doc["thrust_box_N"][0] < doc["thrust_box_N"][1] and doc["mu"] > 0
+    assert np.isfinite(report.margins).all()  # a bounded input set: finite margins
+    if report.falsified is not None:  # on the level set of some obstacle, safe for the others
+        b3 = _backstep_barrier(scenario, scenario.vehicle_params()).b3(
+            np.array(report.falsified.state)
+        )
+        assert np.abs(b3).min() < 1e-9 and b3.min() >= -1e-9
+        assert doc["falsified"]["margin"] <= doc["worst"]["margin"]
+
+
 def test_certify_falsifier_not_above_sampled_worst(scenario):
     report, doc = certify(scenario, "paper", samples=400, seed=1, falsify_starts=2)
     f = report.falsified
@@ -406,7 +463,7 @@ def test_cli_human_report(capsys):
 @pytest.mark.parametrize(
     "argv, message",
     [
-        (("--formulation", "backstep"), "unknown formulation 'backstep'"),
+        (("--formulation", "backsteps"), "unknown formulation 'backsteps'"),
         (("--formulation", "paper", "--samples", "0"), "samples must be an integer >= 1"),
         (("--formulation", "paper", "--input-set", "box"), "unknown input set 'box'"),
         (("--formulation", "paper", "--scenario", "no_such_world"), "scenario file not found"),

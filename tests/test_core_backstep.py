@@ -174,7 +174,7 @@ def test_tick_correction_against_a_simulated_tick(setup):
         delta = np.array([0.0, *rng.normal(scale=0.3, size=3)])
         actual = (tick(x, u0 + delta) + tick(x, u0 - delta) - 2 * tick(x, u0)) / dt
 
-        def g(u):
+        def g(u, corr=corr, A=A, b=b):
             return corr.value_and_gradient(A, b, u)[0]
 
         second = g(u0 + delta) + g(u0 - delta) - 2 * g(u0)

@@ -1,0 +1,116 @@
+"""Closed-loop flights of every shipped scenario in the ``backstep`` formulation
+(:mod:`tcbf_drake.core.backstep`), both planners: no collision and no QP failure anywhere, the
+goal reached except in the two documented known limitations (strict xfails, with their
+numbers in README), ``b3`` along the flight recomputed here from the logged states and the
+applied thrust, and the filter's pass-through checked tick by tick against rows recomputed
+here.
+
+Log convention (Drake): the filter outputs logged at index k were computed from the state
+logged at index k − 1, and the thrust applied over that tick is ``u_applied[:, k]``.
+"""
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from tcbf_drake.flight import GOAL_TOLERANCE, fly
+from tcbf_drake.resources import scenarios_dir
+from tcbf_drake.scenario import load_scenario
+
+pytestmark = pytest.mark.slow
+
+SCENARIOS = tuple(sorted(p.stem for p in scenarios_dir().glob("*.yaml")))
+#: Known limitations of the backstep formulation (README, "Known limitations"): safe, but the
+#: vehicle does not reach the goal within the scenario's duration.
+STOPS_SHORT = {"forest_d", "overhang"}
+
+_CACHE: dict = {}
+
+
+def backstep(name):
+    scenario = load_scenario(name)
+    return dataclasses.replace(
+        scenario, filter=dataclasses.replace(scenario.filter, formulation="backstep")
+    )
+
+
+def flown(name):
+    if name not in _CACHE:
+        scenario = backstep(name)
+        _CACHE[name] = (scenario, *fly(scenario))
+    return _CACHE[name]
+
+
+def test_every_shipped_scenario_is_covered():
+    assert len(SCENARIOS) >= 18
+    assert STOPS_SHORT <= set(SCENARIOS)
+
+
+@pytest.mark.parametrize("name", SCENARIOS)
+def test_backstep_is_safe_everywhere(name):
+    scenario, result, nav = flown(name)
+    assert nav.filter.formulation.name == "backstep"
+    L = result.logs
+    p = L["state"][0:3].T
+    dist = np.linalg.norm(p[:, None, :] - scenario.centers[None], axis=2)
+    true_clear = float(np.min(dist - scenario.radii[None] - nav.params.body_radius))
+    assert true_clear > 0, f"{name}: collided (true clearance {true_clear:.3f} m)"
+    assert int(np.sum(L["status"][0] >= 2)) == 0, f"{name}: QP failure ticks"
+    assert result.metrics["qp_failures"] == 0
+    assert not result.metrics["below_ground"] and not result.metrics["out_of_bounds"]
+
+
+@pytest.mark.parametrize(
+    "name",
+    [
+        pytest.param(n, marks=pytest.mark.xfail(strict=True, reason="known limitation"))
+        if n in STOPS_SHORT
+        else n
+        for n in SCENARIOS
+    ],
+)
+def test_backstep_reaches_the_goal(name):
+    scenario, result, nav = flown(name)
+    p = result.logs["state"][0:3, -1]
+    err = float(np.linalg.norm(p - np.asarray(scenario.goal)))
+    assert err <= GOAL_TOLERANCE, f"{name}: stopped {err:.2f} m short of the goal"
+
+
+@pytest.mark.parametrize("name", ("forest_demo", "straight_forest_20", "head_on"))
+def test_logged_b3_and_pass_through(name):
+    """The filter's ``b2`` output is ``b3`` at (state, previous applied thrust), recomputed
+    here (ticks whose logged state the SO(3) projection moved are skipped); where ``u_nom``
+    meets every row recomputed here (first-order rows and the tick correction) and the rotor
+    box, ``u_applied == u_nom`` bit for bit, and elsewhere the applied input differs and meets
+    the rows within the residual tolerance (or the tick needed slack)."""
+    scenario, result, nav = flown(name)
+    L = result.logs
+    X, u_nom, u_app, status = L["state"], L["u_nom"], L["u_applied"], L["status"][0]
+    form = nav.filter.formulation
+    bar = form.barrier
+    passed = intervened = 0
+    f_prev = u_app[0, 0]  # applied from t = 0 (the initialization tick)
+    for k in range(1, X.shape[1]):
+        x2 = X[:, k - 1]
+        A, b, b3, corr = bar.filter_rows(x2, f_prev, form.period, with_correction=True)
+        moved = np.abs(L["b2"][:, k] - b3).max()
+        assert moved < 1e-7 * (1 + np.abs(b3).max())
+        un, ua = u_nom[:, k], u_app[:, k]
+        if moved > 1e-12:  # the logged state was moved by the 10 ms SO(3) projection event
+            f_prev = ua[0]
+            continue
+        g, _ = corr.value_and_gradient(A, b, un)
+        in_box = np.max(form.G @ (form.nominal(x2, un)) - form.h)  # the rotor box, on w
+        margin = min(np.min(A @ un - b), np.min(g) + 1e-6, -in_box)
+        band = 1e-9 * (1.0 + np.abs(b).max())
+        if margin > band:
+            np.testing.assert_array_equal(ua, un)
+            passed += 1
+        elif margin < -band:
+            intervened += 1
+            assert np.any(ua != un)
+            if status[k] == 0:
+                assert np.min(A @ ua - b) >= -1e-5 * (1 + np.abs(b).max())
+        f_prev = ua[0]
+    assert passed > 100 and intervened > 10, (passed, intervened)
