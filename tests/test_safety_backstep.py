@@ -1,0 +1,206 @@
+"""The backstep formulation in the filter: the decision ``w = (κ f, M)`` and its input set, the
+dynamic extension's state (the previous applied thrust, hover before the first tick), exact
+pass-through, the tick correction enforced by tangent cuts, the deadlock push, a failing row
+evaluation reported as a fallback, and the scenario and builder wiring."""
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from tcbf_drake.builder import MakeNavigationDiagram, make_formulation, make_transfer
+from tcbf_drake.safety.filter import STATUS_FALLBACK, TcbfFilter, rotor_polytope
+from tcbf_drake.safety.formulations import DEFAULT_THRUST_WEIGHT, BackstepFormulation
+from tcbf_drake.scenario import ScenarioError, load_scenario, validate_scenario
+
+
+@pytest.fixture(scope="module")
+def scenario():
+    sc = load_scenario("head_on")  # one sphere on the path
+    return dataclasses.replace(sc, filter=dataclasses.replace(sc.filter, formulation="backstep"))
+
+
+@pytest.fixture(scope="module")
+def params(scenario):
+    return scenario.vehicle_params()
+
+
+@pytest.fixture(scope="module")
+def form(scenario, params):
+    return make_formulation(scenario, params, make_transfer(scenario, params))
+
+
+def hover_near(scenario, i, gap, v=(0.0, 0.0, 0.0)):
+    """Level hover at ``gap`` [m] outside obstacle ``i``'s inflated shell, on its −x side."""
+    params = scenario.vehicle_params()
+    rho = scenario.inflated_radii(params)[i]
+    x = np.zeros(18)
+    x[0:3] = scenario.centers[i] - np.array([rho + gap, 0.0, 0.0])
+    x[3:6] = v
+    x[6:15] = np.eye(3).reshape(9)
+    return x
+
+
+def near_boundary(form, scenario, rng, n):
+    """``n`` states ``(x2, u_prev)`` inside the safe set near obstacle 0's boundary
+    (``0 < b3 < 0.5``), approaching it, with small tilt and rates."""
+    mg = form.initial_input[0]
+    out = []
+    while len(out) < n:
+        x = hover_near(scenario, 0, rng.uniform(0.05, 0.8), v=(rng.uniform(0.0, 1.0), 0, 0))
+        x[15:18] = rng.normal(scale=0.3, size=3)
+        u_prev = np.array([mg * rng.uniform(0.95, 1.05), 0.0, 0.0, 0.0])
+        b3 = form.rows(x, u_prev)[2]
+        if 0.0 < b3.min() < 0.5:
+            out.append((x, u_prev))
+    return out
+
+
+def box_residual(form, w):
+    """``max (G w − h)`` of the rotor box on ``w``, with unit-norm rows."""
+    norms = np.linalg.norm(form.G, axis=1)
+    return float(np.max((form.G @ w - form.h) / norms))
+
+
+def test_formulation_shape_and_input_set(form, params, scenario):
+    assert isinstance(form, BackstepFormulation) and form.name == "backstep"
+    assert form.uses_previous_input and form.num_decision == form.num_u2 == 4
+    assert form.kappa == DEFAULT_THRUST_WEIGHT and form.period == 1.0 / scenario.filter.rate
+    np.testing.assert_array_equal(form.initial_input, [params.mass * params.gravity, 0, 0, 0])
+    G, h, V = rotor_polytope(params, scenario.filter.rotor_floor)
+    # the same set on w = (κ f, M)
+    rng = np.random.default_rng(0)
+    for u in rng.uniform(V.min(axis=0), V.max(axis=0), (200, 4)):
+        assert np.all(G @ u <= h) == np.all(form.G @ form.nominal(None, u) <= form.h)
+    np.testing.assert_allclose(form.vertices[:, 0], V[:, 0] * form.kappa)
+    with pytest.raises(ValueError, match="thrust_weight must be > 0"):
+        BackstepFormulation(form.barrier, params, period=0.002, thrust_weight=0.0)
+    with pytest.raises(ValueError, match="period must be > 0"):
+        BackstepFormulation(form.barrier, params, period=0.0)
+
+
+def test_filter_starts_from_hover_and_keeps_the_previous_thrust(form, scenario, params):
+    from pydrake.systems.analysis import Simulator
+
+    filt = TcbfFilter(form)
+    ctx = filt.CreateDefaultContext()
+    u_safe = ctx.get_discrete_state_vector().value()[filt._layout["u_safe"]]
+    np.testing.assert_array_equal(u_safe, form.initial_input)
+    x = hover_near(scenario, 0, 3.0)
+    u_nom = np.array([params.mass * params.gravity + 0.001, 0.0001, 0.0, 0.0])
+    filt.get_state_input_port().FixValue(ctx, x)
+    filt.get_u_nom_input_port().FixValue(ctx, u_nom)
+    sim = Simulator(filt, ctx)
+    sim.Initialize()  # the initialization tick, from the hover thrust
+    np.testing.assert_array_equal(filt.get_u_safe_output_port().Eval(ctx), u_nom)
+    # a second tick from a state whose rows depend on the thrust just applied
+    out = filt.filter(x, u_nom, None, form.initial_input)
+    np.testing.assert_array_equal(out["u_safe"], u_nom)
+    A1, b1, _ = form.rows(x, u_nom)
+    A0, b0, _ = form.rows(x, form.initial_input)
+    assert not np.allclose(np.c_[A1, b1], np.c_[A0, b0])  # ḟ = (f − f_prev)/Δt moved
+
+
+def test_pass_through_and_cuts(form, scenario, params):
+    """Far away ``u_nom`` passes bit for bit; near the boundary with a nominal that pushes in,
+    the output meets every first-order row, the rotor box, and the tick correction
+    ``g ≥ −tol`` that the tangent cuts enforce."""
+    filt = TcbfFilter(form)
+    mg = params.mass * params.gravity
+    x = hover_near(scenario, 0, 3.0)
+    u_nom = np.array([mg, 0.0, 0.0, 0.0])
+    out = filt.filter(x, u_nom, None, form.initial_input)
+    np.testing.assert_array_equal(out["u_safe"], u_nom)
+    assert out["intervention"] == 0.0
+    rng = np.random.default_rng(1)
+    constrained = 0
+    for x, u_prev in near_boundary(form, scenario, rng, 40):
+        u_nom = np.array([u_prev[0] * rng.uniform(0.9, 1.2), 0.0, rng.uniform(0.0, 0.1), 0.0])
+        out = filt.filter(x, u_nom, None, u_prev)
+        assert out["status"] == 0
+        if out["intervention"] == 0:
+            continue
+        constrained += 1
+        A, b, _, corr = form.rows_and_correction(x, u_prev)
+        w = form.nominal(x, out["u_safe"])
+        assert np.min(A @ w - b) >= -1e-6
+        # the cuts stop after MAX_CUT_ROUNDS; what is left of g's violation is small
+        assert np.min(corr(w)[0]) >= -1e-3
+        assert box_residual(form, w) <= 1e-6
+    assert constrained >= 10
+
+
+def test_cuts_change_the_solution_where_the_first_order_row_overshoots(form, scenario, params):
+    """With the correction removed the filter's solution breaks ``g ≥ 0`` on some states near
+    the boundary, and the cuts repair exactly those: the cuts are what enforce it."""
+
+    class NoCorrection:
+        def __init__(self, inner):
+            self._inner = inner
+
+        def __getattr__(self, name):
+            if name == "rows_and_correction":
+                raise AttributeError(name)
+            return getattr(self._inner, name)
+
+    with_cuts, plain = TcbfFilter(form), TcbfFilter(NoCorrection(form))
+    rng = np.random.default_rng(2)
+    repaired = 0
+    for x, u_prev in near_boundary(form, scenario, rng, 60):
+        u_nom = np.array([u_prev[0], 0.0, rng.uniform(0.05, 0.3), 0.0])
+        a, p = with_cuts.filter(x, u_nom, None, u_prev), plain.filter(x, u_nom, None, u_prev)
+        corr = form.rows_and_correction(x, u_prev)[3]
+        g_plain = np.min(corr(form.nominal(x, p["u_safe"]))[0])
+        if g_plain < -1e-2:
+            assert np.min(corr(form.nominal(x, a["u_safe"]))[0]) >= -1e-3
+            assert not np.allclose(a["u_safe"], p["u_safe"])
+            repaired += 1
+    assert repaired >= 5
+
+
+def test_deadlock_push_only_when_a_row_is_violated(form, scenario, params):
+    rng = np.random.default_rng(3)
+    a_nom = np.array([3.0, 0.0, 0.0])  # straight into the obstacle
+    for x, u_prev in near_boundary(form, scenario, rng, 30):
+        w_nom = form.nominal(x, np.array([u_prev[0], 0.0, 0.3, 0.0]))
+        A, b, _ = form.rows(x, u_prev)
+        if not np.any(A @ w_nom < b):
+            continue
+        pushed = form.adjust_nominal(x, w_nom, A, b, a_nom)
+        assert not np.array_equal(pushed, w_nom)
+        break
+    else:
+        pytest.fail("no state where the nominal violates a row")
+    off = BackstepFormulation(form.barrier, params, form.G, form.h, period=form.period)
+    np.testing.assert_array_equal(off.adjust_nominal(x, w_nom, A, b, a_nom), w_nom)
+    # with every row met nothing changes
+    np.testing.assert_array_equal(form.adjust_nominal(x, w_nom, A, A @ w_nom - 1.0, a_nom), w_nom)
+
+
+def test_a_failing_row_evaluation_is_a_fallback_not_a_crash(form, scenario):
+    filt = TcbfFilter(form)
+    x = hover_near(scenario, 0, 1.0)
+    out = filt.filter(x, np.array([5.0, 0, 0, 0]), None, np.array([0.0, 0, 0, 0]))  # f_prev = 0
+    assert out["status"] == STATUS_FALLBACK
+    assert all(np.all(np.isfinite(np.atleast_1d(v))) for v in out.values())
+    assert out["u_safe"][0] == pytest.approx(5.0)  # u_nom (inside the rotor box), unscaled
+
+
+@pytest.mark.parametrize(
+    "field, value", [("mu", 0.0), ("mu", float("nan")), ("nu", -1.0), ("nu", float("inf"))]
+)
+def test_scenario_rejects_bad_backstep_margins(field, value):
+    sc = load_scenario("forest_demo")
+    setattr(sc.filter, field, value)
+    with pytest.raises(ScenarioError, match=f"filter.{field}: must be finite and > 0"):
+        validate_scenario(sc)
+
+
+def test_builder_uses_the_scenario_margins_and_wires_a_nom(scenario):
+    sc = dataclasses.replace(scenario, filter=dataclasses.replace(scenario.filter, mu=7.0, nu=3.0))
+    nav = MakeNavigationDiagram(sc)
+    form = nav.filter.formulation
+    assert form.name == "backstep" and form.gains.mu == 7.0 and form.gains.nu == 3.0
+    assert form.gains.gamma == sc.gains.k_b2 and form.circulation == sc.filter.circulation
+    ctx = nav.diagram.CreateDefaultContext()
+    assert nav.filter.get_a_nom_input_port().HasValue(nav.filter.GetMyContextFromRoot(ctx))
