@@ -3,7 +3,10 @@
 ``python -m benchmarks.formulations [--out benchmarks/results] [--scenarios A,B,...]`` flies the
 nominal and the filtered flight of each shipped scenario in each formulation and writes
 ``formulations.json`` and ``formulations.md``. The filter tick time is the CPU time
-(``time.process_time``) of ``TcbfFilter.filter`` per call, median over the flight.
+(``time.process_time``) of ``TcbfFilter.filter`` per call, median over the flight. "min b1∘Π"
+is the paper's ``b2`` along the flight (the same for every formulation); "min filter barrier"
+is the minimum of the filter's own ``min_b2`` output: ``b2`` (paper), ``b1`` at ``Π(x2)``
+(acceleration), ``b3`` (backstep).
 """
 
 from __future__ import annotations
@@ -26,7 +29,8 @@ COLUMNS = (
     ("collided", "collided"),
     ("min_clearance_true", "min true clearance [m]"),
     ("min_clearance_inflated", "min inflated clearance [m]"),
-    ("min_b2", "min b2 [m²/s]"),
+    ("min_b2", "min b1∘Π [m²/s]"),
+    ("min_filter_barrier", "min filter barrier [m²/s]"),
     ("reached_goal", "goal reached"),
     ("intervention_fraction", "intervention fraction"),
     ("slack_ticks", "slack ticks"),
@@ -67,6 +71,8 @@ def run(names, formulations=FORMULATIONS) -> list[dict]:
             row = {"scenario": name, "formulation": form, "planner": scenario.planner.algorithm}
             row.update({k: m[k] for k, _ in COLUMNS if k in m})
             row["max_e_a"] = float(np.max(filtered.logs["realisation_error"]))
+            # the barrier the filter keeps: b2 = b1∘Π (paper), b1 at Π(x2) (acceleration), b3
+            row["min_filter_barrier"] = float(np.min(filtered.logs["min_b2"]))
             row["tick_us"] = float(np.median(times) * 1e6)
             rows.append(row)
             print(json.dumps(row), flush=True)

@@ -180,10 +180,17 @@ def test_deadlock_push_only_when_a_row_is_violated(form, scenario, params):
 def test_a_failing_row_evaluation_is_a_fallback_not_a_crash(form, scenario):
     filt = TcbfFilter(form)
     x = hover_near(scenario, 0, 1.0)
-    out = filt.filter(x, np.array([5.0, 0, 0, 0]), None, np.array([0.0, 0, 0, 0]))  # f_prev = 0
+    x[3] = np.nan
+    out = filt.filter(x, np.array([5.0, 0, 0, 0]), None, form.initial_input)
     assert out["status"] == STATUS_FALLBACK
     assert all(np.all(np.isfinite(np.atleast_1d(v))) for v in out.values())
     assert out["u_safe"][0] == pytest.approx(5.0)  # u_nom (inside the rotor box), unscaled
+    # a previous thrust <= 0 (after a fallback) is read as the hover thrust, not an error
+    x[3] = 0.0
+    rows_zero = form.rows(x, np.zeros(4))
+    rows_hover = form.rows(x, form.initial_input)
+    for a, b in zip(rows_zero, rows_hover, strict=True):
+        np.testing.assert_array_equal(a, b)
 
 
 @pytest.mark.parametrize(

@@ -167,6 +167,7 @@ class TcbfFilter(LeafSystem):
         input_ports:
         - state
         - u_nom
+        - a_nom (optional)
         output_ports:
         - u_safe
         - status
@@ -176,14 +177,23 @@ class TcbfFilter(LeafSystem):
         - active_rows
         - intervention
         - u_nom_sampled
+        - qp_solution
+        - realisation_error
 
     * ``state`` (n2), ``u_nom`` (m2): the concrete state and the nominal input.
-    * ``u_safe`` (m2): the filtered input (held between ticks).
+    * ``a_nom`` (k): the nominal decision (e.g. the SE(3) controller's desired acceleration),
+      declared only for formulations with ``nominal_input_size = k > 0``; may stay unconnected.
+    * ``u_safe`` (m2): the filtered input (held between ticks). For formulations with
+      ``uses_previous_input`` it is also the dynamic extension's state (the input applied at
+      the previous tick; ``initial_input`` before the first).
     * ``status`` (1): 0 hard QP, 1 slack QP, 2 fallback (see module docstring).
-    * ``slack`` (1): σ of stage 1 (0 otherwise).  ``b2`` (N), ``min_b2`` (1): eq. (8).
+    * ``slack`` (1): σ of stage 1 (0 otherwise).  ``b2`` (N), ``min_b2`` (1): the barrier the
+      formulation keeps (eq. (8); ``b3`` for the backstep formulation).
     * ``active_rows`` (1): rows with ``A_i u − b_i ≤ 1e-6``.
     * ``intervention`` (1): ``‖u_safe − u_nom‖``.
     * ``u_nom_sampled`` (m2): the nominal input sampled at the tick (for logging).
+    * ``qp_solution`` (m): the QP's decision ``w``; ``realisation_error`` (1): the
+      formulation's realisation error of ``u_safe`` against it.
 
     Every output is computed at the tick from the state and ``u_nom`` sampled then (no direct
     feedthrough). Also runs at initialization, so ``u_safe`` is valid from t = 0.

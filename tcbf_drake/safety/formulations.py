@@ -424,8 +424,11 @@ class BackstepFormulation:
         """``(A, b, b3, correction)``: :meth:`rows` and ``correction(w) -> (g, ∇g)``, the
         discrete-time condition of the tick on ``w``
         (:class:`~tcbf_drake.core.backstep.TickCorrection`), which the filter enforces by
-        tangent cuts after solving with the first-order rows."""
+        tangent cuts after solving with the first-order rows. A previous thrust ``≤ 0`` (only
+        after a fallback to an unprojected ``u_nom``) is replaced by the hover thrust."""
         f_prev = self.initial_input[0] if u_prev is None else float(u_prev[0])
+        if not f_prev > 0.0:
+            f_prev = self.initial_input[0]
         A, b, b3, corr = self.barrier.filter_rows(x2, f_prev, self.period, with_correction=True)
         A = A / self._scale
         scale = self._scale
