@@ -18,7 +18,7 @@ from tcbf_drake.nominal.planner import PlanningError
 from tcbf_drake.quadrotor import state as qs
 from tcbf_drake.safety.formulations import DEFAULT_FORMULATION, FORMULATIONS
 from tcbf_drake.scenario import Scenario, ScenarioError, default_scenario_path, load_scenario
-from tcbf_drake.simconfig import make_simulator
+from tcbf_drake.simconfig import FLIGHT_SIMULATOR_CONFIG, make_simulator
 
 GOAL_TOLERANCE = 0.2  # [m] "reached the goal" in metrics.json
 INTERVENTION_EPS = 1e-9
@@ -81,7 +81,7 @@ def compute_metrics(nav, logs, scenario: Scenario, wall_time: float, filtered: b
         dist = np.linalg.norm(p[:, None, :] - centers[None, :, :], axis=2)
         clear_true = dist - radii[None, :] - params.body_radius
         clear_infl = dist - rho[None, :]
-        b2 = np.array([nav.transfer.value(x) for x in X.T])
+        b2 = nav.transfer.values(X.T)
     else:
         clear_true = clear_infl = np.full((len(t), 1), np.inf)
         b2 = np.full((len(t), 1), np.inf)
@@ -131,19 +131,22 @@ def fly(
     duration: float | None = None,
     meshcat=None,
     record: bool = False,
+    simulator_config=FLIGHT_SIMULATOR_CONFIG,
 ) -> tuple[FlightResult, object]:
     """Simulate one flight. Returns ``(FlightResult, NavigationDiagram)``.
 
     Args:
         duration: [s]; default ``scenario.duration`` or the trajectory's end + 3 s.
         meshcat: visualize in this Meshcat; ``record`` keeps an animation recording.
+        simulator_config: Drake ``SimulatorConfig`` (default: fixed-step RK3 at 2 ms,
+            :data:`tcbf_drake.simconfig.FLIGHT_SIMULATOR_CONFIG`).
     """
     nav = MakeNavigationDiagram(
         scenario, controller=controller, use_filter=use_filter, meshcat=meshcat, plan=plan
     )
     if duration is None:
         duration = scenario.duration or (nav.plan.trajectory.end_time() + 3.0)
-    sim = make_simulator(nav.diagram)
+    sim = make_simulator(nav.diagram, simulator_config)
     ctx = sim.get_mutable_context()
     nav.plant.GetMyMutableContextFromRoot(ctx).SetContinuousState(nav.initial_state())
     if meshcat is not None and record:

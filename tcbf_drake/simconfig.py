@@ -1,4 +1,4 @@
-"""Default integrator of the project.
+"""Integrators of the project.
 
 ``runge_kutta3`` (Drake's error-controlled RK3) with accuracy 1e-6 and a 2 ms step cap.
 Why: the closed loop is a continuous plant under a 500 Hz zero-order-hold controller, so the
@@ -16,6 +16,20 @@ DEFAULT_SIMULATOR_CONFIG = SimulatorConfig(
     accuracy=1e-6,
     max_step_size=2e-3,
     use_error_control=True,
+)
+
+
+#: The integrator of the navigation flights (``tcbf_drake.flight.fly``): the same RK3 with a
+#: fixed 2 ms step. In the closed loop every step is cut at a 2 ms control tick and error
+#: control never shrinks a step below that, so the error-controlled scheme takes the same steps
+#: and spends its extra derivative evaluations (3.4 per tick) on an error estimate; fixed-step
+#: gives the same flight (positions within 1e-9 m of DEFAULT_SIMULATOR_CONFIG on forest_demo,
+#: measured 6e-12; tests/test_speed_equivalence.py) for 3 evaluations per tick. Outside the
+#: closed loop (tumbling, free fall) keep the error-controlled default.
+FLIGHT_SIMULATOR_CONFIG = SimulatorConfig(
+    integration_scheme="runge_kutta3",
+    max_step_size=2e-3,
+    use_error_control=False,
 )
 
 

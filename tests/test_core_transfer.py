@@ -198,6 +198,21 @@ def test_paper_b2_and_gradient(paper):
         assert np.all(G[:, 6:] == 0)
 
 
+def test_vectorized_values_equal_the_generic_loop(paper, unicycle):
+    """``values(X)`` (the paper instance's closed form, vectorized) equals one ``value`` per
+    state, and the generic loop serves any other instance (the unicycle)."""
+    rng = np.random.default_rng(11)
+    X = np.array([_random_quad_state(rng) for _ in range(50)])
+    loop = np.array([paper.value(x) for x in X])
+    np.testing.assert_allclose(paper.values(X), loop, rtol=1e-13, atol=1e-12)
+    Xu = rng.normal(size=(20, 3))
+    np.testing.assert_allclose(unicycle.values(Xu), np.array([unicycle.value(x) for x in Xu]))
+    with pytest.raises(ValueError, match=r"shape \(S, 18\)"):
+        paper.values(X[:, :17])
+    with pytest.raises(ValueError, match=r"shape \(S, 3\)"):
+        unicycle.values(Xu[:, :2])
+
+
 def test_paper_qp_rows_lie_derivative(paper, params):
     """A u − (b + α_e(b2) − r(V̄)) equals the numerical d/dt b2 along the quadrotor."""
     gains = TransferGains()

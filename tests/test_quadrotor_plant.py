@@ -353,3 +353,28 @@ def test_mixer_saturation(mixer, params):
     np.testing.assert_array_equal(sat, [1, 0, 1, 0])
     np.testing.assert_allclose(w2, [w2max, raw[1], 0.0, raw[3]], rtol=1e-14)
     assert np.all((w2 >= 0) & (w2 <= w2max))
+
+
+def test_mixer_output_is_recomputed_only_when_its_input_changes(mixer):
+    """The mixer's outputs depend on the input alone (their cache survives time and state
+    changes, so an integrator stage does not recompute them); a new input recomputes them."""
+    calls = []
+    original = RotorMixer._calc_w2
+
+    class Counting(RotorMixer):
+        def _calc_w2(self, context, output):
+            calls.append(context.get_time())
+            original(self, context, output)
+
+    m = Counting(mixer.params)
+    ctx = m.CreateDefaultContext()
+    port = m.get_thrust_moment_input_port()
+    port.FixValue(ctx, np.array([5.0, 0.01, 0.0, 0.0]))
+    out = m.get_rotor_speeds_squared_output_port()
+    first = out.Eval(ctx).copy()
+    for t in (0.001, 0.002, 0.0035):
+        ctx.SetTime(t)
+        np.testing.assert_array_equal(out.Eval(ctx), first)
+    assert len(calls) == 1
+    port.FixValue(ctx, np.array([5.5, 0.0, 0.0, 0.0]))
+    assert not np.array_equal(out.Eval(ctx), first) and len(calls) == 2

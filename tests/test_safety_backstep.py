@@ -84,7 +84,7 @@ def test_filter_starts_from_hover_and_keeps_the_previous_thrust(form, scenario, 
 
     filt = TcbfFilter(form)
     ctx = filt.CreateDefaultContext()
-    u_safe = ctx.get_discrete_state_vector().value()[filt._layout["u_safe"]]
+    u_safe = filt.get_u_safe_output_port().Eval(ctx)  # the state before any tick
     np.testing.assert_array_equal(u_safe, form.initial_input)
     x = hover_near(scenario, 0, 3.0)
     u_nom = np.array([params.mass * params.gravity + 0.001, 0.0001, 0.0, 0.0])

@@ -104,3 +104,22 @@ def test_least_distance_reports_infeasible():
     d = np.array([1.0, 0.0])  # x >= 1 and x <= 0
     u, status = ldp.project(np.zeros(2), C, d)
     assert u is None and status == ldp.INFEASIBLE
+
+
+def test_fixed_step_flight_equals_the_error_controlled_one():
+    """The flights' fixed-step RK3 (2 ms) gives the same filtered flight as the error-controlled
+    RK3 (accuracy 1e-6, 2 ms cap): positions within 1e-9 m, tick by tick; and it is not
+    identical code (the two configurations differ)."""
+    from tcbf_drake.simconfig import DEFAULT_SIMULATOR_CONFIG, FLIGHT_SIMULATOR_CONFIG
+
+    assert FLIGHT_SIMULATOR_CONFIG.use_error_control is False
+    assert DEFAULT_SIMULATOR_CONFIG.use_error_control is True
+    s = load_scenario("forest_demo")
+    fixed, _ = fly(s, duration=6.0)
+    ec, _ = fly(s, duration=6.0, simulator_config=DEFAULT_SIMULATOR_CONFIG)
+    a, b = fixed.logs["state"], ec.logs["state"]
+    assert a.shape == b.shape
+    assert np.abs(a[0:3] - b[0:3]).max() <= 1e-9
+    assert fixed.metrics["min_clearance_true"] == pytest.approx(
+        ec.metrics["min_clearance_true"], abs=1e-9
+    )

@@ -142,6 +142,16 @@ class PaperTransferredBarrier(TransferredBarrier):
         self._phi0 = float(self.phi(0.0))  # φ(V̄) with V̄ = 0 (0 for φ ∈ K∞)
         self._linear_alpha = self.alpha_e == self.barrier.alpha  # α_e(s) = k_b2 s
 
+    def values(self, X2) -> np.ndarray:
+        """``b2 = b1(p, v) − φ(0)`` at many states ``X2`` (S, 18) → (S, N), vectorized (equal to
+        the generic :meth:`TransferredBarrier.values`, tested)."""
+        X2 = np.asarray(X2, dtype=float)
+        if X2.ndim != 2 or X2.shape[1] != qs.NUM_STATES:
+            raise ValueError(f"X2: expected an array of shape (S, 18), got {X2.shape}")
+        D = X2[:, None, 0:3] - self._c[None]
+        dv = np.einsum("snk,sk->sn", D, X2[:, 3:6])
+        return 2.0 * dv + self._k1 * (np.einsum("snk,snk->sn", D, D) - self._rho2) - self._phi0
+
     def fast_qp_rows(self, x2):
         """``(A, b, b2)`` of eq. (19) for the paper's instance (see class docstring)."""
         x2 = np.asarray(x2, dtype=float)

@@ -131,6 +131,16 @@ class TransferredBarrier:
         x1 = self.witness(x2)
         return self.barrier.value(x1) - float(self.phi(max(float(self.V.value(x1, x2)), 0.0)))
 
+    def values(self, X2) -> np.ndarray:
+        """``b2`` at many states: ``X2`` (S, n2) → (S, N). Generic: one :meth:`value` per row;
+        instances with a closed form override it with a vectorized one."""
+        X2 = np.asarray(X2, dtype=float)
+        if X2.ndim != 2 or X2.shape[1] != self.sigma2.num_states:
+            raise ValueError(
+                f"X2: expected an array of shape (S, {self.sigma2.num_states}), got {X2.shape}"
+            )
+        return np.array([self.value(x) for x in X2]).reshape(len(X2), -1)
+
     def gradient(self, x2) -> np.ndarray:
         """``∇b2(x2)`` by the chain rule, shape (N, n2)."""
         return self.evaluate(x2).grad_b2

@@ -294,8 +294,15 @@ class RotorMixer(LeafSystem):
         self.matrix = mixer_matrix(self.params)
         self.inverse = np.linalg.inv(self.matrix)
         self._in = self.DeclareVectorInputPort("thrust_moment", 4)
-        self._out = self.DeclareVectorOutputPort("rotor_speeds_squared", 4, self._calc_w2)
-        self._sat = self.DeclareVectorOutputPort("saturated", 4, self._calc_sat)
+        # the outputs depend on the input alone: Drake's cache then recomputes them only when
+        # the input changes (at the control ticks), not at every integrator stage
+        only_input = {self._in.ticket()}
+        self._out = self.DeclareVectorOutputPort(
+            "rotor_speeds_squared", 4, self._calc_w2, prerequisites_of_calc=only_input
+        )
+        self._sat = self.DeclareVectorOutputPort(
+            "saturated", 4, self._calc_sat, prerequisites_of_calc=only_input
+        )
 
     def get_thrust_moment_input_port(self):
         return self._in

@@ -47,7 +47,7 @@ from dataclasses import dataclass
 
 import numpy as np
 from pydrake.solvers import ClarabelSolver, MathematicalProgram, OsqpSolver, SolverOptions
-from pydrake.systems.framework import BasicVector, LeafSystem
+from pydrake.systems.framework import LeafSystem
 
 from tcbf_drake.core.transfer import TransferredBarrier
 from tcbf_drake.safety import ldp
@@ -266,38 +266,26 @@ class TcbfFilter(LeafSystem):
             "qp_solution": m,
             "realisation_error": 1,
         }
-        self._layout, start = {}, 0
-        for name, size in sizes.items():
-            self._layout[name] = slice(start, start + size)
-            start += size
-        self._size = start
+        # one discrete-state group per output: the outputs are state output ports (copied by
+        # Drake, no Python callback per evaluation)
         self._uses_prev = bool(getattr(form, "uses_previous_input", False))
-        initial = np.zeros(self._size)
-        if self._uses_prev:  # the dynamic extension's state before the first tick
-            initial[self._layout["u_safe"]] = np.asarray(form.initial_input, dtype=float)
-        self._xs = self.DeclareDiscreteState(initial)
+        self._groups = {}
+        for name, size in sizes.items():
+            initial = np.zeros(size)
+            if name == "u_safe" and self._uses_prev:  # the dynamic extension's initial state
+                initial = np.asarray(form.initial_input, dtype=float)
+            self._groups[name] = self.DeclareDiscreteState(initial)
         self._state = self.DeclareVectorInputPort("state", n2)
         self._u_nom = self.DeclareVectorInputPort("u_nom", m2)
         k = form.nominal_input_size
         self._a_nom = self.DeclareVectorInputPort("a_nom", k) if k else None
         self.DeclarePeriodicDiscreteUpdateEvent(self.period, 0.0, self._update)
         self.DeclareInitializationDiscreteUpdateEvent(self._update)
-        self._outs = {}
-        for name, sl in self._layout.items():
-            self._outs[name] = self.DeclareVectorOutputPort(
-                name,
-                sl.stop - sl.start,
-                self._make_out(sl),
-                prerequisites_of_calc={self.xd_ticket()},
-            )
+        self._outs = {
+            name: self.DeclareStateOutputPort(name, index) for name, index in self._groups.items()
+        }
 
     # -- ports ------------------------------------------------------------------------------
-    def _make_out(self, sl):
-        def calc(context, output: BasicVector):
-            output.SetFromVector(context.get_discrete_state_vector().value()[sl])
-
-        return calc
-
     def get_state_input_port(self):
         return self._state
 
@@ -531,12 +519,10 @@ class TcbfFilter(LeafSystem):
             a_nom = self._a_nom.Eval(context)
         u_prev = None
         if self._uses_prev:
-            u_prev = context.get_discrete_state_vector().value()[self._layout["u_safe"]]
+            u_prev = context.get_discrete_state(self._groups["u_safe"]).value()
         out = self.filter(self._state.Eval(context), self._u_nom.Eval(context), a_nom, u_prev)
-        vec = np.zeros(self._size)
-        for name, sl in self._layout.items():
-            vec[sl] = out[name]
-        discrete_state.get_mutable_vector().SetFromVector(vec)
+        for name, index in self._groups.items():
+            discrete_state.get_mutable_vector(index).SetFromVector(np.atleast_1d(out[name]))
 
 
 #: Default rotor floor of the filter's input set, as a fraction of the hover command ω²_hover.
