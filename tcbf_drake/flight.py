@@ -19,6 +19,7 @@ from tcbf_drake.quadrotor import state as qs
 from tcbf_drake.safety.formulations import DEFAULT_FORMULATION, FORMULATIONS
 from tcbf_drake.scenario import Scenario, ScenarioError, default_scenario_path, load_scenario
 from tcbf_drake.simconfig import FLIGHT_SIMULATOR_CONFIG, make_simulator
+from tcbf_drake.threads import single_threaded_blas
 
 GOAL_TOLERANCE = 0.2  # [m] "reached the goal" in metrics.json
 INTERVENTION_EPS = 1e-9
@@ -152,8 +153,9 @@ def fly(
     if meshcat is not None and record:
         nav.visualizer.StartRecording(set_transforms_while_recording=False)
     t0 = time.perf_counter()
-    sim.Initialize()
-    sim.AdvanceTo(float(duration))
+    with single_threaded_blas():  # the per-tick solves are tiny (tcbf_drake.threads)
+        sim.Initialize()
+        sim.AdvanceTo(float(duration))
     wall = time.perf_counter() - t0
     if meshcat is not None and record:
         nav.visualizer.StopRecording()

@@ -32,6 +32,8 @@ from pydrake.polynomial import Polynomial
 from pydrake.solvers import ChooseBestSolver, MakeSolver, MathematicalProgram
 from pydrake.trajectories import PiecewisePolynomial
 
+from tcbf_drake.threads import single_threaded_blas
+
 DEGREE = 7
 NC = DEGREE + 1
 
@@ -201,7 +203,8 @@ def minimum_snap(
         raise ValueError(f"minimum_snap: durations must be {w.shape[0] - 1} positive numbers")
     if np.any(np.linalg.norm(np.diff(w, axis=0), axis=1) <= 0):
         raise ValueError("minimum_snap: consecutive waypoints must differ")
-    coeffs = _solve(w, T, method)
+    with single_threaded_blas():  # a tiny dense solve: threads only cost (tcbf_drake.threads)
+        coeffs = _solve(w, T, method)
     traj = _to_piecewise(coeffs, T, t0)
     if fixed:
         return traj
