@@ -17,7 +17,7 @@ Schema (metres, world frame, z up)::
     filter: {rate: 500.0, solver: clarabel, margin: 0.1, slack_penalty: 1.0e6,
              formulation: acceleration, epsilon: 0.1, max_tilt_deg: 45.0,
              circulation: 0.5}
-    planner: {algorithm: rrt_star, time_budget: 2.0, max_iterations: 3000, margin: 0.3,
+    planner: {algorithm: rrt_star, time_budget: 30.0, max_iterations: 3000, margin: 0.3,
               v_max: 1.5, a_max: 2.0}
 
 Every error is a :class:`ScenarioError` (a ``ValueError``) naming the field and the value.

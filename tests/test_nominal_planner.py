@@ -136,3 +136,30 @@ def test_invalid_start_or_goal_raises_value_error(start, goal):
     with pytest.raises(ValueError):
         plan_rrt_star(LOWER, UPPER, start, goal, centers, radii, seed=0, config=CONFIG)
     assert time.perf_counter() - t < 0.3  # rejected before any child process
+
+
+def test_wall_clock_cap_is_reported_not_silent():
+    """With an iteration budget the cap cannot reach, the plan that the wall clock stopped is
+    kept, but flagged (stats) and warned about: it is not reproducible."""
+    centers, radii = world(7, n=2)
+    config = PlannerConfig(time_budget=0.05, max_iterations=10_000_000)
+    with pytest.warns(RuntimeWarning, match="wall-clock cap"):
+        path = plan_rrt_star(LOWER, UPPER, START, GOAL, centers, radii, seed=77, config=config)
+    assert planner.LAST_STATS["time_cap_hit"] is True
+    assert planner.LAST_STATS["iterations"] < config.max_iterations
+    np.testing.assert_array_equal(path[0], START)
+    # within the iteration budget: no warning, and the flag is False
+    plan_rrt_star(LOWER, UPPER, START, GOAL, centers, radii, seed=78, config=CONFIG)
+    assert planner.LAST_STATS["time_cap_hit"] is False
+
+
+def test_planner_child_ignores_the_working_directory(tmp_path, monkeypatch):
+    """The child runs isolated (``python -I``): a package named ``ompl`` in the working
+    directory is not imported in place of OMPL."""
+    fake = tmp_path / "ompl"
+    fake.mkdir()
+    (fake / "__init__.py").write_text("raise ImportError('the fake ompl in the cwd was used')\n")
+    monkeypatch.chdir(tmp_path)
+    centers, radii = world(8, n=2)
+    path = plan_rrt_star(LOWER, UPPER, START, GOAL, centers, radii, seed=88, config=CONFIG)
+    assert len(path) >= 2

@@ -7,10 +7,13 @@ obstacles with numpy.
 
 Determinism: OMPL's global seed can be set only once per process, before any sampling.
 Each plan therefore runs in a fresh child interpreter
-(``python -m tcbf_drake.nominal.planner``, JSON over stdin/stdout) that seeds OMPL first,
-and stops after ``max_iterations`` RRT* iterations or ``time_budget`` seconds, whichever
-comes first; with the iteration cap reached first, the same seed gives the same
-path. Results are memoized in the calling process.
+(``python -I -m tcbf_drake.nominal.planner``, isolated: the working directory is not on its
+``sys.path``; JSON over stdin/stdout) that seeds OMPL first. RRT* stops after a fixed
+``max_iterations`` budget, so the same seed gives the same path on any machine, busy or not;
+``time_budget`` is only a safety cap on the wall clock (default 30 s, far above the ~0.4 s
+that 3000 iterations take here). When the cap stops the planner before the iteration budget,
+the plan is kept but is no longer reproducible: ``LAST_STATS["time_cap_hit"]`` says so and a
+``RuntimeWarning`` is issued. Results are memoized in the calling process.
 """
 
 from __future__ import annotations
@@ -61,14 +64,14 @@ class PlannerConfig:
     """RRT* settings.
 
     Attributes:
-        time_budget: hard wall-clock bound [s].
-        max_iterations: RRT* iteration cap (makes the result deterministic for a seed).
+        time_budget: wall-clock safety cap [s] (see module docstring: hitting it is reported).
+        max_iterations: the RRT* iteration budget (makes the result deterministic for a seed).
         range: maximum edge length [m] (0: OMPL's default, a fraction of the box diagonal).
         goal_bias: probability of sampling the goal.
         simplify: shortcut the path afterwards (OMPL path simplifier; deterministic).
     """
 
-    time_budget: float = 2.0
+    time_budget: float = 30.0
     max_iterations: int = 3000
     range: float = 0.0
     goal_bias: float = 0.05
@@ -141,7 +144,7 @@ def plan_rrt_star(
     wait = config.time_budget + 60.0  # child start-up (imports) plus the budget
     try:
         proc = subprocess.run(
-            [sys.executable, "-m", "tcbf_drake.nominal.planner"],
+            [sys.executable, "-I", "-m", "tcbf_drake.nominal.planner"],
             input=request,
             capture_output=True,
             text=True,
@@ -163,6 +166,16 @@ def plan_rrt_star(
     _CACHE[key] = pts
     LAST_STATS.clear()
     LAST_STATS.update(stats[0] if stats else {})
+    if LAST_STATS.get("time_cap_hit"):
+        import warnings
+
+        warnings.warn(
+            f"RRT* stopped at the wall-clock cap (time_budget={config.time_budget} s) after "
+            f"{LAST_STATS.get('iterations')} of {config.max_iterations} iterations: the plan "
+            "is valid but not reproducible; raise planner.time_budget",
+            RuntimeWarning,
+            stacklevel=2,
+        )
     return pts.copy()
 
 
@@ -275,6 +288,7 @@ def _plan_with_ompl(lower, upper, start, goal, centers, radii, seed, config):
         time_to_first_solution=first.get("time", elapsed),
         first_solution_iterations=first.get("iterations", planner.numIterations()),
         iterations=planner.numIterations(),
+        time_cap_hit=bool(planner.numIterations() < config.max_iterations),
         planning_time=elapsed,
         raw_path_length=raw_length,
         path_length=path.length(),
