@@ -17,7 +17,13 @@ from tcbf_drake.builder import CONTROLLERS, MakeNavigationDiagram, NominalPlan, 
 from tcbf_drake.nominal.planner import PlanningError
 from tcbf_drake.quadrotor import state as qs
 from tcbf_drake.safety.formulations import DEFAULT_FORMULATION, FORMULATIONS
-from tcbf_drake.scenario import Scenario, ScenarioError, default_scenario_path, load_scenario
+from tcbf_drake.scenario import (
+    MAX_DURATION_S,
+    Scenario,
+    ScenarioError,
+    default_scenario_path,
+    load_scenario,
+)
 from tcbf_drake.simconfig import FLIGHT_SIMULATOR_CONFIG, make_simulator
 from tcbf_drake.threads import single_threaded_blas
 
@@ -263,8 +269,11 @@ def run_fly_command(args) -> int:
             scenario.seed = int(args.seed)
         if args.formulation is not None:
             scenario.filter.formulation = args.formulation
-        if args.duration is not None and not args.duration > 0:
-            raise ScenarioError(f"--duration: must be > 0 seconds, got {args.duration}")
+        if args.duration is not None and not (0 < args.duration <= MAX_DURATION_S):
+            raise ScenarioError(
+                f"--duration: must be a finite number in (0, {MAX_DURATION_S:g}] seconds, "
+                f"got {args.duration}"
+            )
         out = Path(args.out) if args.out else Path("tcbf_out") / scenario.name
         out.mkdir(parents=True, exist_ok=True)
         meshcat = viz.start_meshcat()

@@ -24,6 +24,8 @@ Every error is a :class:`ScenarioError` (a ``ValueError``) naming the field and 
 """
 
 import dataclasses
+import math
+import re
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Optional
@@ -225,10 +227,47 @@ def _vec3(value, field_name):
     return arr
 
 
+#: Documented ranges of the scenario's numbers (validate_scenario): the filter and control
+#: rate [Hz], the flight duration [s] and the planner's wall-clock cap [s], the RRT* budget.
+MAX_RATE_HZ = 5000.0
+MAX_DURATION_S = 3600.0
+MAX_ITERATIONS = 10_000_000
+#: A scenario name names its output folder: letters, digits, ``_ . -``, not starting with a dot.
+NAME_PATTERN = r"[A-Za-z0-9_-][A-Za-z0-9_.-]{0,99}"
+
+
+def show(value, limit: int = 200) -> str:
+    """``repr(value)`` cut to ``limit`` characters, for error messages."""
+    text = repr(value)
+    return text if len(text) <= limit else text[: limit - 15] + f"… ({len(text)} chars)"
+
+
+def _finite_in(value, name, lo, hi, *, lo_open=True, unit=""):
+    """Raise unless ``value`` is a finite number in ``(lo, hi]`` (``[lo, hi]`` if not
+    ``lo_open``)."""
+    ok = isinstance(value, (int, float)) and not isinstance(value, bool)
+    ok = ok and math.isfinite(value) and (value > lo if lo_open else value >= lo) and value <= hi
+    if not ok:
+        bracket = "(" if lo_open else "["
+        raise ScenarioError(
+            f"{name}: must be a finite number in {bracket}{lo:g}, {hi:g}]{unit}, got {show(value)}"
+        )
+
+
 def validate_scenario(s: Scenario) -> Scenario:
-    """Check a scenario; raise :class:`ScenarioError` naming the field and the value."""
-    if not s.name:
-        raise ScenarioError("name: must be a non-empty string")
+    """Check a scenario; raise :class:`ScenarioError` naming the field and the value.
+
+    Ranges: every gain finite and > 0; ``filter.rate`` in (0, :data:`MAX_RATE_HZ`] Hz;
+    ``duration`` and ``planner.time_budget`` in (0, :data:`MAX_DURATION_S`] s;
+    ``planner.max_iterations`` an integer in [1, :data:`MAX_ITERATIONS`]; margins finite and
+    ≥ 0; the name a file name (:data:`NAME_PATTERN`)."""
+    if not isinstance(s.name, str) or not re.fullmatch(NAME_PATTERN, s.name):
+        raise ScenarioError(
+            "name: must be 1-100 characters of letters, digits, '_', '.', '-' (not starting "
+            f"with '.'; it names the output folder), got {show(s.name)}"
+        )
+    for f in dataclasses.fields(GainsSection):
+        _finite_in(getattr(s.gains, f.name), f"gains.{f.name}", 0.0, 1e9)
     lo = _vec3(s.bounds.lower, "bounds.lower")
     hi = _vec3(s.bounds.upper, "bounds.upper")
     if np.any(hi <= lo):
@@ -238,15 +277,14 @@ def validate_scenario(s: Scenario) -> Scenario:
         _vec3(ob.center, f"obstacles[{i}].center")
         if not (np.isfinite(ob.radius) and ob.radius > 0):
             raise ScenarioError(f"obstacles[{i}].radius: must be > 0, got {ob.radius}")
-    if s.duration is not None and not (np.isfinite(s.duration) and s.duration > 0):
-        raise ScenarioError(f"duration: must be > 0 seconds, got {s.duration}")
+    if s.duration is not None:
+        _finite_in(s.duration, "duration", 0.0, MAX_DURATION_S, unit=" s")
     if s.filter.solver not in SOLVERS:
         raise ScenarioError(
             f"filter.solver: unknown solver {s.filter.solver!r}; valid names are {sorted(SOLVERS)}"
         )
-    for name in ("rate", "slack_penalty"):
-        if not getattr(s.filter, name) > 0:
-            raise ScenarioError(f"filter.{name}: must be > 0, got {getattr(s.filter, name)}")
+    _finite_in(s.filter.rate, "filter.rate", 0.0, MAX_RATE_HZ, unit=" Hz")
+    _finite_in(s.filter.slack_penalty, "filter.slack_penalty", 0.0, 1e12)
     if s.filter.formulation not in FORMULATIONS:
         raise ScenarioError(
             f"filter.formulation: unknown formulation {s.filter.formulation!r}; valid names "
@@ -271,13 +309,18 @@ def validate_scenario(s: Scenario) -> Scenario:
             f"planner.algorithm: unknown planner {s.planner.algorithm!r}; valid "
             f"names are {list(PLANNERS)}"
         )
-    for name in ("time_budget", "v_max", "a_max"):
-        if not getattr(s.planner, name) > 0:
-            raise ScenarioError(f"planner.{name}: must be > 0, got {getattr(s.planner, name)}")
+    _finite_in(s.planner.time_budget, "planner.time_budget", 0.0, MAX_DURATION_S, unit=" s")
+    for name in ("v_max", "a_max"):
+        _finite_in(getattr(s.planner, name), f"planner.{name}", 0.0, 1e3)
+    it = s.planner.max_iterations
+    if isinstance(it, bool) or not isinstance(it, int) or not 1 <= it <= MAX_ITERATIONS:
+        raise ScenarioError(
+            f"planner.max_iterations: must be an integer in [1, {MAX_ITERATIONS}], got {show(it)}"
+        )
     if not 0.0 <= s.filter.rotor_floor < 1.0:
         raise ScenarioError(f"filter.rotor_floor: must be in [0, 1), got {s.filter.rotor_floor}")
-    if s.filter.margin < 0 or s.planner.margin < 0:
-        raise ScenarioError("filter.margin and planner.margin must be >= 0")
+    _finite_in(s.filter.margin, "filter.margin", 0.0, 1e3, lo_open=False, unit=" m")
+    _finite_in(s.planner.margin, "planner.margin", 0.0, 1e3, lo_open=False, unit=" m")
     params = s.vehicle_params()
     rho = np.maximum(s.inflated_radii(params), s.planner_radii(params))
     for label, p in (("start", start), ("goal", goal)):

@@ -4,9 +4,10 @@ The solves here are tiny (a minimum-snap KKT system of a few hundred unknowns, 4
 a multithreaded BLAS spends more on waking and synchronizing its threads than on the work, and
 on a busy machine it waits for cores (measured on a loaded 2-core machine, minimum snap at 20
 waypoints: 9.7 ms CPU median and up to 108 ms wall with OpenBLAS's two threads, 2.3 ms CPU and
-at most 8 ms wall with one; ``python -m benchmarks.blas_threads``). :func:`single_threaded_blas` limits BLAS/LAPACK to one
-thread for the duration of a ``with`` block, through threadpoolctl, and restores the previous
-limits afterwards; it is used around the minimum-snap solve and around every flight.
+at most 8 ms wall with one; ``python -m benchmarks.blas_threads``). :func:`single_threaded_blas`
+limits BLAS/LAPACK to one thread for the duration of a ``with`` block, through threadpoolctl,
+and restores the previous limits afterwards; it is used around the minimum-snap solve and
+around every flight.
 """
 
 from __future__ import annotations

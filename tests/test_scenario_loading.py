@@ -245,6 +245,32 @@ BAD = {
     "empty_file": ("", r"mapping"),
     "top_level_list": ("- 1\n- 2\n", r"mapping.*list"),
     "bad_vehicle_mass": (SPEC + "vehicle: {mass: -0.5}\n", r"vehicle.*mass.*-0\.5"),
+    # issue 17: a scenario must not be able to switch the filter off or run forever
+    "infinite_rate": (SPEC + "filter: {rate: .inf}\n", r"filter\.rate.*\(0, 5000\] Hz.*inf"),
+    "rate_above_5khz": (SPEC + "filter: {rate: 1.0e7}\n", r"filter\.rate.*10000000"),
+    "nan_margin": (SPEC + "filter: {margin: .nan}\n", r"filter\.margin.*nan"),
+    "nan_slack_penalty": (SPEC + "filter: {slack_penalty: .nan}\n", r"filter\.slack_penalty"),
+    "nan_gain": (SPEC + "gains: {k_b1: .nan}\n", r"gains\.k_b1.*nan"),
+    "zero_gain": (SPEC + "gains: {k_R: 0.0}\n", r"gains\.k_R.*0\.0"),
+    "negative_gain": (SPEC + "gains: {Kp: -4.0}\n", r"gains\.Kp.*-4\.0"),
+    "infinite_gain": (SPEC + "gains: {k_v: .inf}\n", r"gains\.k_v.*inf"),
+    "huge_duration": (SPEC.replace("duration: 20.0", "duration: 1.0e9"), r"duration.*3600"),
+    "infinite_time_budget": (
+        SPEC + "planner: {time_budget: .inf}\n",
+        r"planner\.time_budget.*inf",
+    ),
+    "zero_iterations": (SPEC + "planner: {max_iterations: 0}\n", r"planner\.max_iterations.*0"),
+    "nan_planner_margin": (SPEC + "planner: {margin: .nan}\n", r"planner\.margin.*nan"),
+    "name_escapes_the_output_folder": (
+        SPEC.replace("name: forest_demo", "name: ../../x"),
+        r"name:.*'\.\./\.\./x'",
+    ),
+    "absolute_name": (SPEC.replace("name: forest_demo", "name: /tmp/x"), r"name:.*'/tmp/x'"),
+    "hidden_name": (SPEC.replace("name: forest_demo", "name: .x"), r"name:.*'\.x'"),
+    "long_name_is_cut_in_the_message": (
+        SPEC.replace("name: forest_demo", "name: " + "a" * 5000),
+        r"name:.*\(5002 chars\)",
+    ),
 }
 
 
@@ -328,10 +354,20 @@ def test_cli_bad_scenario_exit_code_2(tmp_path, capsys, case):
     assert not (out / "metrics.json").exists()
 
 
-def test_cli_bad_duration(capsys, tmp_path):
-    code = main(["fly", "--scenario", "overhang", "--out", str(tmp_path), "--duration", "-1"])
+@pytest.mark.parametrize("value", ["-1", "inf", "nan", "1e9"])
+def test_cli_bad_duration(capsys, tmp_path, value):
+    code = main(["fly", "--scenario", "overhang", "--out", str(tmp_path), "--duration", value])
     assert code == 2
-    assert re.search(r"--duration.*-1", capsys.readouterr().err)
+    shown = re.escape(str(float(value)))
+    assert re.search(rf"--duration.*\(0, 3600\].*{shown}", capsys.readouterr().err)
+
+
+def test_long_value_is_cut_in_messages():
+    from tcbf_drake.scenario import show
+
+    assert show("x" * 10) == repr("x" * 10)
+    cut = show("x" * 10_000)
+    assert len(cut) <= 200 and cut.endswith("(10002 chars)")
 
 
 def test_cli_missing_scenario_file(capsys, tmp_path):
