@@ -42,7 +42,12 @@ print(json.dumps(out))
 def _child(tree: Path) -> dict:
     env = dict(os.environ, PYTHONPATH=str(tree))
     proc = subprocess.run(
-        [sys.executable, "-c", CHILD], env=env, capture_output=True, text=True, check=True
+        [sys.executable, "-c", CHILD],
+        env=env,
+        cwd=str(tree),  # sys.path[0] is the working directory: make it the tree
+        capture_output=True,
+        text=True,
+        check=True,
     )
     out = json.loads(proc.stdout.strip().splitlines()[-1])
     if not out["module"].startswith(str(tree)):
