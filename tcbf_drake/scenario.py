@@ -391,6 +391,33 @@ def _check_value(value, tp, name):
         raise ScenarioError(f"{name}: expected a string, got {value!r}")
 
 
+#: Largest scenario file accepted [bytes].
+MAX_SCENARIO_BYTES = 1_000_000
+
+
+def _check_yaml_text(p: Path) -> None:
+    """Refuse what could blow up before the YAML is built: a file over
+    :data:`MAX_SCENARIO_BYTES`, and YAML aliases (``*name``; an alias "bomb" of 1 KB expands
+    to gigabytes). Tokenizing (``yaml.scan``) is linear in the text and expands nothing."""
+    import yaml
+
+    size = p.stat().st_size
+    if size > MAX_SCENARIO_BYTES:
+        raise ScenarioError(
+            f"{p}: a scenario file is at most {MAX_SCENARIO_BYTES} bytes, got {size}"
+        )
+    text = p.read_text(encoding="utf-8", errors="replace")
+    try:
+        for token in yaml.scan(text):
+            if isinstance(token, yaml.AliasToken):
+                raise ScenarioError(
+                    f"{p}: YAML aliases are not accepted in scenario files (alias "
+                    f"{show('*' + str(token.value), 60)} at line {token.start_mark.line + 1})"
+                )
+    except yaml.YAMLError as e:
+        raise ScenarioError(f"{p}: malformed YAML: {show(str(e))}") from None
+
+
 def load_scenario(path) -> Scenario:
     """Load and validate a scenario YAML file (a path or ``package://tcbf_drake/...``).
 
@@ -402,10 +429,11 @@ def load_scenario(path) -> Scenario:
     if not p.is_file():
         shipped = sorted(q.stem for q in scenarios_dir().glob("*.yaml"))
         raise ScenarioError(f"scenario file not found: {path}; shipped scenarios are {shipped}")
+    _check_yaml_text(p)
     try:
         raw = yaml_load(filename=str(p))
     except Exception as e:
-        raise ScenarioError(f"{p}: malformed YAML: {e}") from None
+        raise ScenarioError(f"{p}: malformed YAML: {show(str(e))}") from None
     if not isinstance(raw, dict):
         raise ScenarioError(f"{p}: expected a mapping at the top level, got {type(raw).__name__}")
     missing = [k for k in REQUIRED if k not in raw]

@@ -5,6 +5,7 @@ unreachable goal raises ``PlanningError``, and the CLI turns each of these into 
 with a one-line message on stderr."""
 
 import re
+import time
 from pathlib import Path
 
 import numpy as np
@@ -360,6 +361,26 @@ def test_cli_bad_duration(capsys, tmp_path, value):
     assert code == 2
     shown = re.escape(str(float(value)))
     assert re.search(rf"--duration.*\(0, 3600\].*{shown}", capsys.readouterr().err)
+
+
+def test_yaml_alias_bomb_is_refused_before_it_expands(tmp_path):
+    """A 1 KB alias "bomb" (nine levels of nine aliases) is refused at once, with a short
+    message, instead of expanding to ~10⁹ elements."""
+    lines = ["a0: &a0 [x, x, x, x, x, x, x, x, x]"]
+    for i in range(1, 10):
+        lines.append(f"a{i}: &a{i} [" + ", ".join([f"*a{i - 1}"] * 9) + "]")
+    path = write(tmp_path, SPEC + "\n".join(lines) + "\n")
+    assert path.stat().st_size < 1500
+    t = time.perf_counter()
+    with pytest.raises(ScenarioError, match=r"YAML aliases are not accepted.*\*a0.*line") as info:
+        load_scenario(path)
+    assert time.perf_counter() - t < 5.0 and len(str(info.value)) < 400
+
+
+def test_oversized_scenario_file_is_refused(tmp_path):
+    path = write(tmp_path, SPEC + "# " + "x" * 1_100_000 + "\n")
+    with pytest.raises(ScenarioError, match=r"at most 1000000 bytes"):
+        load_scenario(path)
 
 
 def test_long_value_is_cut_in_messages():
