@@ -195,8 +195,18 @@ class Scenario:
                 if getattr(v, key) is not None:
                     base[key] = getattr(v, key)
             return params_from_dict(base, f"scenario '{self.name}' vehicle")
-        except (VehicleParameterError, FileNotFoundError) as e:
-            raise ScenarioError(f"vehicle: {e}") from None
+        except (VehicleParameterError, OSError, RuntimeError, ValueError, TypeError) as e:
+            # a missing file or package:// path, bad YAML or a YAML tag in the vehicle file, a
+            # file name too long for the OS: all bad input (exit code 2), never a traceback
+            raise ScenarioError(
+                f"vehicle: {show(str(e).splitlines()[0] if str(e) else e)}"
+            ) from None
+        except Exception as e:  # e.g. yaml.YAMLError from the parser
+            if type(e).__module__.split(".")[0] != "yaml":
+                raise
+            raise ScenarioError(
+                f"vehicle: malformed YAML: {cut(' '.join(str(e).split()))}"
+            ) from None
 
     def inflated_radii(self, params: QuadrotorParams) -> np.ndarray:
         """ρ_i = obstacle radius + body radius + filter margin (Sec. 4)."""
@@ -236,10 +246,14 @@ MAX_ITERATIONS = 10_000_000
 NAME_PATTERN = r"[A-Za-z0-9_-][A-Za-z0-9_.-]{0,99}"
 
 
+def cut(text: str, limit: int = 200) -> str:
+    """``text`` cut to about ``limit`` characters, for error messages."""
+    return text if len(text) <= limit else text[: limit - 15] + f"… ({len(text)} chars)"
+
+
 def show(value, limit: int = 200) -> str:
     """``repr(value)`` cut to ``limit`` characters, for error messages."""
-    text = repr(value)
-    return text if len(text) <= limit else text[: limit - 15] + f"… ({len(text)} chars)"
+    return cut(repr(value), limit)
 
 
 def _finite_in(value, name, lo, hi, *, lo_open=True, unit=""):
@@ -415,7 +429,7 @@ def _check_yaml_text(p: Path) -> None:
                     f"{show('*' + str(token.value), 60)} at line {token.start_mark.line + 1})"
                 )
     except yaml.YAMLError as e:
-        raise ScenarioError(f"{p}: malformed YAML: {show(str(e))}") from None
+        raise ScenarioError(f"{p}: malformed YAML: {cut(' '.join(str(e).split()))}") from None
 
 
 def load_scenario(path) -> Scenario:
@@ -433,7 +447,7 @@ def load_scenario(path) -> Scenario:
     try:
         raw = yaml_load(filename=str(p))
     except Exception as e:
-        raise ScenarioError(f"{p}: malformed YAML: {show(str(e))}") from None
+        raise ScenarioError(f"{p}: malformed YAML: {cut(' '.join(str(e).split()))}") from None
     if not isinstance(raw, dict):
         raise ScenarioError(f"{p}: expected a mapping at the top level, got {type(raw).__name__}")
     missing = [k for k in REQUIRED if k not in raw]

@@ -383,6 +383,36 @@ def test_oversized_scenario_file_is_refused(tmp_path):
         load_scenario(path)
 
 
+@pytest.mark.parametrize(
+    "vehicle, pattern",
+    [
+        ("vehicle: {arm_length: 1.0e308}", r"'arm_length'.*\(0, 10\].*1e\+308"),
+        ("vehicle: {rotor_speed_max: 1.0e308}", r"'rotor_speed_max'.*\(0, 100000\]"),
+        ("vehicle: {file: package://tcbf_drake/nope.yaml}", r"vehicle:.*nope\.yaml"),
+        ("vehicle: {file: BAD}", r"vehicle: malformed YAML"),
+        ("vehicle: {file: TAG}", r"vehicle: malformed YAML"),
+        ("vehicle: {file: LONG}", r"vehicle:.*File name too long.*chars\)"),
+    ],
+)
+def test_bad_vehicle_is_exit_2_not_a_traceback(tmp_path, capsys, vehicle, pattern):
+    """Issue 17: vehicle files that cannot be read or parsed and numbers that overflow are bad
+    input (exit code 2, a one-line message), not tracebacks."""
+    (tmp_path / "bad.yaml").write_text("mass: [1\n")
+    (tmp_path / "tag.yaml").write_text("mass: !!python/object:os.system x\n")
+    vehicle = (
+        vehicle.replace("BAD", str(tmp_path / "bad.yaml"))
+        .replace("TAG", str(tmp_path / "tag.yaml"))
+        .replace("LONG", str(tmp_path / ("a" * 300 + ".yaml")))
+    )
+    path = write(tmp_path, SPEC + vehicle + "\n")
+    with pytest.raises(ScenarioError, match=pattern):
+        load_scenario(path)
+    code = main(["fly", "--scenario", str(path), "--out", str(tmp_path / "out")])
+    err = capsys.readouterr().err
+    assert code == 2 and "Traceback" not in err and len(err) < 600
+    assert not (tmp_path / "out").exists()
+
+
 def test_long_value_is_cut_in_messages():
     from tcbf_drake.scenario import show
 

@@ -66,21 +66,26 @@ class QuadrotorParams:
         """4 k_f ω²_max [N]."""
         return 4.0 * self.k_f * self.omega2_max
 
+    #: Physical ranges accepted by :meth:`validate` (upper bounds far above any multirotor,
+    #: so that products such as ``ω_max²`` and ``k_f ω_max²`` stay finite).
+    RANGES = {
+        "mass": 1e3,  # kg
+        "arm_length": 10.0,  # m
+        "k_f": 1.0,  # N s²
+        "k_m": 1.0,  # N m s²
+        "rotor_speed_max": 1e5,  # rad/s
+        "body_radius": 10.0,  # m
+        "gravity": 100.0,  # m/s²
+    }
+
     def validate(self) -> None:
         """Raise :class:`VehicleParameterError` naming the first invalid field."""
-        for name in (
-            "mass",
-            "arm_length",
-            "k_f",
-            "k_m",
-            "rotor_speed_max",
-            "body_radius",
-            "gravity",
-        ):
+        for name, upper in self.RANGES.items():
             value = getattr(self, name)
-            if not (np.isfinite(value) and value > 0):
+            if not (np.isfinite(value) and 0 < value <= upper):
                 raise VehicleParameterError(
-                    f"vehicle parameter '{name}' must be a finite number > 0, got {value!r}"
+                    f"vehicle parameter '{name}' must be a finite number in (0, {upper:g}], "
+                    f"got {value!r}"
                 )
         J = np.asarray(self.inertia, dtype=float)
         if J.shape != (3, 3):
@@ -89,6 +94,10 @@ class QuadrotorParams:
             )
         if not np.allclose(J, J.T, rtol=0, atol=1e-12):
             raise VehicleParameterError("vehicle parameter 'inertia' must be symmetric")
+        if not np.all(np.isfinite(J)) or np.abs(J).max() > 1e3:
+            raise VehicleParameterError(
+                "vehicle parameter 'inertia' must have finite entries of at most 1e3 kg m²"
+            )
         eig = np.linalg.eigvalsh(J)
         if eig.min() <= 0:
             raise VehicleParameterError(
