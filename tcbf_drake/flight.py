@@ -21,6 +21,7 @@ from tcbf_drake.scenario import (
     MAX_DURATION_S,
     Scenario,
     ScenarioError,
+    cut,
     default_scenario_path,
     load_scenario,
 )
@@ -256,6 +257,19 @@ def summary_table(runs: dict[str, dict]) -> str:
     return "\n".join(lines)
 
 
+def _prepare_out(out: Path) -> None:
+    """Create ``out`` and check that it can be written; raise :class:`ScenarioError` if not."""
+    if out.exists() and not out.is_dir():
+        raise ScenarioError(f"--out: {cut(str(out))} exists and is not a folder")
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        probe = out / ".tcbf_write_test"
+        probe.write_text("")
+        probe.unlink()
+    except OSError as e:
+        raise ScenarioError(f"--out: cannot write to {cut(str(out))}: {e.strerror or e}") from None
+
+
 def run_fly_command(args) -> int:
     """Entry point of ``tcbf-drake fly``; exit code 2 on bad input."""
     from tcbf_drake import viz
@@ -275,7 +289,7 @@ def run_fly_command(args) -> int:
                 f"got {args.duration}"
             )
         out = Path(args.out) if args.out else Path("tcbf_out") / scenario.name
-        out.mkdir(parents=True, exist_ok=True)
+        _prepare_out(out)  # before flying: a folder that cannot be written is bad input
         meshcat = viz.start_meshcat()
         if args.no_filter:
             progress("planning (RRT* + minimum snap)")

@@ -4,6 +4,7 @@ the defaults, every bad scenario raises ``ScenarioError`` naming the field and t
 unreachable goal raises ``PlanningError``, and the CLI turns each of these into exit code 2
 with a one-line message on stderr."""
 
+import os
 import re
 import time
 from pathlib import Path
@@ -411,6 +412,25 @@ def test_bad_vehicle_is_exit_2_not_a_traceback(tmp_path, capsys, vehicle, patter
     err = capsys.readouterr().err
     assert code == 2 and "Traceback" not in err and len(err) < 600
     assert not (tmp_path / "out").exists()
+
+
+def test_cli_out_that_is_a_file_or_unwritable_is_exit_2_before_flying(tmp_path, capsys):
+    target = tmp_path / "a_file"
+    target.write_text("x")
+    code = main(["fly", "--scenario", "head_on", "--out", str(target), "--duration", "0.1"])
+    err = capsys.readouterr().err
+    assert code == 2 and "exists and is not a folder" in err and "Traceback" not in err
+    locked = tmp_path / "locked"
+    locked.mkdir()
+    locked.chmod(0o500)
+    try:
+        if os.access(locked, os.W_OK):  # running as root: permissions do not stop writes
+            pytest.skip("this user can write to a read-only folder")
+        code = main(["fly", "--scenario", "head_on", "--out", str(locked / "o")])
+        err = capsys.readouterr().err
+        assert code == 2 and "cannot write to" in err
+    finally:
+        locked.chmod(0o700)
 
 
 def test_long_value_is_cut_in_messages():
