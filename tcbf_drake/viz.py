@@ -175,3 +175,58 @@ def save_plots(out: Path, scenario, nav, runs: dict) -> list[Path]:
     fig.savefig(files[-1], dpi=110)
     plt.close(fig)
     return files
+
+
+#: Flags for a headless Chromium screenshot of a replay (software WebGL, no network, no sync).
+CHROMIUM_FLAGS = (
+    "--headless",
+    "--no-sandbox",
+    "--disable-gpu",
+    "--no-first-run",
+    "--disable-background-networking",
+    "--disable-component-update",
+    "--disable-sync",
+    "--disable-quic",
+)
+
+
+def find_chromium():
+    """The path of a Chromium executable, or ``None`` (``apt-get install chromium``)."""
+    import shutil
+
+    return shutil.which("chromium") or shutil.which("chromium-browser")
+
+
+def headless_screenshot(html, png, user_data_dir, *, size=(1024, 700), budget_ms=2500):
+    """Screenshot ``html`` (a replay) into ``png`` with headless Chromium.
+
+    The replay animates with software WebGL (SwiftShader), so every virtual-time frame costs
+    real CPU: the virtual-time budget is short (2.5 s ≈ 150 frames), with one retry from a
+    fresh profile if Chromium does not finish within 180 s.
+
+    Raises:
+        FileNotFoundError: no Chromium.  subprocess errors: Chromium failed twice.
+    """
+    import subprocess
+    from pathlib import Path
+
+    chromium = find_chromium()
+    if chromium is None:
+        raise FileNotFoundError("headless Chromium not found: apt-get install chromium")
+    html = Path(html).resolve()
+    for attempt in range(2):
+        cmd = [
+            chromium,
+            *CHROMIUM_FLAGS,
+            f"--user-data-dir={user_data_dir}-{attempt}",
+            f"--window-size={size[0]},{size[1]}",
+            f"--virtual-time-budget={budget_ms}",
+            f"--screenshot={png}",
+            html.as_uri(),
+        ]
+        try:
+            subprocess.run(cmd, check=True, capture_output=True, timeout=180)
+            return
+        except subprocess.TimeoutExpired:
+            if attempt == 1:
+                raise
