@@ -48,6 +48,9 @@ from tcbf_drake.scenario import (
     validate_scenario,
 )
 
+#: Columns of an ``ok`` row that must parse as numbers, and as ``True``/``False``.
+_NUMERIC = ("min_clearance_true", "intervention_fraction", "qp_failures", "real_time_factor")
+_BOOLEAN = ("collided",)
 #: Columns of results.csv: the flight's identity, then every RUN metric of metrics.json.
 FIELDS = [
     "key",
@@ -194,11 +197,62 @@ def _row(key, world, seed, params, mode, metrics=None, error=""):
     return row
 
 
+def _warn(msg: str) -> None:
+    print(f"[tcbf-drake] warning: {msg}", file=sys.stderr, flush=True)
+
+
+def _repair_torn_tail(path: Path) -> bool:
+    """Drop a torn last line of ``path`` (a write cut off mid-row by a crash or a kill): the
+    file is truncated after its last newline, so the next row cannot be glued onto it and the
+    torn flight is flown again. Returns whether something was dropped."""
+    if not path.is_file() or path.stat().st_size == 0:
+        return False
+    with path.open("rb+") as f:
+        data = f.read()
+        if data.endswith(b"\n"):
+            return False
+        f.truncate(data.rfind(b"\n") + 1)  # 0 when even the header was torn
+    _warn(f"{path}: dropped a torn last line; that flight is flown again")
+    return True
+
+
+def _valid_rows(path: Path):
+    """The rows of ``path`` that parse completely (every column present, no extra cells, the
+    numbers of an ``ok`` row readable); a row that does not is reported and treated as missing
+    (its flight is flown again on a rerun, and the report skips it)."""
+    with path.open(newline="") as f:
+        reader = csv.DictReader(f)
+        for n, row in enumerate(reader, start=2):
+            bad = None in row or any(v is None for v in row.values())
+            if not bad and row.get("status") == "ok":
+                try:
+                    for k in _NUMERIC:
+                        float(row[k])
+                    for k in _BOOLEAN:
+                        if row[k] not in ("True", "False"):
+                            raise ValueError(k)
+                except (KeyError, ValueError):
+                    bad = True
+            if bad:
+                _warn(f"{path}:{n}: a row that cannot be parsed is treated as missing")
+                continue
+            yield row
+
+
 def _read_done(path: Path) -> set[str]:
     if not path.is_file():
         return set()
-    with path.open(newline="") as f:  # failed flights are flown again on a rerun
-        return {r["key"] for r in csv.DictReader(f) if r["status"] == "ok"}
+    # failed flights, and rows that cannot be parsed, are flown again on a rerun
+    return {r["key"] for r in _valid_rows(path) if r["status"] == "ok"}
+
+
+def _line(row: dict) -> str:
+    """One complete CSV line for ``row`` (written with a single ``write``)."""
+    import io
+
+    buf = io.StringIO()
+    csv.DictWriter(buf, fieldnames=FIELDS).writerow(row)
+    return buf.getvalue()
 
 
 def make_cluster_client(workers: int | None, scheduler: str | None):
@@ -217,7 +271,11 @@ def make_cluster_client(workers: int | None, scheduler: str | None):
         return Client(scheduler), None
     n = workers or os.cpu_count() or 1
     cluster = LocalCluster(
-        n_workers=n, threads_per_worker=1, processes=True, dashboard_address=":0", silence_logs=40
+        n_workers=n,
+        threads_per_worker=1,
+        processes=True,
+        dashboard_address="127.0.0.1:0",  # localhost only
+        silence_logs=40,
     )
     return Client(cluster), cluster
 
@@ -259,6 +317,7 @@ def run_campaign(
                 key = f"{seed}/{i}/{json.dumps(combo, sort_keys=True)}/{mode}"
                 jobs.append((key, i, combo, mode, str(path)))
     csv_path = out / "results.csv"
+    _repair_torn_tail(csv_path)
     done = _read_done(csv_path)
     todo = [j for j in jobs if j[0] not in done]
     progress(0, len(todo), len(jobs) - len(todo))
@@ -270,12 +329,11 @@ def run_campaign(
         client, cluster = make_cluster_client(workers, scheduler)
     from distributed import as_completed
 
-    new = not csv_path.is_file()
+    new = not csv_path.is_file() or csv_path.stat().st_size == 0
     try:
         with csv_path.open("a", newline="") as f:
-            writer = csv.DictWriter(f, fieldnames=FIELDS)
             if new:
-                writer.writeheader()
+                f.write(",".join(FIELDS) + "\r\n")
                 f.flush()
             futures = {}
             for key, i, combo, mode, path in todo:
@@ -305,8 +363,9 @@ def run_campaign(
                         mode,
                         error=f"{type(e).__name__}: {e}"[:500],
                     )
-                writer.writerow(row)
+                f.write(_line(row))  # one write of a complete line, then on disk
                 f.flush()
+                os.fsync(f.fileno())
                 finished += 1
                 progress(finished, len(todo), len(jobs) - len(todo))
     finally:
@@ -353,8 +412,7 @@ def wilson_interval(k: int, n: int, z: float = 1.959963984540054) -> tuple[float
 def read_rows(csv_path: Path) -> list[dict]:
     """Rows of the results table; for a key flown more than once (a failure retried by a
     rerun) the last row counts."""
-    with Path(csv_path).open(newline="") as f:
-        last = {r["key"]: r for r in csv.DictReader(f)}
+    last = {r["key"]: r for r in _valid_rows(Path(csv_path))}
     return list(last.values())
 
 
@@ -483,15 +541,23 @@ def run_campaign_command(args) -> int:
         print(f"tcbf-drake campaign: error: {e}", file=sys.stderr)
         return 2
     t0 = time.monotonic()
-    csv_path = run_campaign(
-        args.worlds,
-        args.seed,
-        Path(args.out),
-        args.workers,
-        args.scheduler,
-        params,
-        args.duration,
-    )
+    try:
+        csv_path = run_campaign(
+            args.worlds,
+            args.seed,
+            Path(args.out),
+            args.workers,
+            args.scheduler,
+            params,
+            args.duration,
+        )
+    except KeyboardInterrupt:
+        print(
+            f"\n[tcbf-drake] campaign interrupted; the finished flights are in "
+            f"{Path(args.out) / 'results.csv'}: run the same command again to resume",
+            file=sys.stderr,
+        )
+        return 130
     print(summarize(csv_path))
     print(
         f"[tcbf-drake] campaign finished in {time.monotonic() - t0:.0f} s; wrote {csv_path} "

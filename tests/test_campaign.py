@@ -74,7 +74,11 @@ def client():
 
     dask.config.set({"distributed.scheduler.allowed-failures": 1})
     cluster = LocalCluster(
-        n_workers=2, threads_per_worker=1, processes=True, dashboard_address=":0", silence_logs=40
+        n_workers=2,
+        threads_per_worker=1,
+        processes=True,
+        dashboard_address="127.0.0.1:0",
+        silence_logs=40,
     )
     c = Client(cluster)
     yield c
@@ -208,3 +212,41 @@ def test_formulation_and_planner_options_become_recorded_params(tmp_path, capsys
         2.0,
     )
     assert m["sim_time"] == pytest.approx(2.0, abs=0.01)
+
+
+@pytest.mark.slow
+def test_torn_line_and_garbled_cell_never_double_count(tmp_path, client, capsys):
+    """Issue 17: a torn last line (a write cut off by a kill) is dropped and its flight flown
+    again, never glued to the next row; a cell that cannot be parsed marks its row missing
+    with a warning (the report is still written, the rerun flies it again)."""
+    out = tmp_path / "camp"
+    csv_path = C.run_campaign(1, 9, out, duration=3.0, client=client, progress=lambda *a: None)
+    rows = _rows(csv_path)
+    assert len(rows) == 2
+    text = csv_path.read_text()
+    csv_path.write_text(text[: len(text) - 40])  # the last row loses its end
+    seen = []
+    C.run_campaign(1, 9, out, duration=3.0, client=client, progress=lambda *a: seen.append(a))
+    assert seen[-1] == (1, 1, 1)  # the torn flight, and only it, flown again
+    again = _rows(csv_path)
+    assert len(again) == 2 and {r["key"] for r in again} == {r["key"] for r in rows}
+    assert all(len(r) == len(C.FIELDS) and None not in r for r in again)
+    assert "dropped a torn last line" in capsys.readouterr().err
+    # a garbled number: the report skips the row with a warning instead of crashing
+    garbled = csv_path.read_text().replace(again[0]["min_clearance_true"], "not-a-number", 1)
+    csv_path.write_text(garbled)
+    assert not (out / "report.md").exists()
+    report = C.summarize(csv_path)
+    assert (out / "report.md").is_file() and "| 1 |" in report
+    assert "cannot be parsed" in capsys.readouterr().err
+    seen.clear()
+    C.run_campaign(1, 9, out, duration=3.0, client=client, progress=lambda *a: seen.append(a))
+    assert seen[-1] == (1, 1, 1)
+    assert len(C.read_rows(csv_path)) == 2
+
+
+def test_dashboard_listens_on_localhost_only():
+    import inspect
+
+    src = inspect.getsource(C.make_cluster_client)
+    assert 'dashboard_address="127.0.0.1:0"' in src
