@@ -250,3 +250,14 @@ def test_dashboard_listens_on_localhost_only():
 
     src = inspect.getsource(C.make_cluster_client)
     assert 'dashboard_address="127.0.0.1:0"' in src
+
+
+def test_ctrl_c_ends_cleanly_and_says_how_to_resume(tmp_path, capsys, monkeypatch):
+    def interrupted(*args, **kwargs):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(C, "run_campaign", interrupted)
+    code = main(["campaign", "--worlds", "1", "--out", str(tmp_path / "c")])
+    err = capsys.readouterr().err
+    assert code == 130 and "Traceback" not in err
+    assert "interrupted" in err and "run the same command again to resume" in err
