@@ -338,3 +338,34 @@ def test_make_formulation_uses_the_scenario_settings(scenario, params, transfer)
     form = make_formulation(sc, params, transfer)
     assert form.epsilon == 0.7 and form.circulation == 0.2
     assert form.thrust_set.max_tilt_deg == 30.0
+
+
+@pytest.mark.parametrize("formulation", ["paper", "acceleration", "backstep"])
+@pytest.mark.parametrize("thrust", [1e6, 1e12, 1e20, 1e300])
+def test_absurd_nominal_thrust_gives_a_safe_bounded_input(formulation, thrust):
+    """Issue 17: a nominal thrust of 1e6 N and beyond (a broken controller) used to make the
+    QP fail and the fallback break the rows, or pass ``u_nom`` through unprojected. Now the
+    filter aims at the input set's box, returns an input inside the rotor box that meets the
+    rows (where they can be met), reports the tick as a fallback, and logs the real nominal."""
+    from tcbf_drake.safety.filter import STATUS_FALLBACK, rotor_polytope
+
+    sc = load_scenario("head_on")
+    sc.filter.formulation = formulation
+    params = sc.vehicle_params()
+    filt = TcbfFilter(make_formulation(sc, params, make_transfer(sc, params)))
+    x = np.zeros(18)
+    x[0:3] = (2.5, 5.0, 2.0)  # 2.5 m before the sphere, level, slowly approaching
+    x[3] = 0.5
+    x[6:15] = np.eye(3).reshape(9)
+    u_nom = np.array([thrust, 0.0, 0.0, 0.0])
+    out = filt.filter(x, u_nom, np.array([0.0, 0.0, thrust]))
+    assert all(np.all(np.isfinite(np.atleast_1d(v))) for v in out.values())
+    assert out["status"] == STATUS_FALLBACK
+    np.testing.assert_array_equal(out["u_nom_sampled"], u_nom)
+    G, h, _ = rotor_polytope(params, 0.0)  # the plain rotor box
+    norms = np.linalg.norm(G, axis=1)
+    assert np.max((G @ out["u_safe"] - h) / norms) <= 1e-6
+    form = filt.formulation
+    args = (x, form.initial_input) if getattr(form, "uses_previous_input", False) else (x,)
+    A, b, _ = form.rows(*args)
+    assert np.min(A @ out["qp_solution"] - b) >= -1e-6

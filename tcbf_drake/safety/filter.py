@@ -25,7 +25,10 @@ accepted only after the residual check. Infeasibility is handled in stages:
    ``max(0, max_i (b_i − A_i u))`` (the optimum's σ up to rounding).
 2. **fallback** — if both fail (solver error, non-finite data, residual too large): ``u_nom``
    projected onto the input polytope by the second program with the barrier rows removed;
-   if even that fails, ``u_nom`` itself (clipped by the mixer downstream).
+   if even that fails, ``u_nom`` itself (clipped by the mixer downstream). A nominal decision
+   more than :data:`ABSURD_FACTOR` box widths outside the input set is clipped to the set's
+   bounding box before the stages (no solver resolves such a target to tolerance), and the
+   tick is reported as a fallback even when the QP then solves.
 
 The status output carries the stage (0, 1, 2) and never a NaN: every output is finite.
 
@@ -59,6 +62,10 @@ STATUS_HARD, STATUS_SLACK, STATUS_FALLBACK = 0, 1, 2
 #: last round the solution is kept with the violation left (measured ≤ 1e-3 in the units of
 #: ``ḃ``, m²/s² for the backstep rows, on states near the boundary; tests/test_safety_backstep).
 MAX_CUT_ROUNDS = 24
+#: A nominal decision farther outside the input set's bounding box than this many box widths is
+#: absurd (e.g. a 1e6 N thrust from a broken nominal controller): the filter aims the QP at the
+#: box-clipped nominal instead, returns the safe solution, and reports the tick as a fallback.
+ABSURD_FACTOR = 1e3
 SOLVERS = {"active_set": ClarabelSolver, "clarabel": ClarabelSolver, "osqp": OsqpSolver}
 
 
@@ -107,6 +114,16 @@ def _solver_and_options(name: str):
         opts.SetOption(sid, "verbose", 0)
         opts.SetOption(sid, "max_iter", 20000)
     return solver, opts
+
+
+def _finite_norm(v) -> float:
+    """``‖v‖`` without overflow, capped at 1e300 (outputs are always finite)."""
+    scale = float(np.max(np.abs(v))) if len(v) else 0.0
+    if not np.isfinite(scale):
+        return 1e300
+    if scale == 0.0:
+        return 0.0
+    return min(scale * float(np.sqrt(np.sum((v / scale) ** 2))), 1e300)
 
 
 class _Qp:
@@ -245,6 +262,10 @@ class TcbfFilter(LeafSystem):
             self.h = np.asarray(h, dtype=float).reshape(-1) / scale
             self._negG, self._negh = -self.G, -self.h
         self._vertices = None if vertices is None else np.asarray(vertices, float).reshape(-1, m)
+        self._box = None  # the input set's bounding box, for absurd nominal inputs
+        if self._vertices is not None and len(self._vertices):
+            lo, hi = self._vertices.min(axis=0), self._vertices.max(axis=0)
+            self._box = (lo, hi, ABSURD_FACTOR * np.maximum(hi - lo, 1e-12))
         self._solver, self._opts = _solver_and_options(self.config.solver)
         self._active_set = self.config.solver == "active_set"
         self._with_correction = hasattr(form, "rows_and_correction")
@@ -449,14 +470,23 @@ class TcbfFilter(LeafSystem):
             w_nom = self._fallback_nominal(x2, u_nom_finite)
         w, sigma, status, passed = None, 0.0, STATUS_FALLBACK, False
         w_target = w_nom  # the QP's target: w_nom, or w_nom with the formulation's adjustment
+        absurd, u_base = False, u_nom_finite  # u_base: what realise() corrects
+        if finite and self._box is not None:
+            lo, hi, reach = self._box
+            absurd = bool(np.any(w_nom < lo - reach) or np.any(w_nom > hi + reach))
+            if absurd:  # no QP solver resolves a target 1e6× outside the set: aim at its box
+                w_nom = np.clip(w_nom, lo, hi)
+                w_target = w_nom
+                neutral = getattr(form, "neutral_nominal", None)
+                u_base = neutral(x2, w_nom) if neutral is not None else u_nom_finite
         if finite:
             feasible = self._residual(A, b, w_nom) <= 0.0
             if feasible and correction is not None:
                 A, b, added = self._add_cuts(correction, w_nom, A, b)
                 feasible = not added
             lb = b.copy()
-            if feasible:
-                w, accepted, passed = w_nom.copy(), True, True  # feasible: the QP's minimizer
+            if feasible:  # feasible: the QP's minimizer (u_nom itself, unless it was absurd)
+                w, accepted, passed = w_nom.copy(), True, not absurd
             else:
                 adjust = getattr(form, "adjust_nominal", None)
                 if adjust is not None:  # realise() still starts from the unadjusted w_nom
@@ -492,12 +522,14 @@ class TcbfFilter(LeafSystem):
             u, err = u_nom.copy(), form.error_of(x2, u_nom, w)
         else:
             try:
-                u, err = form.realise(x2, u_nom_finite, w_nom, w)
+                u, err = form.realise(x2, u_base, w_nom, w)
                 u = np.asarray(u, dtype=float)
                 if not np.all(np.isfinite(u)):
                     raise ValueError("non-finite realisation")
             except (ValueError, RuntimeError, ArithmeticError, np.linalg.LinAlgError):
-                u, err, status = u_nom_finite.copy(), np.inf, STATUS_FALLBACK
+                u, err, status = u_base.copy(), np.inf, STATUS_FALLBACK
+        if absurd:  # safe, but the nominal input was not: report it as a fallback tick
+            status = STATUS_FALLBACK
         margin = A[: self.N] @ w - b[: self.N] if finite else np.full(self.N, np.inf)
         b2_safe = b2 if np.isfinite(b2.sum()) else np.where(np.isfinite(b2), b2, -1e300)
         return {
@@ -506,7 +538,7 @@ class TcbfFilter(LeafSystem):
             "slack": float(max(sigma, 0.0)),
             "min_b2": float(b2_safe.min()) if self.N else np.inf,
             "active_rows": float(np.count_nonzero(np.abs(margin) <= tol)),
-            "intervention": float(np.linalg.norm(u - u_nom_finite)),
+            "intervention": _finite_norm(u - u_nom_finite),
             "u_nom_sampled": u_nom_finite,
             "b2": b2_safe,
             "qp_solution": w,

@@ -319,6 +319,13 @@ class AccelerationFormulation:
         u = thrust_vector_correction(x2, u_nom, a_nom, a, self._m, self._g, self._Jk)
         return u, self.error_of(x2, u, a)
 
+    def neutral_nominal(self, x2, a):
+        """A nominal input consistent with ``a`` when the real one is unusable (the filter's
+        absurd-nominal path): the thrust ``m (a + g e3)·R e3`` and zero moments."""
+        w = np.array(a, dtype=float)
+        w[2] += self._g
+        return np.array([self._m * (w @ x2[[8, 11, 14]]), 0.0, 0.0, 0.0])
+
     def error_of(self, x2, u2, a) -> float:
         """``‖e_a‖ = ‖(f/m) R e3 − g e3 − a‖`` [m/s²] of the input ``u2 = (f, M)``."""
         e = (u2[0] / self._m) * x2[[8, 11, 14]] - a
