@@ -271,7 +271,8 @@ def _finite_in(value, name, lo, hi, *, lo_open=True, unit=""):
 def validate_scenario(s: Scenario) -> Scenario:
     """Check a scenario; raise :class:`ScenarioError` naming the field and the value.
 
-    Ranges: every gain finite and > 0; ``filter.rate`` in (0, :data:`MAX_RATE_HZ`] Hz;
+    Ranges: every gain in [1e-6, 1e6]; ``planner.v_max``, ``a_max`` in [1e-3, 1e3];
+    ``filter.rate`` in (0, :data:`MAX_RATE_HZ`] Hz;
     ``duration`` and ``planner.time_budget`` in (0, :data:`MAX_DURATION_S`] s;
     ``planner.max_iterations`` an integer in [1, :data:`MAX_ITERATIONS`]; margins finite and
     ≥ 0; the name a file name (:data:`NAME_PATTERN`)."""
@@ -281,7 +282,7 @@ def validate_scenario(s: Scenario) -> Scenario:
             f"with '.'; it names the output folder), got {show(s.name)}"
         )
     for f in dataclasses.fields(GainsSection):
-        _finite_in(getattr(s.gains, f.name), f"gains.{f.name}", 0.0, 1e9)
+        _finite_in(getattr(s.gains, f.name), f"gains.{f.name}", 1e-6, 1e6, lo_open=False)
     lo = _vec3(s.bounds.lower, "bounds.lower")
     hi = _vec3(s.bounds.upper, "bounds.upper")
     if np.any(hi <= lo):
@@ -314,9 +315,9 @@ def validate_scenario(s: Scenario) -> Scenario:
         value = getattr(s.filter, name)
         if not (np.isfinite(value) and value > 0):
             raise ScenarioError(f"filter.{name}: must be finite and > 0, got {value}")
-    if not 0 < s.filter.max_tilt_deg < 90:
+    if not 1.0 <= s.filter.max_tilt_deg <= 89.0:
         raise ScenarioError(
-            f"filter.max_tilt_deg: must be in (0, 90) degrees, got {s.filter.max_tilt_deg}"
+            f"filter.max_tilt_deg: must be in [1, 89] degrees, got {show(s.filter.max_tilt_deg)}"
         )
     if s.planner.algorithm not in PLANNERS:
         raise ScenarioError(
@@ -325,7 +326,7 @@ def validate_scenario(s: Scenario) -> Scenario:
         )
     _finite_in(s.planner.time_budget, "planner.time_budget", 0.0, MAX_DURATION_S, unit=" s")
     for name in ("v_max", "a_max"):
-        _finite_in(getattr(s.planner, name), f"planner.{name}", 0.0, 1e3)
+        _finite_in(getattr(s.planner, name), f"planner.{name}", 1e-3, 1e3, lo_open=False)
     it = s.planner.max_iterations
     if isinstance(it, bool) or not isinstance(it, int) or not 1 <= it <= MAX_ITERATIONS:
         raise ScenarioError(
@@ -336,6 +337,13 @@ def validate_scenario(s: Scenario) -> Scenario:
     _finite_in(s.filter.margin, "filter.margin", 0.0, 1e3, lo_open=False, unit=" m")
     _finite_in(s.planner.margin, "planner.margin", 0.0, 1e3, lo_open=False, unit=" m")
     params = s.vehicle_params()
+    if s.filter.formulation == "acceleration":  # its thrust-vector set must exist
+        try:
+            ThrustVectorSet(
+                floor_fraction=s.filter.rotor_floor, max_tilt_deg=s.filter.max_tilt_deg
+            ).polytope(params.mass, params.gravity, params.max_thrust)
+        except ValueError as e:
+            raise ScenarioError(f"filter.rotor_floor / filter.max_tilt_deg: {e}") from None
     rho = np.maximum(s.inflated_radii(params), s.planner_radii(params))
     for label, p in (("start", start), ("goal", goal)):
         if np.any(p < lo) or np.any(p > hi):

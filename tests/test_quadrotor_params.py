@@ -60,7 +60,7 @@ BAD_FILES = {
         sub(r"^inertia:.*\n(  - .*\n){3}", ""),
         r"missing vehicle parameter.*'inertia'",
     ),
-    "negative_mass": (sub(r"^mass: 0\.500", "mass: -0.5"), r"'mass'.*\(0, 1000\].*-0\.5"),
+    "negative_mass": (sub(r"^mass: 0\.500", "mass: -0.5"), r"'mass'.*\[0.001, 1000\].*-0\.5"),
     "zero_mass": (sub(r"^mass: 0\.500", "mass: 0.0"), r"'mass'"),
     "nan_mass": (sub(r"^mass: 0\.500", "mass: .nan"), r"'mass'"),
     "zero_arm_length": (sub(r"^arm_length: 0\.17", "arm_length: 0"), r"'arm_length'"),

@@ -263,6 +263,14 @@ BAD = {
     ),
     "zero_iterations": (SPEC + "planner: {max_iterations: 0}\n", r"planner\.max_iterations.*0"),
     "nan_planner_margin": (SPEC + "planner: {margin: .nan}\n", r"planner\.margin.*nan"),
+    # found by the fuzzer (benchmarks/fuzz.py): accepted, then failed to build
+    "tiny_tilt": (SPEC + "filter: {max_tilt_deg: 1.0e-308}\n", r"filter\.max_tilt_deg.*\[1, 89\]"),
+    "tiny_gain": (SPEC + "gains: {Kp: 1.0e-308}\n", r"gains\.Kp.*\[1e-06, 1e\+06\]"),
+    "tiny_a_max": (SPEC + "planner: {a_max: 1.0e-308}\n", r"planner\.a_max.*\[0.001, 1000\]"),
+    "zero_floor_acceleration": (
+        SPEC + "filter: {formulation: acceleration, rotor_floor: 0.0}\n",
+        r"filter\.rotor_floor / filter\.max_tilt_deg",
+    ),
     "name_escapes_the_output_folder": (
         SPEC.replace("name: forest_demo", "name: ../../x"),
         r"name:.*'\.\./\.\./x'",
@@ -387,8 +395,9 @@ def test_oversized_scenario_file_is_refused(tmp_path):
 @pytest.mark.parametrize(
     "vehicle, pattern",
     [
-        ("vehicle: {arm_length: 1.0e308}", r"'arm_length'.*\(0, 10\].*1e\+308"),
-        ("vehicle: {rotor_speed_max: 1.0e308}", r"'rotor_speed_max'.*\(0, 100000\]"),
+        ("vehicle: {arm_length: 1.0e308}", r"'arm_length'.*\[0.001, 10\].*1e\+308"),
+        ("vehicle: {mass: 1.0e-308}", r"'mass'.*\[0.001, 1000\].*1e-308"),
+        ("vehicle: {rotor_speed_max: 1.0e308}", r"'rotor_speed_max'.*\[1, 100000\]"),
         ("vehicle: {file: package://tcbf_drake/nope.yaml}", r"vehicle:.*nope\.yaml"),
         ("vehicle: {file: BAD}", r"vehicle: malformed YAML"),
         ("vehicle: {file: TAG}", r"vehicle: malformed YAML"),

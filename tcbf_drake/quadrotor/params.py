@@ -66,26 +66,27 @@ class QuadrotorParams:
         """4 k_f ω²_max [N]."""
         return 4.0 * self.k_f * self.omega2_max
 
-    #: Physical ranges accepted by :meth:`validate` (upper bounds far above any multirotor,
-    #: so that products such as ``ω_max²`` and ``k_f ω_max²`` stay finite).
+    #: Physical ranges ``[lo, hi]`` accepted by :meth:`validate`: far wider than any multirotor,
+    #: narrow enough that products such as ``k_f ω_max²`` and ``m g`` stay finite and nonzero
+    #: (the bounds found by ``python -m benchmarks.fuzz``: a mass of 1e-308 kg made NaNs).
     RANGES = {
-        "mass": 1e3,  # kg
-        "arm_length": 10.0,  # m
-        "k_f": 1.0,  # N s²
-        "k_m": 1.0,  # N m s²
-        "rotor_speed_max": 1e5,  # rad/s
-        "body_radius": 10.0,  # m
-        "gravity": 100.0,  # m/s²
+        "mass": (1e-3, 1e3),  # kg
+        "arm_length": (1e-3, 10.0),  # m
+        "k_f": (1e-12, 1.0),  # N s²
+        "k_m": (1e-14, 1.0),  # N m s²
+        "rotor_speed_max": (1.0, 1e5),  # rad/s
+        "body_radius": (1e-4, 10.0),  # m
+        "gravity": (0.1, 100.0),  # m/s²
     }
 
     def validate(self) -> None:
         """Raise :class:`VehicleParameterError` naming the first invalid field."""
-        for name, upper in self.RANGES.items():
+        for name, (lower, upper) in self.RANGES.items():
             value = getattr(self, name)
-            if not (np.isfinite(value) and 0 < value <= upper):
+            if not (np.isfinite(value) and lower <= value <= upper):
                 raise VehicleParameterError(
-                    f"vehicle parameter '{name}' must be a finite number in (0, {upper:g}], "
-                    f"got {value!r}"
+                    f"vehicle parameter '{name}' must be a finite number in [{lower:g}, "
+                    f"{upper:g}], got {value!r}"
                 )
         J = np.asarray(self.inertia, dtype=float)
         if J.shape != (3, 3):

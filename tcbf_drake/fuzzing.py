@@ -1,0 +1,154 @@
+"""Inputs that try to break the scenario loader and the filter tick, and the checks they must
+pass; used by the property-based tests (``tests/test_fuzz.py``, hypothesis) and by the long
+profile ``python -m benchmarks.fuzz``.
+
+* :func:`mutated_scenario` writes a valid scenario with a few fields replaced by hostile values
+  (NaN, ±inf, 0, negatives, 1e308, wrong types, huge strings); :func:`check_scenario` loads it:
+  it must either raise :class:`~tcbf_drake.scenario.ScenarioError` or give a scenario whose
+  navigation diagram builds (an *accepted invalid scenario* is one that loads but does not).
+* :func:`hostile_tick` draws a state, a nominal input and a nominal acceleration with NaN, inf,
+  huge values and a non-orthonormal ``R``; :func:`check_tick` runs the filter on them: it must
+  not raise, every output must be finite, the status in {0, 1, 2}.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+#: Hostile values for scenario fields.
+HOSTILE_VALUES = (
+    float("nan"),
+    float("inf"),
+    float("-inf"),
+    0.0,
+    -1.0,
+    1e308,
+    -1e308,
+    1e-308,
+    10**30,
+    "x" * 300,
+    "",
+    [],
+    [1.0, 2.0],
+    {"a": 1},
+    None,
+    True,
+)
+
+#: Scenario fields a mutation may replace: (section or None for top level, key).
+FIELDS = (
+    (None, "name"),
+    (None, "duration"),
+    (None, "seed"),
+    (None, "start"),
+    (None, "goal"),
+    ("bounds", "lower"),
+    ("bounds", "upper"),
+    ("filter", "rate"),
+    ("filter", "margin"),
+    ("filter", "slack_penalty"),
+    ("filter", "rotor_floor"),
+    ("filter", "epsilon"),
+    ("filter", "circulation"),
+    ("filter", "max_tilt_deg"),
+    ("filter", "mu"),
+    ("filter", "nu"),
+    ("filter", "formulation"),
+    ("filter", "solver"),
+    ("gains", "k_b1"),
+    ("gains", "k_b2"),
+    ("gains", "Kp"),
+    ("gains", "k_R"),
+    ("gains", "k_Omega"),
+    ("planner", "time_budget"),
+    ("planner", "max_iterations"),
+    ("planner", "margin"),
+    ("planner", "v_max"),
+    ("planner", "a_max"),
+    ("vehicle", "mass"),
+    ("vehicle", "arm_length"),
+    ("vehicle", "rotor_speed_max"),
+    ("vehicle", "body_radius"),
+)
+
+BASE = {
+    "name": "fuzz",
+    "bounds": {"lower": [0.0, 0.0, 0.0], "upper": [10.0, 10.0, 4.0]},
+    "start": [1.0, 5.0, 2.0],
+    "goal": [9.0, 5.0, 2.0],
+    "obstacles": [{"center": [5.0, 5.0, 2.0], "radius": 0.8}],
+    "duration": 2.0,
+    "planner": {"algorithm": "straight"},
+}
+
+
+def mutated_scenario(mutations) -> str:
+    """YAML text of :data:`BASE` with ``mutations`` = [(field index, value index), ...]
+    applied (indices into :data:`FIELDS` and :data:`HOSTILE_VALUES`, taken modulo)."""
+    import copy
+
+    import yaml
+
+    doc = copy.deepcopy(BASE)
+    for fi, vi in mutations:
+        section, key = FIELDS[fi % len(FIELDS)]
+        value = HOSTILE_VALUES[vi % len(HOSTILE_VALUES)]
+        target = doc if section is None else doc.setdefault(section, {})
+        target[key] = value
+    return yaml.safe_dump(doc)
+
+
+def check_scenario(path) -> str:
+    """``"rejected"`` (ScenarioError) or ``"accepted"`` (loads and its diagram builds); raises
+    ``AssertionError`` for an accepted invalid scenario and lets any other exception escape."""
+    from tcbf_drake.builder import MakeNavigationDiagram
+    from tcbf_drake.scenario import ScenarioError, load_scenario
+
+    try:
+        scenario = load_scenario(path)
+    except ScenarioError:
+        return "rejected"
+    try:
+        MakeNavigationDiagram(scenario)
+    except Exception as e:  # noqa: BLE001 - the point: any failure here is a validation gap
+        raise AssertionError(f"accepted an invalid scenario: {type(e).__name__}: {e}") from e
+    return "accepted"
+
+
+_SPECIAL = np.array([np.nan, np.inf, -np.inf, 1e308, -1e308, 1e20, -1e20, 0.0])
+
+
+def hostile_tick(rng, p_special: float = 0.05):
+    """``(x2, u_nom, a_nom, u_prev)``: plausible values with a fraction ``p_special`` of entries
+    replaced by NaN, ±inf or huge numbers, and ``R`` perturbed off SO(3)."""
+    x = np.zeros(18)
+    x[0:3] = rng.uniform(-2.0, 12.0, 3)
+    x[3:6] = rng.normal(scale=3.0, size=3)
+    R = np.linalg.qr(rng.normal(size=(3, 3)))[0]
+    x[6:15] = (R + rng.normal(scale=rng.choice([0.0, 0.01, 1.0]), size=(3, 3))).reshape(9)
+    x[15:18] = rng.normal(scale=2.0, size=3)
+    u = np.array([rng.uniform(0.0, 12.0), *rng.normal(scale=0.2, size=3)])
+    a = rng.normal(scale=5.0, size=3)
+    u_prev = np.array([rng.uniform(-1.0, 12.0), *rng.normal(scale=0.2, size=3)])
+    for arr in (x, u, a, u_prev):
+        mask = rng.random(arr.shape) < p_special
+        arr[mask] = rng.choice(_SPECIAL, size=int(mask.sum()))
+    return x, u, a, u_prev
+
+
+def check_tick(filt, x2, u_nom, a_nom, u_prev) -> float:
+    """Run one tick; assert it is well-behaved (finite outputs, a valid status); return the
+    status."""
+    out = filt.filter(x2, u_nom, a_nom, u_prev)
+    for name, value in out.items():
+        v = np.atleast_1d(np.asarray(value, dtype=float))
+        if not np.all(np.isfinite(v)):
+            raise AssertionError(f"non-finite output {name!r}: {value}")
+    status = float(out["status"])
+    if status not in (0.0, 1.0, 2.0):
+        raise AssertionError(f"status {status} not in {{0, 1, 2}}")
+    if not math.isfinite(out["intervention"]):
+        raise AssertionError("non-finite intervention")
+    return status

@@ -1,0 +1,73 @@
+"""Property-based fuzzing (hypothesis) of the scenario loader and the filter tick, fast profile
+(the long profile is ``python -m benchmarks.fuzz``). See :mod:`tcbf_drake.fuzzing`."""
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from tcbf_drake import fuzzing as F
+from tcbf_drake.builder import make_formulation, make_transfer
+from tcbf_drake.safety.filter import TcbfFilter
+from tcbf_drake.scenario import load_scenario
+
+FAST = settings(
+    max_examples=120,
+    deadline=None,
+    derandomize=True,  # the suite is reproducible; the long profile draws fresh examples
+    suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow],
+)
+
+
+@FAST
+@given(
+    st.lists(
+        st.tuples(st.integers(0, len(F.FIELDS) - 1), st.integers(0, len(F.HOSTILE_VALUES) - 1)),
+        min_size=1,
+        max_size=3,
+    )
+)
+def test_scenario_loader_rejects_or_builds(tmp_path_factory, mutations):
+    path = tmp_path_factory.mktemp("fuzz") / "s.yaml"
+    path.write_text(F.mutated_scenario(mutations))
+    assert F.check_scenario(path) in ("rejected", "accepted")
+
+
+def test_unmutated_base_is_accepted(tmp_path):
+    path = tmp_path / "s.yaml"
+    path.write_text(F.mutated_scenario([]))
+    assert F.check_scenario(path) == "accepted"
+
+
+@pytest.fixture(scope="module")
+def filters():
+    out = {}
+    for name in ("paper", "acceleration", "backstep"):
+        sc = load_scenario("forest_demo")
+        sc.filter.formulation = name
+        params = sc.vehicle_params()
+        out[name] = TcbfFilter(make_formulation(sc, params, make_transfer(sc, params)))
+    return out
+
+
+@FAST
+@given(seed=st.integers(0, 2**32 - 1), p=st.sampled_from([0.0, 0.02, 0.2, 1.0]))
+def test_filter_tick_never_raises_and_stays_finite(filters, seed, p):
+    rng = np.random.default_rng(seed)
+    x, u, a, u_prev = F.hostile_tick(rng, p)
+    for filt in filters.values():
+        F.check_tick(filt, x, u, a, u_prev)
+
+
+def test_check_tick_would_catch_a_non_finite_output(filters):
+    """The property can fail: a filter returning NaN is caught."""
+
+    class Broken:
+        def filter(self, *args):
+            out = filters["paper"].filter(*args)
+            out["u_safe"] = out["u_safe"] * np.nan
+            return out
+
+    x, u, a, u_prev = F.hostile_tick(np.random.default_rng(0), 0.0)
+    with pytest.raises(AssertionError, match="non-finite output 'u_safe'"):
+        F.check_tick(Broken(), x, u, a, u_prev)
