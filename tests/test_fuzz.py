@@ -71,3 +71,29 @@ def test_check_tick_would_catch_a_non_finite_output(filters):
     x, u, a, u_prev = F.hostile_tick(np.random.default_rng(0), 0.0)
     with pytest.raises(AssertionError, match="non-finite output 'u_safe'"):
         F.check_tick(Broken(), x, u, a, u_prev)
+
+
+def test_non_finite_qp_data_never_reaches_drake(filters):
+    """Found by the long fuzz profile: a tangent cut with a non-finite gradient reached
+    ``LinearConstraint::UpdateCoefficients``, which aborts the whole process (a C++ assertion,
+    not an exception). Now the QP refuses non-finite data and the cut is not added."""
+    filt = filters["backstep"]
+    A = np.full((filt.N, 4), np.nan)
+    assert filt._hard.solve(filt._solver, filt._opts, np.zeros(4), A, np.zeros(filt.N)) == (
+        None,
+        None,
+    )
+    assert filt._hard.solve(
+        filt._solver,
+        filt._opts,
+        np.array([1e308, 0, 0, 0]),
+        np.zeros((filt.N, 4)),
+        np.zeros(filt.N),
+    ) == (None, None)
+
+    def nan_cut(w):
+        return np.full(filt.N, -1.0), np.full((filt.N, 4), np.nan)
+
+    A0, b0 = np.zeros((filt.N, 4)), np.zeros(filt.N)
+    A1, b1, added = filt._add_cuts(nan_cut, np.zeros(4), A0, b0)
+    assert not added and A1 is A0 and b1 is b0

@@ -157,6 +157,11 @@ class _Qp:
             self._A[:, -1] = self.w
 
     def solve(self, solver, opts, u_nom, A, lb):
+        # Drake aborts the process (not an exception) on non-finite coefficients: refuse them
+        if not (np.all(np.isfinite(u_nom)) and np.all(np.isfinite(A)) and np.all(lb < np.inf)):
+            return None, None
+        if not np.all(np.isfinite(2.0 * u_nom)):  # would overflow in the cost's linear term
+            return None, None
         self.cost.evaluator().UpdateCoefficients(2.0 * np.eye(len(u_nom)), -2.0 * u_nom)
         if len(lb) < self._A.shape[0]:  # fewer rows than the capacity: pad with inactive rows
             pad = self._A.shape[0] - len(lb)
@@ -423,7 +428,8 @@ class TcbfFilter(LeafSystem):
         """Append the tangent cuts of the rows whose correction ``g(w) < −residual_tol``;
         returns ``(A, b, added)`` (see the formulation protocol)."""
         g, dg = correction(w)
-        bad = g < -self.config.residual_tol
+        usable = np.isfinite(g) & np.all(np.isfinite(dg), axis=1)  # a cut must be finite
+        bad = usable & (g < -self.config.residual_tol)
         if not bad.any() or len(b) + int(bad.sum()) > self._row_capacity:
             return A, b, False
         cut_A = dg[bad]
@@ -490,7 +496,12 @@ class TcbfFilter(LeafSystem):
             else:
                 adjust = getattr(form, "adjust_nominal", None)
                 if adjust is not None:  # realise() still starts from the unadjusted w_nom
-                    w_target = np.asarray(adjust(x2, w_nom, A, b, a_nom), dtype=float)
+                    try:
+                        w_target = np.asarray(adjust(x2, w_nom, A, b, a_nom), dtype=float)
+                    except (ValueError, RuntimeError, ArithmeticError, np.linalg.LinAlgError):
+                        w_target = w_nom  # the adjustment is optional: solve without it
+                    if not np.all(np.isfinite(w_target)):
+                        w_target = w_nom
                 if self.config.prune_rows and self._vertices is not None:
                     never_active = np.min(A @ self._vertices.T, axis=1) >= b + tol
                     lb[never_active] = -np.inf
@@ -530,6 +541,8 @@ class TcbfFilter(LeafSystem):
                 u, err, status = u_base.copy(), np.inf, STATUS_FALLBACK
         if absurd:  # safe, but the nominal input was not: report it as a fallback tick
             status = STATUS_FALLBACK
+        if not np.all(np.isfinite(u)):  # last resort (e.g. a state with 1e308 entries): finite
+            u, err, status = u_nom_finite.copy(), np.inf, STATUS_FALLBACK
         margin = A[: self.N] @ w - b[: self.N] if finite else np.full(self.N, np.inf)
         b2_safe = b2 if np.isfinite(b2.sum()) else np.where(np.isfinite(b2), b2, -1e300)
         return {
