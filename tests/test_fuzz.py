@@ -97,3 +97,13 @@ def test_non_finite_qp_data_never_reaches_drake(filters):
     A0, b0 = np.zeros((filt.N, 4)), np.zeros(filt.N)
     A1, b1, added = filt._add_cuts(nan_cut, np.zeros(4), A0, b0)
     assert not added and A1 is A0 and b1 is b0
+
+
+def test_least_distance_with_non_finite_data_fails_instead_of_raising():
+    """Found by the long fuzz profile (1 tick in 10⁶): SciPy's NNLS raised ValueError on an
+    overflowed row, and the error escaped the filter tick."""
+    from tcbf_drake.safety import ldp
+
+    C = np.array([[1.0, 0.0], [np.inf, 1.0]])
+    assert ldp.project(np.zeros(2), C, np.zeros(2)) == (None, ldp.FAILED)
+    assert ldp.project(np.array([1e308, 0.0]), np.eye(2) * 1e308, np.ones(2))[1] == ldp.FAILED

@@ -28,6 +28,8 @@ def least_distance(G: np.ndarray, h: np.ndarray, maxiter: int | None = None):
         y, _ = nnls(E, f, maxiter=maxiter)
     except RuntimeError:  # iteration limit
         return None, FAILED
+    except ValueError:  # non-finite data (an overflowed row or target): a failed solve
+        return None, FAILED
     r = E @ y - f
     if abs(r[m]) < 1e-12:
         return None, INFEASIBLE
