@@ -20,9 +20,6 @@ from pathlib import Path
 import numpy as np
 
 from tcbf_drake import fuzzing as F
-from tcbf_drake.builder import make_formulation, make_transfer
-from tcbf_drake.safety.filter import TcbfFilter
-from tcbf_drake.scenario import load_scenario
 
 
 def fuzz_scenarios(n, rng):
@@ -49,12 +46,7 @@ def fuzz_scenarios(n, rng):
 
 
 def fuzz_ticks(n, rng):
-    filters = {}
-    for name in ("paper", "acceleration", "backstep"):
-        sc = load_scenario("forest_demo")
-        sc.filter.formulation = name
-        params = sc.vehicle_params()
-        filters[name] = TcbfFilter(make_formulation(sc, params, make_transfer(sc, params)))
+    filters = F.filters_for_each_formulation()
     counts = {name: {"ticks": 0, "status": [0, 0, 0], "bad": 0} for name in filters}
     examples = []
     names = list(filters)

@@ -152,3 +152,20 @@ def check_tick(filt, x2, u_nom, a_nom, u_prev) -> float:
     if not math.isfinite(out["intervention"]):
         raise AssertionError("non-finite intervention")
     return status
+
+
+def filters_for_each_formulation(scenario: str = "forest_demo") -> dict:
+    """A :class:`~tcbf_drake.safety.filter.TcbfFilter` per formulation on ``scenario``'s
+    obstacles (``{"paper": ..., "acceleration": ..., "backstep": ...}``)."""
+    from tcbf_drake.builder import make_formulation, make_transfer
+    from tcbf_drake.safety.filter import TcbfFilter
+    from tcbf_drake.safety.formulations import FORMULATIONS
+    from tcbf_drake.scenario import load_scenario
+
+    out = {}
+    for name in FORMULATIONS:
+        sc = load_scenario(scenario)
+        sc.filter.formulation = name
+        params = sc.vehicle_params()
+        out[name] = TcbfFilter(make_formulation(sc, params, make_transfer(sc, params)))
+    return out

@@ -7,9 +7,6 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from tcbf_drake import fuzzing as F
-from tcbf_drake.builder import make_formulation, make_transfer
-from tcbf_drake.safety.filter import TcbfFilter
-from tcbf_drake.scenario import load_scenario
 
 FAST = settings(
     max_examples=120,
@@ -41,13 +38,7 @@ def test_unmutated_base_is_accepted(tmp_path):
 
 @pytest.fixture(scope="module")
 def filters():
-    out = {}
-    for name in ("paper", "acceleration", "backstep"):
-        sc = load_scenario("forest_demo")
-        sc.filter.formulation = name
-        params = sc.vehicle_params()
-        out[name] = TcbfFilter(make_formulation(sc, params, make_transfer(sc, params)))
-    return out
+    return F.filters_for_each_formulation()
 
 
 @FAST
