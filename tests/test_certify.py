@@ -22,7 +22,6 @@ from tcbf_drake.certify import (
 from tcbf_drake.cli import main
 from tcbf_drake.core.validity import JSON_INF, check_cbf_validity
 from tcbf_drake.quadrotor.params import mixer_matrix
-from tcbf_drake.scenario import load_scenario
 
 KEYS = (
     "formulation",
@@ -37,16 +36,6 @@ KEYS = (
     "histogram",
     "falsified",
 )
-
-
-@pytest.fixture(scope="module")
-def scenario():
-    return load_scenario("forest_demo")
-
-
-@pytest.fixture(scope="module")
-def params(scenario):
-    return scenario.vehicle_params()
 
 
 def _strict_json(text):

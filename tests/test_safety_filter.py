@@ -57,21 +57,6 @@ OUTPUT_NAMES = (
 
 
 @pytest.fixture(scope="module")
-def scenario():
-    return load_scenario("forest_demo")
-
-
-@pytest.fixture(scope="module")
-def params(scenario):
-    return scenario.vehicle_params()
-
-
-@pytest.fixture(scope="module")
-def transfer(scenario, params):
-    return make_transfer(scenario, params)
-
-
-@pytest.fixture(scope="module")
 def polytope(params):
     # the plain rotor box [0, ω²_max] (no floor): the closed-form references below assume it
     return rotor_polytope(params, floor_fraction=0.0)

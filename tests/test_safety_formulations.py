@@ -20,21 +20,6 @@ from tcbf_drake.scenario import ScenarioError, load_scenario, validate_scenario
 E3 = np.array([0.0, 0.0, 1.0])
 
 
-@pytest.fixture(scope="module")
-def scenario():
-    return load_scenario("forest_demo")
-
-
-@pytest.fixture(scope="module")
-def params(scenario):
-    return scenario.vehicle_params()
-
-
-@pytest.fixture(scope="module")
-def transfer(scenario, params):
-    return make_transfer(scenario, params)
-
-
 def rotation(axis, angle):
     axis = np.asarray(axis, float) / np.linalg.norm(axis)
     K = np.array([[0, -axis[2], axis[1]], [axis[2], 0, -axis[0]], [-axis[1], axis[0], 0]])

@@ -439,10 +439,10 @@ class TcbfFilter(LeafSystem):
         """The formulation's nominal decision from ``u_nom`` alone, when its data failed."""
         try:
             w = np.asarray(self.formulation.nominal(x2, u_nom_finite, None), dtype=float)
-            if w.shape == (self.m,) and np.all(np.isfinite(w)):
-                return w
         except (ValueError, RuntimeError, ArithmeticError, np.linalg.LinAlgError):
-            pass
+            w = None  # the formulation cannot map u_nom either: use u_nom (or 0) below
+        if w is not None and w.shape == (self.m,) and np.all(np.isfinite(w)):
+            return w
         return u_nom_finite if self.m == self.m2 else np.zeros(self.m)
 
     def filter(self, x2, u_nom, a_nom=None, u_prev=None) -> dict:
