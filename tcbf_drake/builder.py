@@ -42,6 +42,7 @@ from tcbf_drake.safety.formulations import (
 )
 from tcbf_drake.safety.witness_block import WitnessMapBlock
 from tcbf_drake.scenario import Scenario
+from tcbf_drake.viz import VEHICLE_PREFIX
 
 #: Registered nominal controllers: name -> factory(params, scenario) -> LeafSystem.
 CONTROLLERS: dict[str, Callable] = {
@@ -253,7 +254,11 @@ def MakeNavigationDiagram(
             builder,
             scene_graph,
             meshcat,
-            MeshcatVisualizerParams(role=Role.kIllustration, publish_period=1 / 30.0),
+            MeshcatVisualizerParams(
+                role=Role.kIllustration,
+                publish_period=1 / 30.0,
+                prefix=VEHICLE_PREFIX["filtered" if use_filter else "nominal"],
+            ),
         )
     diagram = builder.Build()
     diagram.set_name("navigation")

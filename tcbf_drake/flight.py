@@ -324,23 +324,30 @@ def run_fly_command(args) -> int:
     np.savez_compressed(
         out / "signals.npz", **{f"{k}/{n}": v for k, r in runs.items() for n, v in r.logs.items()}
     )
-    viz.draw_scene(meshcat, scenario, nav, runs)
-    nav.visualizer.PublishRecording()
-    (out / "replay.html").write_text(
-        viz.titled_html(
-            meshcat.StaticHtml(),
-            f"tcbf-drake: {scenario.name} ({scenario.filter.formulation} formulation)",
-        )
-    )
+    title = f"tcbf-drake: {scenario.name} ({scenario.filter.formulation} formulation)"
+    (out / "replay.html").write_text(viz.publish_replay(meshcat, scenario, nav, runs, title))
     viz.save_plots(out, scenario, nav, runs)
     print(f"scenario {scenario.name}, formulation {scenario.filter.formulation}")
     print(summary_table({k: r.metrics for k, r in runs.items()}))
     print(f"[tcbf-drake] wrote {out}/ (metrics.json, replay.html, signals.npz, *.png)")
     if args.serve:
-        print(f"[tcbf-drake] meshcat at {meshcat.web_url()} — Ctrl-C to stop", flush=True)
-        try:
-            while True:
-                time.sleep(1.0)
-        except KeyboardInterrupt:
-            print("[tcbf-drake] meshcat stopped", flush=True)
+        from tcbf_drake.live import LiveSession
+
+        session = LiveSession(meshcat, scenario, controller=args.controller, duration=args.duration)
+        print(
+            f"[tcbf-drake] meshcat at {meshcat.web_url()} (localhost): move a slider to re-fly; "
+            "Ctrl-C to stop",
+            file=sys.stderr,
+            flush=True,
+        )
+        if "filtered" in runs:
+            session.adopt(nav.plan, runs, nav)
+            session.serve()
+        else:
+            try:
+                while True:
+                    time.sleep(1.0)
+            except KeyboardInterrupt:
+                pass
+        print("[tcbf-drake] meshcat stopped", file=sys.stderr, flush=True)
     return 0

@@ -1,20 +1,108 @@
-"""Meshcat scenes (the paper's Figure 1) and matplotlib plots (Figure 2 and more)."""
+"""Meshcat scenes and replays (the paper's Figure 1), and the headless-browser screenshot.
+
+One recording shows both flights of ``tcbf-drake fly`` (:func:`publish_replay`):
+
+* the **filtered vehicle** is the quadrotor model drawn by Drake's ``MeshcatVisualizer`` during
+  the filtered flight (scene-tree folder ``filtered vehicle``);
+* the **nominal vehicle** is an orange copy animated from the nominal flight's logs
+  (``nominal vehicle (orange)``); both vehicles carry a translucent sphere of the body radius
+  (what the clearance is measured from), with a magenta marker where and when it first enters an
+  obstacle (``nominal collision (magenta)``);
+* both leave sparse trails that grow with time; the filtered trail is coloured by the filter's
+  status at each tick (:data:`STATUS_COLOURS`: nominal, active, slack, fallback);
+* for the acceleration and backstep formulations, the commanded and the realised thrust
+  vectors are arrows on the filtered vehicle (:func:`thrust_vectors`), and the abstract state
+  ``Π(x2)`` is a marker where it differs from the vehicle (it coincides for the paper's exact
+  witness map, eq. (25));
+* the static scene (:func:`draw_scene`): obstacles, their inflated shells ρ_i (the set the
+  filter enforces, translucent), start and goal, the bounds box, the RRT* path and the
+  minimum-snap curve as thin tubes.
+
+Scene-tree paths are named for meshcat's controls panel to read as a legend
+(:data:`LEGEND`). ``replay.html?t=7.5`` opens the saved replay paused at 7.5 s
+(:func:`seekable_html`).
+"""
 
 from __future__ import annotations
 
+import html as html_lib
+import re
+import shutil
+import subprocess
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-from pydrake.geometry import Meshcat, MeshcatParams, Rgba, Sphere
-from pydrake.math import RigidTransform
+from pydrake.geometry import Box, Cylinder, Meshcat, MeshcatParams, Rgba, Sphere
+from pydrake.math import RigidTransform, RotationMatrix
 
 from tcbf_drake.quadrotor import state as qs
 
 RED = Rgba(0.85, 0.1, 0.1, 1.0)
-GREEN = Rgba(0.0, 0.75, 0.0, 1.0)
-BLACK = Rgba(0.0, 0.0, 0.0, 1.0)
-PURPLE = Rgba(0.55, 0.0, 0.85, 0.35)
-ORANGE = Rgba(1.0, 0.55, 0.0, 1.0)
+GREEN = Rgba(0.0, 0.7, 0.0, 1.0)
+BLACK = Rgba(0.05, 0.05, 0.05, 1.0)
+GREY = Rgba(0.45, 0.45, 0.45, 1.0)
+ORANGE = Rgba(1.0, 0.5, 0.0, 1.0)
+ORANGE_BODY = Rgba(1.0, 0.5, 0.0, 0.35)
+PURPLE_BODY = Rgba(0.55, 0.0, 0.85, 0.25)
+MAGENTA = Rgba(1.0, 0.0, 1.0, 0.9)
+SHELL = Rgba(0.0, 0.75, 0.85, 0.22)
+START = Rgba(0.0, 0.55, 1.0, 1.0)
+GOAL = Rgba(0.0, 0.45, 0.1, 1.0)
+COMMANDED = Rgba(0.1, 0.3, 1.0, 1.0)
+REALISED = Rgba(0.05, 0.05, 0.05, 1.0)
+ABSTRACT = Rgba(1.0, 1.0, 1.0, 1.0)
+
+#: The filter's status per tick, as drawn on the filtered trail: name -> colour.
+STATUS_COLOURS = {
+    "nominal": Rgba(0.55, 0.0, 0.85, 1.0),  # u_safe = u_nom
+    "active": Rgba(0.1, 0.3, 1.0, 1.0),  # the QP moved the input (hard stage)
+    "slack": Rgba(1.0, 0.8, 0.0, 1.0),  # stage 1: a row needed slack
+    "fallback": Rgba(0.0, 0.0, 0.0, 1.0),  # stage 2: no QP solution
+}
+STATUS_NAMES = tuple(STATUS_COLOURS)
+
+ROOT = "/tcbf"
+#: Scene-tree paths (under ``/drake``); their last names are the legend of the controls panel.
+LEGEND = {
+    "obstacles": f"{ROOT}/obstacles (red)",
+    "shells": f"{ROOT}/inflated shells rho_i (translucent cyan)",
+    "start": f"{ROOT}/start (blue box)",
+    "goal": f"{ROOT}/goal (green)",
+    "bounds": f"{ROOT}/bounds (grey)",
+    "rrt": f"{ROOT}/RRT* path (green)",
+    "minsnap": f"{ROOT}/minimum snap (black)",
+    "filtered_trail": f"{ROOT}/filtered trail (purple nominal, blue active, gold slack, "
+    "black fallback)",
+    "nominal_trail": f"{ROOT}/nominal trail (orange)",
+    "nominal_vehicle": f"{ROOT}/nominal vehicle (orange)",
+    "filtered_body": f"{ROOT}/filtered vehicle's body radius (purple)",
+    "collision": f"{ROOT}/nominal collision (magenta)",
+    "commanded": f"{ROOT}/thrust commanded (blue arrow)",
+    "realised": f"{ROOT}/thrust realised (black arrow)",
+    "abstract": f"{ROOT}/abstract state Pi(x2) (white)",
+}
+#: The ``MeshcatVisualizer`` prefix of the vehicle flown with meshcat (its scene-tree folder).
+VEHICLE_PREFIX = {"filtered": "filtered vehicle", "nominal": "nominal vehicle"}
+
+
+@dataclass(frozen=True)
+class ReplayStyle:
+    """Sizes of the replay's marks.
+
+    Attributes:
+        trail_period: [s] between the filtered trail's spheres (the nominal's: twice that).
+        trail_radius: [m] of a trail sphere (small, so the vehicle stays visible on top).
+        tube_radius: [m] of the RRT* and minimum-snap tubes.
+        arrow_scale: [m/N] arrow length per newton of thrust.
+        witness_tolerance: [m] draw ``Π(x2)`` only where it is farther than this from ``p``.
+    """
+
+    trail_period: float = 0.1
+    trail_radius: float = 0.03
+    tube_radius: float = 0.012
+    arrow_scale: float = 0.06
+    witness_tolerance: float = 1e-3
 
 
 def start_meshcat(port: int | None = None) -> Meshcat:
@@ -26,157 +114,379 @@ def start_meshcat(port: int | None = None) -> Meshcat:
     return Meshcat(params)
 
 
-def _line(meshcat, path, points, rgba, width=3.0):
-    pts = np.asarray(points, dtype=float).T
-    meshcat.SetLine(path, pts, line_width=width, rgba=rgba)
-
-
 def titled_html(html: str, title: str) -> str:
     """``html`` (meshcat's ``StaticHtml()``) with its ``<title>`` set to ``title``."""
-    import html as html_lib
-    import re
-
     tag = f"<title>{html_lib.escape(title)}</title>"
     if re.search(r"<title>.*?</title>", html, flags=re.S):
-        return re.sub(r"<title>.*?</title>", tag, html, count=1, flags=re.S)
+        return re.sub(r"<title>.*?</title>", lambda m: tag, html, count=1, flags=re.S)
     return html.replace("<head>", f"<head>{tag}", 1)
 
 
-def draw_scene(meshcat: Meshcat, scenario, nav, runs: dict, sphere_spacing: float = 0.25):
-    """Obstacles (red), RRT* path (green line, waypoints as green dots), nominal minimum-snap
-    trajectory (black), the
-    filtered flight as semi-transparent purple spheres of body radius (every
-    ``sphere_spacing`` s), and the nominal flight actually flown (orange)."""
-    meshcat.Delete("/tcbf")
-    lo, hi = np.asarray(scenario.bounds.lower, float), np.asarray(scenario.bounds.upper, float)
+#: Appended to a replay: ``?t=SECONDS`` in the URL pauses the animation at that time.
+_SEEK_SCRIPT = """<script>
+(function () {
+  var t = parseFloat(new URLSearchParams(window.location.search).get("t"));
+  if (!isFinite(t)) { return; }
+  var tries = 0;
+  var timer = setInterval(function () {
+    tries += 1;
+    var a = viewer.animator;
+    if (a.actions.length > 0) {
+      clearInterval(timer);
+      a.pause(); a.seek(t); a.display_progress(t);
+      document.title = document.title + " @ t=" + t;
+    } else if (tries > 400) { clearInterval(timer); }
+  }, 25);
+})();
+</script>
+"""
+
+
+def seekable_html(html: str) -> str:
+    """``html`` with a script that pauses the animation at ``?t=SECONDS`` of its URL."""
+    i = html.rfind("</body>")
+    return html + _SEEK_SCRIPT if i < 0 else html[:i] + _SEEK_SCRIPT + html[i:]
+
+
+# -- geometry helpers ----------------------------------------------------------------------------
+def _rotation_z_to(d) -> RotationMatrix:
+    """A rotation taking ``e3`` to the unit vector along ``d`` (identity for ``d = 0``)."""
+    d = np.asarray(d, dtype=float)
+    n = np.linalg.norm(d)
+    if not n > 1e-12:
+        return RotationMatrix()
+    z = d / n
+    a = np.array([1.0, 0.0, 0.0]) if abs(z[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
+    x = np.cross(a, z)
+    x /= np.linalg.norm(x)
+    return RotationMatrix(np.column_stack([x, np.cross(z, x), z]))
+
+
+def _tube(meshcat, path, points, radius, rgba, min_length=1e-6):
+    """A polyline of ``points`` (K, 3) as cylinders of ``radius`` (WebGL lines are 1 px)."""
+    meshcat.Delete(path)
+    points = np.asarray(points, dtype=float)
+    k = 0
+    for a, b in zip(points[:-1], points[1:], strict=True):
+        length = float(np.linalg.norm(b - a))
+        if length < min_length:
+            continue
+        meshcat.SetObject(f"{path}/{k}", Cylinder(radius, length), rgba)
+        meshcat.SetTransform(f"{path}/{k}", RigidTransform(_rotation_z_to(b - a), 0.5 * (a + b)))
+        k += 1
+    return k
+
+
+def _box_edges(lo, hi):
+    """The 12 edges of the axis-aligned box ``[lo, hi]`` as (start, end) pairs."""
+    corners = np.array([[x, y, z] for x in (0, 1) for y in (0, 1) for z in (0, 1)], float)
+    P = lo + corners * (hi - lo)
+    return [
+        (P[i], P[j])
+        for i in range(8)
+        for j in range(i + 1, 8)
+        if np.count_nonzero(corners[i] != corners[j]) == 1
+    ]
+
+
+def _vehicle_shapes(arm_length: float):
+    """A "+" quadrotor of simple shapes: (name, shape, pose in the body frame)."""
+    L = float(arm_length)
+    parts = [
+        ("hub", Box(0.08, 0.08, 0.04), RigidTransform()),
+        ("arm_x", Box(2 * L, 0.02, 0.015), RigidTransform()),
+        ("arm_y", Box(0.02, 2 * L, 0.015), RigidTransform()),
+    ]
+    for i, (x, y) in enumerate([(L, 0), (0, L), (-L, 0), (0, -L)]):
+        parts.append((f"rotor_{i + 1}", Cylinder(0.4 * L, 0.005), RigidTransform([x, y, 0.02])))
+    return parts
+
+
+# -- the static scene ----------------------------------------------------------------------------
+def frame_camera(meshcat: Meshcat, scenario, points=()) -> None:
+    """Look at the region of the start, the goal, the obstacles and ``points`` (K, 3) from
+    beside and above the direction of travel, at a distance that frames it."""
+    pts = [np.asarray(scenario.start, float), np.asarray(scenario.goal, float)]
+    pts += [
+        c + s * r for c, r in zip(scenario.centers, scenario.radii, strict=True) for s in (-1, 1)
+    ]
+    pts += list(np.asarray(points, float).reshape(-1, 3))
+    pts = np.array(pts)
+    lo, hi = pts.min(axis=0), pts.max(axis=0)
     center = 0.5 * (lo + hi)
-    span = float(np.max(hi - lo))
-    meshcat.SetCameraPose(center + np.array([-0.2, -0.55, 0.4]) * span, center)
+    span = max(float(np.max(hi - lo)), 1.0)
+    travel = np.asarray(scenario.goal, float) - np.asarray(scenario.start, float)
+    travel[2] = 0.0
+    norm = np.linalg.norm(travel)
+    back = -travel / norm if norm > 1e-9 else np.array([-1.0, 0.0, 0.0])
+    side = np.cross([0.0, 0.0, 1.0], back)
+    eye = center + span * (0.1 * back - 0.24 * side + np.array([0.0, 0.0, 0.48]))
+    meshcat.SetCameraPose(eye, center)
+
+
+def draw_scene(meshcat: Meshcat, scenario, nav, runs: dict | None = None, style=None) -> None:
+    """Draw the static scene of ``scenario`` and ``nav``'s plan under :data:`LEGEND`'s paths.
+
+    Obstacles (red), inflated shells ρ_i = r_i + body radius + margin (translucent cyan),
+    start (blue box) and goal (green sphere), the bounds box (grey edges), the RRT* path
+    (green tube, waypoints as dots) and the minimum-snap curve (black tube); the camera frames
+    the bounds. With ``runs`` (``{"nominal": FlightResult, "filtered": FlightResult}``, either
+    or both) the flights' marks are drawn statically too (:func:`animate_flights` animates
+    them in a recording instead).
+    """
+    style = style or ReplayStyle()
+    meshcat.Delete(ROOT)
+    params = nav.params
+    frame_camera(meshcat, scenario, nav.plan.waypoints)
+    rho = scenario.inflated_radii(params)
     for i, (c, r) in enumerate(zip(scenario.centers, scenario.radii, strict=True)):
-        meshcat.SetObject(f"/tcbf/obstacles/{i}", Sphere(float(r)), RED)
-        meshcat.SetTransform(f"/tcbf/obstacles/{i}", RigidTransform(c))
-    _line(meshcat, "/tcbf/rrt_path", nav.plan.waypoints, GREEN, 4.0)
-    for k, w in enumerate(nav.plan.waypoints):  # WebGL draws lines 1 px wide: mark waypoints
-        meshcat.SetObject(f"/tcbf/rrt_waypoints/{k}", Sphere(0.08), GREEN)
-        meshcat.SetTransform(f"/tcbf/rrt_waypoints/{k}", RigidTransform(w))
+        path = f"{LEGEND['obstacles']}/{i}"
+        meshcat.SetObject(path, Sphere(float(r)), RED)
+        meshcat.SetTransform(path, RigidTransform(c))
+        path = f"{LEGEND['shells']}/{i}"
+        meshcat.SetObject(path, Sphere(float(rho[i])), SHELL)
+        meshcat.SetTransform(path, RigidTransform(c))
+    meshcat.SetObject(LEGEND["start"], Box(0.2, 0.2, 0.2), START)
+    meshcat.SetTransform(LEGEND["start"], RigidTransform(np.asarray(scenario.start, float)))
+    meshcat.SetObject(LEGEND["goal"], Sphere(0.15), GOAL)
+    meshcat.SetTransform(LEGEND["goal"], RigidTransform(np.asarray(scenario.goal, float)))
+    lo, hi = np.asarray(scenario.bounds.lower, float), np.asarray(scenario.bounds.upper, float)
+    for k, (a, b) in enumerate(_box_edges(lo, hi)):
+        _tube(meshcat, f"{LEGEND['bounds']}/{k}", [a, b], 0.006, GREY)
+    _tube(meshcat, f"{LEGEND['rrt']}/segments", nav.plan.waypoints, style.tube_radius, GREEN)
+    for k, w in enumerate(nav.plan.waypoints):
+        meshcat.SetObject(f"{LEGEND['rrt']}/waypoints/{k}", Sphere(3 * style.tube_radius), GREEN)
+        meshcat.SetTransform(f"{LEGEND['rrt']}/waypoints/{k}", RigidTransform(w))
     traj = nav.plan.trajectory
-    ts = np.linspace(traj.start_time(), traj.end_time(), 400)
-    _line(meshcat, "/tcbf/minimum_snap", traj.vector_values(ts).T, BLACK, 3.0)
-    if "nominal" in runs:
-        _line(meshcat, "/tcbf/nominal_flight", runs["nominal"].logs["state"][qs.P].T, ORANGE)
+    ts = np.linspace(traj.start_time(), traj.end_time(), 200)
+    _tube(meshcat, LEGEND["minsnap"], traj.vector_values(ts).T, style.tube_radius, BLACK)
+    if runs:
+        for item in _flight_marks(scenario, nav, runs, style):
+            meshcat.SetObject(item.path, item.shape, item.rgba)
+            meshcat.SetTransform(item.path, RigidTransform(item.position))
+
+
+# -- the flights' marks --------------------------------------------------------------------------
+@dataclass
+class _Mark:
+    path: str
+    shape: object
+    rgba: Rgba
+    position: np.ndarray
+    time: float
+
+
+def tick_status(logs: dict, eps: float = 1e-9) -> tuple[np.ndarray, np.ndarray]:
+    """``(t, s)``: the filter's status per logged tick as an index into :data:`STATUS_NAMES`
+    (0 nominal: ``u_safe = u_nom``; 1 active: the hard QP moved the input; 2 slack; 3
+    fallback), from the ``status`` and ``intervention`` logs of a filtered flight."""
+    t = np.asarray(logs["status_t"], float)
+    status = np.asarray(logs["status"], float).reshape(-1)
+    interv = np.asarray(logs["intervention"], float).reshape(-1)
+    s = np.where(interv > eps, 1, 0)
+    s = np.where(status == 1, 2, s)
+    s = np.where(status >= 2, 3, s)
+    return t, s.astype(int)
+
+
+def first_collision(scenario, params, logs: dict):
+    """``(t, p)`` where the flight in ``logs`` first has negative true clearance to an
+    obstacle (body radius included), or ``None``."""
+    if not len(scenario.centers):
+        return None
+    t, X = logs["state_t"], logs["state"]
+    p = X[qs.P].T
+    dist = np.linalg.norm(p[:, None, :] - scenario.centers[None], axis=2)
+    clear = (dist - scenario.radii[None, :] - params.body_radius).min(axis=1)
+    hit = np.flatnonzero(clear < 0.0)
+    return None if not len(hit) else (float(t[hit[0]]), p[hit[0]].copy())
+
+
+def _samples(t, period):
+    """Indices into the sample times ``t`` about ``period`` apart (always at least one)."""
+    dt = float(t[1] - t[0]) if len(t) > 1 else period
+    return np.arange(0, len(t), max(int(round(period / max(dt, 1e-12))), 1))
+
+
+def _flight_marks(scenario, nav, runs, style):
+    marks = []
     if "filtered" in runs:
         logs = runs["filtered"].logs
         t, X = logs["state_t"], logs["state"]
-        step = max(int(round(sphere_spacing / max(t[1] - t[0], 1e-9))), 1)
-        for k, idx in enumerate(range(0, len(t), step)):
-            meshcat.SetObject(f"/tcbf/filtered_flight/{k}", Sphere(nav.params.body_radius), PURPLE)
-            meshcat.SetTransform(f"/tcbf/filtered_flight/{k}", RigidTransform(X[qs.P, idx]))
-
-
-def save_plots(out: Path, scenario, nav, runs: dict) -> list[Path]:
-    """Write figure2_barriers_clearance.png, paths_3d.png, inputs.png into ``out``."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    out = Path(out)
-    files = []
-    run = runs.get("filtered", runs["nominal"])
-    t, X = run.logs["state_t"], run.logs["state"]
-    params = nav.params
-    if len(scenario.obstacles):
-        b2 = np.array([nav.transfer.value(x) for x in X.T])
-        dist = np.linalg.norm(X[qs.P].T[:, None, :] - scenario.centers[None], axis=2)
-        true_c = (dist - scenario.radii - params.body_radius).min(axis=1)
-        infl_c = (dist - scenario.inflated_radii(params)).min(axis=1)
-        fig, ax = plt.subplots(1, 2, figsize=(12, 4.2))
-        for i in range(b2.shape[1]):
-            ax[0].plot(t, b2[:, i], lw=1.0, alpha=0.8)
-        ax[0].plot(t, b2.min(axis=1), "k--", lw=2.0, label="min_i b2,i")
-        ax[0].axhline(0.0, color="grey", lw=0.8)
-        ax[0].set(
-            xlabel="t [s]",
-            ylabel="b2 [m²/s]",
-            title=f"transferred barriers ({run.label}, {scenario.filter.formulation})",
-        )
-        ax[0].set_ylim(min(-1.0, b2.min() * 1.1), np.percentile(b2, 60) * 1.2 + 1)
-        ax[0].legend()
-        ax[1].plot(t, true_c, label="true clearance")
-        ax[1].plot(t, infl_c, label="inflated clearance")
-        if "nominal" in runs and run.label != "nominal":
-            Xn, tn = runs["nominal"].logs["state"], runs["nominal"].logs["state_t"]
-            dn = np.linalg.norm(Xn[qs.P].T[:, None, :] - scenario.centers[None], axis=2)
-            ax[1].plot(
-                tn,
-                (dn - scenario.radii - params.body_radius).min(axis=1),
-                ":",
-                label="true clearance, nominal flight",
+        ts, s = tick_status(logs) if "status" in logs else (t, np.zeros(len(t), int))
+        for k, i in enumerate(_samples(t, style.trail_period)):
+            j = min(int(np.searchsorted(ts, t[i], side="right")) - 1, len(s) - 1)
+            name = STATUS_NAMES[s[max(j, 0)]]
+            marks.append(
+                _Mark(
+                    f"{LEGEND['filtered_trail']}/{k}",
+                    Sphere(style.trail_radius),
+                    STATUS_COLOURS[name],
+                    X[qs.P, i],
+                    float(t[i]),
+                )
             )
-        ax[1].axhline(0.0, color="k", lw=0.8)
-        ax[1].set(xlabel="t [s]", ylabel="clearance [m]", title="minimum obstacle clearance")
-        ax[1].legend()
-        fig.tight_layout()
-        files.append(out / "figure2_barriers_clearance.png")
-        fig.savefig(files[-1], dpi=110)
-        plt.close(fig)
+    if "nominal" in runs:
+        logs = runs["nominal"].logs
+        t, X = logs["state_t"], logs["state"]
+        for k, i in enumerate(_samples(t, 2 * style.trail_period)):
+            marks.append(
+                _Mark(
+                    f"{LEGEND['nominal_trail']}/{k}",
+                    Sphere(style.trail_radius),
+                    ORANGE,
+                    X[qs.P, i],
+                    float(t[i]),
+                )
+            )
+        hit = first_collision(scenario, nav.params, logs)
+        if hit is not None:
+            marks.append(_Mark(LEGEND["collision"], Sphere(0.15), MAGENTA, hit[1], hit[0]))
+    return marks
 
-    fig = plt.figure(figsize=(8, 6.5))
-    ax = fig.add_subplot(projection="3d")
-    u, v = np.mgrid[0 : 2 * np.pi : 24j, 0 : np.pi : 12j]
-    for c, r in zip(scenario.centers, scenario.radii, strict=True):
-        ax.plot_surface(
-            c[0] + r * np.cos(u) * np.sin(v),
-            c[1] + r * np.sin(u) * np.sin(v),
-            c[2] + r * np.cos(v),
-            color="red",
-            alpha=0.25,
-            linewidth=0,
+
+def thrust_vectors(scenario, nav, logs: dict):
+    """``(t, commanded, realised)`` thrust vectors [N] in the world frame, (K, 3) each, of a
+    filtered flight, or ``None`` for a formulation without them (``paper``).
+
+    Realised: ``f R e3`` with ``f`` the applied thrust and ``R`` the flown attitude.
+    Commanded: for ``acceleration``, ``m (a + g e3)`` with ``a`` the QP's decision (the
+    realisation turns the body towards it, so the arrows differ while it turns); for
+    ``backstep``, whose decision is ``u2 = (κ f, M)`` itself, ``(w_0/κ) R e3`` — it coincides
+    with the realised vector by construction (realisation error 0).
+    """
+    form = scenario.filter.formulation
+    if form not in ("acceleration", "backstep") or "qp_solution" not in logs:
+        return None
+    t = logs["state_t"]
+    X = logs["state"]
+    body_z = X[qs.BODY_Z].T
+    n = min(len(t), logs["u_applied"].shape[1], logs["qp_solution"].shape[1])
+    realised = logs["u_applied"][0, :n, None] * body_z[:n]
+    w = logs["qp_solution"][:, :n].T
+    if form == "acceleration":
+        p = nav.params
+        commanded = p.mass * (w + np.array([0.0, 0.0, p.gravity]))
+    else:
+        kappa = float(getattr(nav.filter.formulation, "kappa", 1.0)) if nav.filter else 1.0
+        commanded = (w[:, 0] / kappa)[:, None] * body_z[:n]
+    return t[:n], commanded, realised
+
+
+def abstract_positions(nav, logs: dict) -> np.ndarray:
+    """The position part of the witness ``Π(x2)`` (eq. (25)) for every logged state, (K, 3)."""
+    X = logs["state"]
+    witness = nav.transfer.witness
+    return np.array([np.asarray(witness(x), dtype=float)[:3] for x in X.T])
+
+
+def animate_flights(meshcat: Meshcat, animation, scenario, nav, runs: dict, style=None) -> dict:
+    """Add both flights to ``animation`` (a ``MeshcatAnimation``, e.g. the recording of the
+    filtered flight) and create the objects it animates in ``meshcat``.
+
+    The trails' spheres become visible at their time; the orange nominal vehicle follows the
+    nominal flight's logged pose (when the recording holds the filtered vehicle); the
+    collision marker appears when the nominal flight first enters an obstacle; the thrust
+    arrows (:func:`thrust_vectors`) and ``Π(x2)`` (drawn only if it differs from the vehicle
+    by more than ``style.witness_tolerance``) follow the filtered flight.
+
+    Returns:
+        ``{legend key: number of animated objects}`` (what was drawn, for tests and notes).
+    """
+    style = style or ReplayStyle()
+    drawn = {}
+    frame = animation.frame
+    for item in _flight_marks(scenario, nav, runs, style):
+        meshcat.SetObject(item.path, item.shape, item.rgba)
+        meshcat.SetTransform(item.path, RigidTransform(item.position))
+        animation.SetProperty(0, item.path, "visible", item.time <= 0.0)
+        animation.SetProperty(max(frame(item.time), 1), item.path, "visible", True)
+        key = "collision" if item.path == LEGEND["collision"] else item.path.rsplit("/", 2)[-2]
+        drawn[key] = drawn.get(key, 0) + 1
+    if "filtered" in runs and "nominal" in runs:
+        logs = runs["nominal"].logs
+        root = LEGEND["nominal_vehicle"]
+        for name, shape, X_BS in _vehicle_shapes(nav.params.arm_length):
+            meshcat.SetObject(f"{root}/{name}", shape, ORANGE)
+            meshcat.SetTransform(f"{root}/{name}", X_BS)
+        meshcat.SetObject(f"{root}/body radius", Sphere(nav.params.body_radius), ORANGE_BODY)
+        n = _animate_pose(animation, root, logs["state_t"], logs["state"])
+        drawn["nominal_vehicle"] = n
+    if "filtered" in runs:
+        logs = runs["filtered"].logs
+        vectors = thrust_vectors(scenario, nav, logs)
+        if vectors is not None:
+            t, commanded, realised = vectors
+            p = logs["state"][qs.P].T
+            for key, V, rgba in (
+                ("commanded", commanded, COMMANDED),
+                ("realised", realised, REALISED),
+            ):
+                drawn[key] = _animate_arrow(meshcat, animation, LEGEND[key], t, p, V, rgba, style)
+        meshcat.SetObject(LEGEND["filtered_body"], Sphere(nav.params.body_radius), PURPLE_BODY)
+        drawn["filtered_body"] = _animate_positions(
+            animation, LEGEND["filtered_body"], logs["state_t"], logs["state"][qs.P].T
         )
-    wp = nav.plan.waypoints
-    ax.plot(wp[:, 0], wp[:, 1], wp[:, 2], "g-o", ms=3, label="RRT* path")
-    traj = nav.plan.trajectory
-    P = traj.vector_values(np.linspace(traj.start_time(), traj.end_time(), 400))
-    ax.plot(P[0], P[1], P[2], "k-", lw=1.5, label="minimum snap (nominal)")
-    for name, style in (
-        ("nominal", ("orange", "nominal flight")),
-        ("filtered", ("purple", "filtered flight")),
-    ):
-        if name in runs:
-            Xr = runs[name].logs["state"]
-            ax.plot(Xr[0], Xr[1], Xr[2], color=style[0], lw=2, label=style[1])
-    ax.set(
-        xlabel="x [m]",
-        ylabel="y [m]",
-        zlabel="z [m]",
-        title=f"{scenario.name} ({scenario.filter.formulation} formulation)",
-    )
-    lo, hi = np.asarray(scenario.bounds.lower), np.asarray(scenario.bounds.upper)
-    ax.set_xlim(lo[0], hi[0])
-    ax.set_ylim(lo[1], hi[1])
-    ax.set_zlim(lo[2], hi[2])
-    ax.set_box_aspect(hi - lo)
-    ax.legend(loc="upper left")
-    files.append(out / "paths_3d.png")
-    fig.savefig(files[-1], dpi=110)
-    plt.close(fig)
-
-    fig, axs = plt.subplots(4, 1, figsize=(10, 8), sharex=True)
-    labels = ["f [N]", "M_x [N m]", "M_y [N m]", "M_z [N m]"]
-    for i in range(4):
-        axs[i].plot(run.logs["u_nom_t"], run.logs["u_nom"][i], label="u_nom", lw=1)
-        axs[i].plot(run.logs["u_applied_t"], run.logs["u_applied"][i], "--", label="u_safe", lw=1)
-        axs[i].set_ylabel(labels[i])
-    axs[0].legend()
-    axs[-1].set_xlabel("t [s]")
-    fig.suptitle(f"nominal and filtered inputs ({run.label} flight, {scenario.filter.formulation})")
-    fig.tight_layout()
-    files.append(out / "inputs.png")
-    fig.savefig(files[-1], dpi=110)
-    plt.close(fig)
-    return files
+        pi = abstract_positions(nav, logs)
+        gap = np.linalg.norm(pi - logs["state"][qs.P].T, axis=1)
+        if np.max(gap, initial=0.0) > style.witness_tolerance:
+            path = LEGEND["abstract"]
+            meshcat.SetObject(path, Sphere(0.05), ABSTRACT)
+            drawn["abstract"] = _animate_positions(animation, path, logs["state_t"], pi)
+    return drawn
 
 
+def _frame_indices(animation, t):
+    """One sample index per animation frame (the last sample at or before the frame time)."""
+    frames = np.array([animation.frame(float(x)) for x in t])
+    keep = np.flatnonzero(np.diff(frames, append=frames[-1] + 1) != 0)
+    return frames[keep], keep
+
+
+def _animate_pose(animation, path, t, X) -> int:
+    frames, idx = _frame_indices(animation, t)
+    for f, i in zip(frames, idx, strict=True):
+        R = RotationMatrix.ProjectToRotationMatrix(X[qs.R, i].reshape(3, 3))
+        animation.SetTransform(int(f), path, RigidTransform(R, X[qs.P, i]))
+    return len(frames)
+
+
+def _animate_positions(animation, path, t, P) -> int:
+    frames, idx = _frame_indices(animation, t)
+    for f, i in zip(frames, idx, strict=True):
+        animation.SetTransform(int(f), path, RigidTransform(P[i]))
+    return len(frames)
+
+
+def _animate_arrow(meshcat, animation, path, t, origins, vectors, rgba, style) -> int:
+    """A unit arrow along z (shaft and head) under ``path``, posed and z-scaled per frame to
+    ``style.arrow_scale · vectors[i]`` at ``origins[i]``."""
+    meshcat.SetObject(f"{path}/shaft", Cylinder(0.008, 0.85), rgba)
+    meshcat.SetTransform(f"{path}/shaft", RigidTransform([0.0, 0.0, 0.425]))
+    meshcat.SetObject(f"{path}/head", Cylinder(0.022, 0.15), rgba)
+    meshcat.SetTransform(f"{path}/head", RigidTransform([0.0, 0.0, 0.925]))
+    frames, idx = _frame_indices(animation, t)
+    for f, i in zip(frames, idx, strict=True):
+        v = vectors[i]
+        length = max(style.arrow_scale * float(np.linalg.norm(v)), 1e-3)
+        animation.SetTransform(int(f), path, RigidTransform(_rotation_z_to(v), origins[i]))
+        animation.SetProperty(int(f), path, "scale", [1.0, 1.0, length])
+    return len(frames)
+
+
+def publish_replay(meshcat: Meshcat, scenario, nav, runs: dict, title: str, style=None) -> str:
+    """Draw the scene, add both flights to the recording made during the filtered flight (or
+    the nominal one with ``--no-filter``), publish it, and return the replay's standalone HTML
+    (titled, seekable with ``?t=``). The recording must have been started
+    (``fly(..., meshcat=meshcat, record=True)``)."""
+    draw_scene(meshcat, scenario, nav, None, style)
+    animation = meshcat.get_mutable_recording()
+    animate_flights(meshcat, animation, scenario, nav, runs, style)
+    meshcat.PublishRecording()
+    return seekable_html(titled_html(meshcat.StaticHtml(), title))
+
+
+# -- headless browser ----------------------------------------------------------------------------
 #: Flags for a headless Chromium screenshot of a replay (software WebGL, no network, no sync).
 CHROMIUM_FLAGS = (
     "--headless",
@@ -192,28 +502,29 @@ CHROMIUM_FLAGS = (
 
 def find_chromium():
     """The path of a Chromium executable, or ``None`` (``apt-get install chromium``)."""
-    import shutil
-
     return shutil.which("chromium") or shutil.which("chromium-browser")
 
 
-def headless_screenshot(html, png, user_data_dir, *, size=(1024, 700), budget_ms=2500):
+def headless_screenshot(
+    html, png, user_data_dir, *, size=(1024, 700), budget_ms=2500, at_time: float | None = None
+):
     """Screenshot ``html`` (a replay) into ``png`` with headless Chromium.
 
-    The replay animates with software WebGL (SwiftShader), so every virtual-time frame costs
-    real CPU: the virtual-time budget is short (2.5 s ≈ 150 frames), with one retry from a
-    fresh profile if Chromium does not finish within 180 s.
+    With ``at_time`` [s] the replay is opened paused at that time (``?t=``, see
+    :func:`seekable_html`); otherwise it plays from 0 for the virtual-time budget. The replay
+    renders with software WebGL (SwiftShader), so every virtual-time frame costs real CPU: the
+    budget is short (2.5 s ≈ 150 frames), with one retry from a fresh profile if Chromium does
+    not finish within 180 s.
 
     Raises:
         FileNotFoundError: no Chromium.  subprocess errors: Chromium failed twice.
     """
-    import subprocess
-    from pathlib import Path
-
     chromium = find_chromium()
     if chromium is None:
         raise FileNotFoundError("headless Chromium not found: apt-get install chromium")
-    html = Path(html).resolve()
+    url = Path(html).resolve().as_uri()
+    if at_time is not None:
+        url += f"?t={float(at_time):.4f}"
     for attempt in range(2):
         cmd = [
             chromium,
@@ -222,7 +533,7 @@ def headless_screenshot(html, png, user_data_dir, *, size=(1024, 700), budget_ms
             f"--window-size={size[0]},{size[1]}",
             f"--virtual-time-budget={budget_ms}",
             f"--screenshot={png}",
-            html.as_uri(),
+            url,
         ]
         try:
             subprocess.run(cmd, check=True, capture_output=True, timeout=180)
@@ -230,3 +541,10 @@ def headless_screenshot(html, png, user_data_dir, *, size=(1024, 700), budget_ms
         except subprocess.TimeoutExpired:
             if attempt == 1:
                 raise
+
+
+def save_plots(out: Path, scenario, nav, runs: dict) -> list[Path]:
+    """The figures of ``tcbf-drake fly`` (see :func:`tcbf_drake.figures.save_figures`)."""
+    from tcbf_drake.figures import save_figures
+
+    return save_figures(out, scenario, nav, runs)

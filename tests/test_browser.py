@@ -1,4 +1,9 @@
-"""The meshcat replay written by ``tcbf-drake fly`` renders in a real (headless) browser."""
+"""The meshcat replay written by ``tcbf-drake fly`` renders in a real (headless) browser: at
+two times mid-flight it shows the obstacles, their inflated shells, the orange nominal vehicle
+and the filtered flight, and the picture changes between the two times.
+
+Everything is written into pytest's temporary folder.
+"""
 
 import numpy as np
 import pytest
@@ -7,36 +12,62 @@ from tcbf_drake.cli import main
 from tcbf_drake.viz import find_chromium, headless_screenshot
 
 CHROMIUM = find_chromium()
+pytestmark = [
+    pytest.mark.slow,
+    pytest.mark.skipif(
+        CHROMIUM is None,
+        reason="headless Chromium not installed: "
+        "apt-get install chromium (Debian) to run the browser test",
+    ),
+]
+TIMES = (6.0, 9.0)  # [s] head_on: the flights have parted at both
 
 
 def hue_masks(img):
-    """Pixels whose colour is dominated by red, green or purple (robust to shading)."""
+    """Pixels by dominant hue (robust to meshcat's shading, which darkens every colour)."""
     r, g, b = (img[..., i].astype(int) for i in range(3))
     return {
-        "red": (r > g + 80) & (r > b + 80),
-        "green": (g > r + 40) & (g > b + 40),
-        "purple": (b > g + 40) & (r > g + 20),
+        "red": (r > g + 60) & (r > b + 60) & (np.abs(g - b) < 40),
+        "orange": (r > 110) & (r > g + 30) & (g > b + 20),
+        "cyan": (g > r + 25) & (b > r + 25),
+        "blue_or_purple": (b > g + 40) & (b > 60),
     }
 
 
-@pytest.mark.slow
-@pytest.mark.skipif(
-    CHROMIUM is None,
-    reason="headless Chromium not installed: "
-    "apt-get install chromium (Debian) to run the browser test",
-)
-def test_replay_renders_obstacles_and_paths(tmp_path):
+@pytest.fixture(scope="module")
+def screenshots(tmp_path_factory):
     import matplotlib.image as mpimg
 
-    out = tmp_path / "out"
-    assert main(["fly", "--scenario", "overhang", "--duration", "6", "--out", str(out)]) == 0
-    png = tmp_path / "replay.png"
-    headless_screenshot(out / "replay.html", png, tmp_path / "chromium-profile")
-    img = (mpimg.imread(png) * 255).astype(np.uint8)
-    assert img.shape[0] >= 600 and img.shape[1] >= 1000, img.shape
-    masks = hue_masks(img)
-    red, purple, green = (int(masks[k].sum()) for k in ("red", "purple", "green"))
-    n = img.shape[0] * img.shape[1]
-    assert red > 0.005 * n, f"too few red obstacle pixels ({red})"
-    assert purple > 0.002 * n, f"too few purple flight pixels ({purple})"
-    assert green > 20, f"too few green RRT* path pixels ({green})"
+    tmp = tmp_path_factory.mktemp("browser")
+    out = tmp / "out"
+    assert main(["fly", "--scenario", "head_on", "--duration", "10", "--out", str(out)]) == 0
+    images = []
+    for k, t in enumerate(TIMES):
+        png = tmp / f"replay_{k}.png"
+        headless_screenshot(out / "replay.html", png, tmp / f"profile-{k}", at_time=t)
+        images.append((mpimg.imread(png)[..., :3] * 255).astype(np.uint8))
+    return images
+
+
+def test_both_vehicles_and_the_shells_are_visible(screenshots):
+    for img, t in zip(screenshots, TIMES, strict=True):
+        assert img.shape[0] >= 600 and img.shape[1] >= 1000, img.shape
+        n = img.shape[0] * img.shape[1]
+        masks = hue_masks(img)
+        count = {k: int(v.sum()) for k, v in masks.items()}
+        assert count["red"] > 0.005 * n, f"t={t}: too few red obstacle pixels {count}"
+        assert count["cyan"] > 0.005 * n, f"t={t}: too few inflated-shell pixels {count}"
+        assert count["orange"] > 40, f"t={t}: the orange nominal vehicle is not visible {count}"
+        assert count["blue_or_purple"] > 100, f"t={t}: the filtered flight is not visible {count}"
+
+
+def test_the_scene_changes_between_two_times(screenshots):
+    a, b = screenshots
+    changed = np.abs(a.astype(int) - b.astype(int)).sum(axis=2) > 60
+    assert changed.sum() > 500, f"only {changed.sum()} pixels changed between t={TIMES}"
+    centroids = []
+    for img in screenshots:
+        ys, xs = np.nonzero(hue_masks(img)["orange"])
+        centroids.append(np.array([xs.mean(), ys.mean()]))
+    moved = float(np.linalg.norm(centroids[1] - centroids[0]))
+    assert moved > 20, f"the nominal vehicle did not move on screen ({moved:.1f} px)"
