@@ -1,12 +1,14 @@
 """Regenerate README's replay screenshot (``docs/replay_screenshot.png``).
 
-``python diagrams/render_replay_screenshot.py [--scenario overhang] [--duration 6]`` flies the
-scenario with ``tcbf-drake fly`` into a temporary folder and screenshots its ``replay.html`` in
-headless Chromium (``tcbf_drake.viz.headless_screenshot``). Tests never write into the
+``python diagrams/render_replay_screenshot.py [--scenario forest_demo] [--at 0.5]`` flies the
+whole default flight with ``tcbf-drake fly`` into a temporary folder and screenshots its
+``replay.html`` in headless Chromium (``tcbf_drake.viz.headless_screenshot``), paused at the
+fraction ``--at`` of the flight (0.4: mid-flight, in the forest). Tests never write into the
 checkout; this script is how the picture is refreshed.
 """
 
 import argparse
+import json
 import shutil
 import tempfile
 from pathlib import Path
@@ -17,8 +19,8 @@ from tcbf_drake.viz import headless_screenshot
 
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--scenario", default="overhang")
-    p.add_argument("--duration", default="6")
+    p.add_argument("--scenario", default="forest_demo")
+    p.add_argument("--at", type=float, default=0.4, help="fraction of the flight (0..1)")
     p.add_argument(
         "--out", default=str(Path(__file__).resolve().parents[1] / "docs" / "replay_screenshot.png")
     )
@@ -30,8 +32,6 @@ def main(argv=None) -> int:
                 "fly",
                 "--scenario",
                 args.scenario,
-                "--duration",
-                args.duration,
                 "--out",
                 str(tmp / "o"),
             ]
@@ -39,9 +39,13 @@ def main(argv=None) -> int:
         if code:
             return code
         png = tmp / "replay.png"
-        headless_screenshot(tmp / "o" / "replay.html", png, tmp / "profile")
+        sim_time = json.loads((tmp / "o" / "metrics.json").read_text())["filtered"]["sim_time"]
+        t = args.at * sim_time
+        headless_screenshot(
+            tmp / "o" / "replay.html", png, tmp / "profile", size=(1280, 800), at_time=t
+        )
         shutil.copy(png, args.out)
-    print(f"wrote {args.out}")
+    print(f"wrote {args.out} (t = {t:.2f} s of {sim_time:.2f} s)")
     return 0
 
 

@@ -38,7 +38,7 @@ from pydrake.math import RigidTransform, RotationMatrix
 
 from tcbf_drake.quadrotor import state as qs
 
-RED = Rgba(0.85, 0.1, 0.1, 1.0)
+RED = Rgba(0.85, 0.1, 0.1, 0.6)  # translucent: the flights inside the forest stay visible
 GREEN = Rgba(0.0, 0.7, 0.0, 1.0)
 BLACK = Rgba(0.05, 0.05, 0.05, 1.0)
 GREY = Rgba(0.45, 0.45, 0.45, 1.0)
@@ -220,7 +220,7 @@ def frame_camera(meshcat: Meshcat, scenario, points=()) -> None:
     norm = np.linalg.norm(travel)
     back = -travel / norm if norm > 1e-9 else np.array([-1.0, 0.0, 0.0])
     side = np.cross([0.0, 0.0, 1.0], back)
-    eye = center + span * (0.1 * back - 0.24 * side + np.array([0.0, 0.0, 0.48]))
+    eye = center + span * (0.12 * back - 0.3 * side + np.array([0.0, 0.0, 0.62]))
     meshcat.SetCameraPose(eye, center)
 
 
@@ -246,6 +246,9 @@ def draw_scene(meshcat: Meshcat, scenario, nav, runs: dict | None = None, style=
         path = f"{LEGEND['shells']}/{i}"
         meshcat.SetObject(path, Sphere(float(rho[i])), SHELL)
         meshcat.SetTransform(path, RigidTransform(c))
+        # both are translucent and share a centre: draw each shell after its obstacle, or the
+        # shell's depth hides the obstacle (three.js sorts equal depths arbitrarily)
+        meshcat.SetProperty(f"{path}/<object>", "renderOrder", 1.0)
     meshcat.SetObject(LEGEND["start"], Box(0.2, 0.2, 0.2), START)
     meshcat.SetTransform(LEGEND["start"], RigidTransform(np.asarray(scenario.start, float)))
     meshcat.SetObject(LEGEND["goal"], Sphere(0.15), GOAL)

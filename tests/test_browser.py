@@ -26,9 +26,10 @@ TIMES = (6.0, 9.0)  # [s] head_on: the flights have parted at both
 def hue_masks(img):
     """Pixels by dominant hue (robust to meshcat's shading, which darkens every colour)."""
     r, g, b = (img[..., i].astype(int) for i in range(3))
+    orange = (r > 110) & (r > g + 30) & (g > b + 20)
     return {
-        "red": (r > g + 60) & (r > b + 60) & (np.abs(g - b) < 40),
-        "orange": (r > 110) & (r > g + 30) & (g > b + 20),
+        "red": (r > g + 20) & (r > b + 15) & ~orange,  # translucent, dark under the shells
+        "orange": orange,
         "cyan": (g > r + 25) & (b > r + 25),
         "blue_or_purple": (b > g + 40) & (b > 60),
     }

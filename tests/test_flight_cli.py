@@ -29,7 +29,7 @@ RUN_KEYS = {
     "wall_time": float,
     "real_time_factor": float,
 }
-PLOTS = ("figure2_barriers_clearance.png", "paths_3d.png", "inputs.png")
+PLOTS = ("figure2_barriers_clearance.png", "views_top_side.png", "paths_3d.png", "inputs.png")
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 
 
