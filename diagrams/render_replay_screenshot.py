@@ -1,10 +1,12 @@
-"""Regenerate README's replay screenshot (``docs/replay_screenshot.png``).
+"""Regenerate README's replay screenshot (``docs/replay_screenshot.png``) and figures.
 
 ``python diagrams/render_replay_screenshot.py [--scenario forest_demo] [--at 0.5]`` flies the
 whole default flight with ``tcbf-drake fly`` into a temporary folder and screenshots its
 ``replay.html`` in headless Chromium (``tcbf_drake.viz.headless_screenshot``), paused at the
 fraction ``--at`` of the flight (0.4: mid-flight, in the forest). Tests never write into the
-checkout; this script is how the picture is refreshed.
+checkout; this script is how the pictures are refreshed. Figure 2 and the top and side views of the
+same flight are copied beside it (``docs/figure2_barriers_clearance.png``,
+``docs/views_top_side.png``).
 """
 
 import argparse
@@ -45,6 +47,8 @@ def main(argv=None) -> int:
             tmp / "o" / "replay.html", png, tmp / "profile", size=(1280, 800), at_time=t
         )
         shutil.copy(png, args.out)
+        for name in ("figure2_barriers_clearance.png", "views_top_side.png"):
+            shutil.copy(tmp / "o" / name, Path(args.out).parent / name)
     print(f"wrote {args.out} (t = {t:.2f} s of {sim_time:.2f} s)")
     return 0
 

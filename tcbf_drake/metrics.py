@@ -1,0 +1,222 @@
+"""Typed results of a flight: :class:`FlightMetrics` (what ``metrics.json``, the summary table
+and the campaign's columns are made of) and :class:`FlightLogs` (the logged signals, with
+names and units, as saved in ``signals.npz``).
+
+Definitions (the same in README, "Metrics"): every clearance is measured from the logged
+positions ``p(t)`` at the control rate, to every obstacle ``i`` with centre ``c_i`` and radius
+``r_i``; the body radius is ``r_B``, the inflated radius ``ρ_i = r_i + r_B + filter.margin``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, fields
+
+import numpy as np
+
+from tcbf_drake.quadrotor import state as qs
+
+GOAL_TOLERANCE = 0.2  # [m] "reached the goal"
+INTERVENTION_EPS = 1e-9  # [input units] "the filter changed the input"
+
+
+@dataclass(frozen=True)
+class FlightMetrics:
+    """The metrics of one flight (one RUN record of ``metrics.json``).
+
+    Attributes:
+        collided: some ``‖p − c_i‖ − r_i − r_B < 0`` (the body sphere entered an obstacle).
+        out_of_bounds: ``p`` left the scenario's bounds box at some time.
+        below_ground: ``p_z`` went below ``bounds.lower[2]`` (the ground).
+        max_tilt_deg: [deg] the largest angle between the body z axis and the world z axis.
+        min_clearance_true: [m] ``min_t min_i (‖p − c_i‖ − r_i − r_B)``; < 0 is a collision.
+        min_clearance_inflated: [m] ``min_t min_i (‖p − c_i‖ − ρ_i)``: the set the filter
+            enforces; < 0 eats into the filter margin, not (yet) into the obstacle.
+        min_b2: [m²/s] ``min_t min_i b2,i(x2)``, the paper's transferred barrier, eq. (8).
+        reached_goal: ``‖p(T) − goal‖ ≤`` :data:`GOAL_TOLERANCE` at the end ``T``.
+        final_goal_error: [m] ``‖p(T) − goal‖``.
+        max_intervention: [input units: N and N m mixed] ``max_t ‖u_applied − u_nom‖``.
+        intervention_fraction: share of ticks with ``‖u_applied − u_nom‖ >``
+            :data:`INTERVENTION_EPS`.
+        qp_failures: ticks on which the filter fell back (status 2, no QP solution).
+        slack_ticks: ticks solved with slack (status 1).
+        slack_max: [m²/s², the rows' units] the largest slack.
+        active_rows_max: the most barrier rows active at one tick.
+        active_fraction: share of ticks with at least one active row.
+        rotor_saturation_fraction: share of ticks with a rotor clipped by the mixer.
+        so3_error_max: ``max_t ‖RᵀR − I‖_F`` (integration drift of the attitude).
+        sim_time: [s] simulated time.
+        wall_time: [s] wall-clock time of the simulation (not planning, not writing).
+        real_time_factor: ``sim_time / wall_time``.
+        filtered: whether the tCBF filter was in the loop.
+    """
+
+    collided: bool
+    out_of_bounds: bool
+    below_ground: bool
+    max_tilt_deg: float
+    min_clearance_true: float
+    min_clearance_inflated: float
+    min_b2: float
+    reached_goal: bool
+    final_goal_error: float
+    max_intervention: float
+    intervention_fraction: float
+    qp_failures: int
+    slack_ticks: int
+    slack_max: float
+    active_rows_max: int
+    active_fraction: float
+    rotor_saturation_fraction: float
+    so3_error_max: float
+    sim_time: float
+    wall_time: float
+    real_time_factor: float
+    filtered: bool
+
+    @classmethod
+    def names(cls) -> tuple[str, ...]:
+        """The field names, in order (the RUN record's keys, the campaign's metric columns)."""
+        return tuple(f.name for f in fields(cls))
+
+    def as_dict(self) -> dict:
+        """``{name: value}`` with Python scalars (non-finite floats kept as they are)."""
+        return {name: getattr(self, name) for name in self.names()}
+
+    def to_json(self) -> tuple[dict, list[str]]:
+        """``(record, notes)``: the record for strict JSON — a non-finite float becomes
+        ``None`` — and one note per such value saying what it was."""
+        record, notes = {}, []
+        for name, value in self.as_dict().items():
+            if isinstance(value, float) and not math.isfinite(value):
+                record[name] = None
+                notes.append(f"{name} was {value} (written as null)")
+            else:
+                record[name] = value
+        return record, notes
+
+    @classmethod
+    def from_logs(cls, nav, logs: FlightLogs, scenario, wall_time: float) -> FlightMetrics:
+        """Compute the metrics of a flight from its logs, vectorized (see the attributes)."""
+        X, t = logs.state, logs.t("state")
+        p = X[qs.P].T
+        params = nav.params
+        centers, radii = scenario.centers, scenario.radii
+        if len(centers):
+            dist = np.linalg.norm(p[:, None, :] - centers[None, :, :], axis=2)
+            clear_true = dist - radii[None, :] - params.body_radius
+            clear_infl = dist - scenario.inflated_radii(params)[None, :]
+            b2 = nav.transfer.values(X.T)
+        else:
+            clear_true = clear_infl = b2 = np.full((len(t), 1), np.inf)
+        interv = np.linalg.norm(logs.u_applied - logs.u_nom, axis=0)
+        R = X[qs.R].T.reshape(-1, 3, 3)
+        so3 = np.linalg.norm(np.einsum("kji,kjl->kil", R, R) - np.eye(3), axis=(1, 2))
+        lo, hi = np.asarray(scenario.bounds.lower, float), np.asarray(scenario.bounds.upper, float)
+        tilt = np.degrees(np.arccos(np.clip(X[qs.BODY_Z[2]], -1.0, 1.0)))
+        final_err = float(np.linalg.norm(p[-1] - np.asarray(scenario.goal, dtype=float)))
+        sim_time = float(t[-1] - t[0])
+        filtered = logs.filtered
+        status = logs.signals.get("status")
+        return cls(
+            collided=bool(np.min(clear_true) < 0.0),
+            out_of_bounds=bool(np.any(p < lo[None, :]) or np.any(p > hi[None, :])),
+            below_ground=bool(np.any(p[:, 2] < lo[2])),
+            max_tilt_deg=float(np.max(tilt)),
+            min_clearance_true=float(np.min(clear_true)),
+            min_clearance_inflated=float(np.min(clear_infl)),
+            min_b2=float(np.min(b2)),
+            reached_goal=bool(final_err <= GOAL_TOLERANCE),
+            final_goal_error=final_err,
+            max_intervention=float(np.max(interv)),
+            intervention_fraction=float(np.mean(interv > INTERVENTION_EPS)),
+            qp_failures=int(np.sum(status[0] >= 2)) if filtered else 0,
+            slack_ticks=int(np.sum(status[0] == 1)) if filtered else 0,
+            slack_max=float(np.max(logs.signals["slack"])) if filtered else 0.0,
+            active_rows_max=int(np.max(logs.signals["active_rows"])) if filtered else 0,
+            active_fraction=float(np.mean(logs.signals["active_rows"][0] > 0)) if filtered else 0.0,
+            rotor_saturation_fraction=float(np.mean(np.any(logs.saturated > 0.5, axis=0))),
+            so3_error_max=float(np.max(so3)),
+            sim_time=sim_time,
+            wall_time=float(wall_time),
+            real_time_factor=float(sim_time / wall_time) if wall_time > 0 else float("inf"),
+            filtered=bool(filtered),
+        )
+
+
+#: Logged signals: name -> (unit, description). Rows of a vector signal share the unit.
+SIGNALS = {
+    "state": ("m, m/s, 1, rad/s", "x2 = (p, v, R row-major, Ω), quadrotor/state.py"),
+    "u_nom": ("N, N m", "nominal (f, M) as sampled at the control ticks"),
+    "u_applied": ("N, N m", "applied (f, M): the filter's u_safe, or the held u_nom"),
+    "saturated": ("1", "per rotor: 1 where the mixer clipped ω² to its limits"),
+    "status": ("1", "filter stage: 0 hard QP, 1 slack, 2 fallback"),
+    "slack": ("rows' units", "slack σ of stage 1"),
+    "min_b2": ("m²/s", "min over rows of the barrier the formulation keeps"),
+    "active_rows": ("1", "number of active barrier rows"),
+    "intervention": ("N, N m", "‖u_safe − u_nom‖"),
+    "b2": ("m²/s", "the barrier the formulation keeps, per obstacle"),
+    "qp_solution": ("decision units", "the QP's decision w (a [m/s²] or (κ f, M))"),
+    "realisation_error": ("decision units", "the formulation's realisation error"),
+}
+
+
+@dataclass(frozen=True)
+class FlightLogs:
+    """The logged signals of one flight: ``signals[name]`` is a (rows, K) array sampled at
+    ``times[name]`` (K,) [s]; names and units in :data:`SIGNALS`.
+
+    ``logs["state"]`` and ``logs["state_t"]`` read a signal and its times (the keys of
+    ``signals.npz``, prefixed there with the flight's label).
+    """
+
+    signals: dict[str, np.ndarray]
+    times: dict[str, np.ndarray]
+    filtered: bool = field(default=True)
+
+    @property
+    def state(self) -> np.ndarray:
+        return self.signals["state"]
+
+    @property
+    def u_nom(self) -> np.ndarray:
+        return self.signals["u_nom"]
+
+    @property
+    def u_applied(self) -> np.ndarray:
+        return self.signals["u_applied"]
+
+    @property
+    def saturated(self) -> np.ndarray:
+        return self.signals["saturated"]
+
+    def t(self, name: str) -> np.ndarray:
+        """The sample times [s] of signal ``name``."""
+        return self.times[name]
+
+    def __getitem__(self, key: str) -> np.ndarray:
+        if key.endswith("_t") and key[:-2] in self.times:
+            return self.times[key[:-2]]
+        return self.signals[key]
+
+    def __contains__(self, key: str) -> bool:
+        try:
+            self[key]
+        except KeyError:
+            return False
+        return True
+
+    def get(self, key: str, default=None):
+        return self[key] if key in self else default
+
+    def npz_items(self, label: str) -> dict[str, np.ndarray]:
+        """``{"label/name": values, "label/name_t": times}`` for ``signals.npz``."""
+        out = {}
+        for name, values in self.signals.items():
+            out[f"{label}/{name}"] = values
+            out[f"{label}/{name}_t"] = self.times[name]
+        return out
+
+    def units(self) -> dict[str, str]:
+        """``{name: unit}`` of the logged signals."""
+        return {name: SIGNALS.get(name, ("?", ""))[0] for name in self.signals}
