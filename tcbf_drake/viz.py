@@ -224,20 +224,25 @@ def frame_camera(meshcat: Meshcat, scenario, points=()) -> None:
     meshcat.SetCameraPose(eye, center)
 
 
-def draw_scene(meshcat: Meshcat, scenario, nav, runs: dict | None = None, style=None) -> None:
+def draw_scene(
+    meshcat: Meshcat, scenario, nav, runs: dict | None = None, style=None, camera=None
+) -> None:
     """Draw the static scene of ``scenario`` and ``nav``'s plan under :data:`LEGEND`'s paths.
 
     Obstacles (red), inflated shells ρ_i = r_i + body radius + margin (translucent cyan),
     start (blue box) and goal (green sphere), the bounds box (grey edges), the RRT* path
     (green tube, waypoints as dots) and the minimum-snap curve (black tube); the camera frames
-    the bounds. With ``runs`` (``{"nominal": FlightResult, "filtered": FlightResult}``, either
+    the scene (or looks from ``camera = (eye, target)``, two points [m]). With ``runs`` (``{"nominal": FlightResult, "filtered": FlightResult}``, either
     or both) the flights' marks are drawn statically too (:func:`animate_flights` animates
     them in a recording instead).
     """
     style = style or ReplayStyle()
     meshcat.Delete(ROOT)
     params = nav.params
-    frame_camera(meshcat, scenario, nav.plan.waypoints)
+    if camera is None:
+        frame_camera(meshcat, scenario, nav.plan.waypoints)
+    else:
+        meshcat.SetCameraPose(np.asarray(camera[0], float), np.asarray(camera[1], float))
     rho = scenario.inflated_radii(params)
     for i, (c, r) in enumerate(zip(scenario.centers, scenario.radii, strict=True)):
         path = f"{LEGEND['obstacles']}/{i}"
@@ -477,12 +482,14 @@ def _animate_arrow(meshcat, animation, path, t, origins, vectors, rgba, style) -
     return len(frames)
 
 
-def publish_replay(meshcat: Meshcat, scenario, nav, runs: dict, title: str, style=None) -> str:
+def publish_replay(
+    meshcat: Meshcat, scenario, nav, runs: dict, title: str, style=None, camera=None
+) -> str:
     """Draw the scene, add both flights to the recording made during the filtered flight (or
     the nominal one with ``--no-filter``), publish it, and return the replay's standalone HTML
     (titled, seekable with ``?t=``). The recording must have been started
-    (``fly(..., meshcat=meshcat, record=True)``)."""
-    draw_scene(meshcat, scenario, nav, None, style)
+    (``fly(..., meshcat=meshcat, record=True)``). ``camera``: as :func:`draw_scene`."""
+    draw_scene(meshcat, scenario, nav, None, style, camera)
     animation = meshcat.get_mutable_recording()
     animate_flights(meshcat, animation, scenario, nav, runs, style)
     meshcat.PublishRecording()
