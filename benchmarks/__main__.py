@@ -149,10 +149,10 @@ def bench_flight(quick) -> dict:
         rtf = []
         for _ in range(1 if quick else 3):
             r, _ = fly(s, use_filter=use_filter, plan=plan)
-            rtf.append(r.metrics["real_time_factor"])
+            rtf.append(r.metrics.real_time_factor)
         out[label] = {
             **stats(rtf),
-            "sim_time": r.metrics["sim_time"],
+            "sim_time": r.metrics.sim_time,
             "control_rate_hz": s.filter.rate,
         }
     prof = cProfile.Profile()

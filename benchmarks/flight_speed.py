@@ -34,7 +34,7 @@ for label, use_filter in (("filtered", True), ("nominal", False)):
     t = time.process_time()
     r, _ = fly(sc, plan=plan, use_filter=use_filter)
     out[label] = time.process_time() - t
-    out[label + "_sim"] = r.metrics["sim_time"]
+    out[label + "_sim"] = r.metrics.sim_time
 print(json.dumps(out))
 """
 

@@ -69,7 +69,7 @@ def run(names, formulations=FORMULATIONS) -> list[dict]:
                 TcbfFilter.filter = original
             m = filtered.metrics
             row = {"scenario": name, "formulation": form, "planner": scenario.planner.algorithm}
-            row.update({k: m[k] for k, _ in COLUMNS if k in m})
+            row.update({k: getattr(m, k) for k, _ in COLUMNS if hasattr(m, k)})
             row["max_e_a"] = float(np.max(filtered.logs["realisation_error"]))
             # the barrier the filter keeps: b2 = b1∘Π (paper), b1 at Π(x2) (acceleration), b3
             row["min_filter_barrier"] = float(np.min(filtered.logs["min_b2"]))

@@ -10,7 +10,7 @@ import argparse
 from tcbf_drake.builder import plan_nominal
 from tcbf_drake.flight import fly
 from tcbf_drake.scenario import load_scenario
-from tcbf_drake.viz import draw_scene, start_meshcat
+from tcbf_drake.viz import publish_replay, start_meshcat
 
 
 def main(argv=None):
@@ -22,14 +22,13 @@ def main(argv=None):
     meshcat = start_meshcat()
     plan = plan_nominal(scenario)
     result, nav = fly(scenario, use_filter=False, plan=plan, meshcat=meshcat, record=True)
-    draw_scene(meshcat, scenario, nav, {"nominal": result})
-    nav.visualizer.PublishRecording()
+    html = publish_replay(meshcat, scenario, nav, {"nominal": result}, "nominal flight")
     with open(args.out, "w") as f:
-        f.write(meshcat.StaticHtml())
+        f.write(html)
     m = result.metrics
     print(
-        f"nominal flight: collided={m['collided']} min true clearance "
-        f"{m['min_clearance_true']:.3f} m; replay written to {args.out}"
+        f"nominal flight: collided={m.collided} min true clearance "
+        f"{m.min_clearance_true:.3f} m; replay written to {args.out}"
     )
 
 

@@ -1,22 +1,26 @@
 """``MakeNavigationDiagram``: the whole navigation diagram from a scenario (Sec. 4).
 
 planner output → ``MinimumSnapSource`` → nominal controller (swappable) → ``TcbfFilter`` in
-the scenario's formulation (``filter.formulation``: ``acceleration`` or ``paper``; the
-controller's optional ``a_nom`` output feeds the acceleration formulation)
+the scenario's formulation (``filter.formulation``: ``acceleration``, ``paper`` or
+``backstep``; the controller's optional ``a_nom`` output feeds the acceleration formulation)
 (or a ``ZeroOrderHold`` at the same rate when the filter is off) → ``RotorMixer`` →
 ``QuadrotorPlant``; a ``WitnessMapBlock`` monitors ``b2`` in both cases; ``SceneGraph`` and
 ``MeshcatVisualizer`` are optional; every subsystem is named and signals are logged with
-Drake's ``VectorLogSink``.
+Drake's ``VectorLogSink``. The whole is one Diagram named ``navigation`` that exports the
+plant's ``disturbance`` input and the outputs of :data:`EXPORTED_OUTPUTS`; it can be its own
+root or be added into a user's ``DiagramBuilder`` (``builder=``) and wired to a wind source,
+an estimator or a logger there.
 """
 
 from __future__ import annotations
 
+import weakref
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
 from pydrake.geometry import MeshcatVisualizer, MeshcatVisualizerParams, Role, SceneGraph
-from pydrake.systems.framework import Diagram, DiagramBuilder
+from pydrake.systems.framework import Diagram, DiagramBuilder, LeafSystem
 from pydrake.systems.primitives import LogVectorOutput, VectorLogSink, ZeroOrderHold
 from pydrake.trajectories import PiecewisePolynomial
 
@@ -136,9 +140,32 @@ def make_formulation(scenario: Scenario, params: QuadrotorParams, transfer: Tran
     )
 
 
+#: Output ports the navigation diagram exports: name -> what (see :func:`MakeNavigationDiagram`).
+EXPORTED_OUTPUTS = {
+    "state": "x2, the plant's 18 states",
+    "u_nom": "the nominal (f, M) as sampled at the control ticks",
+    "u_applied": "the (f, M) sent to the mixer: u_safe, or the held u_nom without filter",
+    "filter_status": "0 hard QP, 1 slack, 2 fallback (only with the filter)",
+    "filter_min_b2": "min_i of the barrier the formulation keeps (only with the filter)",
+    "filter_intervention": "‖u_safe − u_nom‖ (only with the filter)",
+    "filter_slack": "σ of the slack stage (only with the filter)",
+}
+
+# controllers already placed in a navigation diagram (a LeafSystem has one owner)
+_PLACED = weakref.WeakSet()
+
+
 @dataclass
 class NavigationDiagram:
-    """The built diagram and handles to its named parts and loggers."""
+    """The navigation diagram (a Drake ``Diagram`` named ``navigation``) and handles to its
+    named parts and loggers.
+
+    ``diagram`` is the navigation diagram itself; ``root`` is the diagram to simulate: the same
+    one, or — when it was added into a user's ``DiagramBuilder`` — ``None`` until that builder
+    is built (pass the built diagram to :func:`tcbf_drake.simulate.simulate`). Its exported
+    ports: input ``disturbance`` (6: world-frame force [N], body torque [N m]; unconnected
+    means zero) and the outputs of :data:`EXPORTED_OUTPUTS`.
+    """
 
     diagram: Diagram
     params: QuadrotorParams
@@ -153,6 +180,23 @@ class NavigationDiagram:
     loggers: dict[str, VectorLogSink] = field(default_factory=dict)
     visualizer: MeshcatVisualizer | None = None
     scene_graph: SceneGraph | None = None
+    root: Diagram | None = None
+    scenario: Scenario | None = None
+
+    @property
+    def disturbance_input(self):
+        """The exported ``disturbance`` input port (6: F_W [N], τ_B [N m])."""
+        return self.diagram.GetInputPort("disturbance")
+
+    def output(self, name: str):
+        """The exported output port ``name`` (one of :data:`EXPORTED_OUTPUTS`)."""
+        if not self.diagram.HasOutputPort(name):
+            have = [
+                self.diagram.get_output_port(i).get_name()
+                for i in range(self.diagram.num_output_ports())
+            ]
+            raise KeyError(f"navigation diagram: no output port {name!r}; it has {have}")
+        return self.diagram.GetOutputPort(name)
 
     def initial_state(self) -> np.ndarray:
         """Hover at the start at the reference's initial yaw."""
@@ -162,10 +206,41 @@ class NavigationDiagram:
         return QuadrotorState.hover(self.plan.waypoints[0], yaw=r0[15])
 
 
+def _make_controller(controller, params, scenario):
+    """A fresh controller system from a registered name, a factory, or an unused instance."""
+    if isinstance(controller, str):
+        if controller not in CONTROLLERS:
+            raise ValueError(
+                f"unknown controller {controller!r}; valid names are {sorted(CONTROLLERS)}"
+            )
+        return CONTROLLERS[controller](params, scenario)
+    if isinstance(controller, LeafSystem | Diagram):
+        if controller in _PLACED:
+            raise TypeError(
+                f"controller {controller.get_name() or type(controller).__name__!r} is already "
+                "part of a navigation diagram (a Drake system has one owner): pass a factory "
+                "`lambda params, scenario: MyController(...)` or a registered name to fly again"
+            )
+        return controller
+    if callable(controller):
+        system = controller(params, scenario)
+        if not isinstance(system, LeafSystem | Diagram):
+            raise TypeError(
+                f"controller factory {getattr(controller, '__name__', controller)!r} must return "
+                f"a Drake system, got {type(system).__name__}"
+            )
+        return system
+    raise TypeError(
+        "controller must be a registered name, a Drake system or a factory "
+        f"(params, scenario) -> system, got {type(controller).__name__}"
+    )
+
+
 def MakeNavigationDiagram(
     scenario: Scenario,
     *,
-    controller: str | object = "se3",
+    builder: DiagramBuilder | None = None,
+    controller="se3",
     use_filter: bool = True,
     meshcat=None,
     plan: NominalPlan | None = None,
@@ -173,51 +248,58 @@ def MakeNavigationDiagram(
 ) -> NavigationDiagram:
     """Build the navigation diagram of Sec. 4 for ``scenario``.
 
+    planner output → ``MinimumSnapSource`` → nominal controller → ``TcbfFilter`` (or a
+    ``ZeroOrderHold``) → ``RotorMixer`` → ``QuadrotorPlant``, with a ``WitnessMapBlock``, the
+    loggers and, with ``meshcat``, ``SceneGraph`` and ``MeshcatVisualizer``: one Diagram named
+    ``navigation`` that exports the ``disturbance`` input and the outputs of
+    :data:`EXPORTED_OUTPUTS`.
+
     Args:
         scenario: a validated :class:`Scenario`.
-        controller: a registered name (``"se3"``, ``"lqr"``, ...) or a system meeting the
-            nominal-controller contract (:mod:`tcbf_drake.nominal.reference`).
+        builder: add the navigation diagram into this ``DiagramBuilder`` (connect to its ports,
+            build, then ``simulate(nav, T, diagram=built)``); default: it is its own root.
+        controller: a registered name (``"se3"``, ``"lqr"``, ...), a factory
+            ``(params, scenario) -> system`` (a fresh controller per diagram), or a system not
+            yet used, meeting the nominal-controller contract
+            (:mod:`tcbf_drake.nominal.reference`; checked here, naming the port).
         use_filter: insert the ``TcbfFilter``; otherwise a ``ZeroOrderHold`` at the same rate.
         meshcat: a ``pydrake.geometry.Meshcat`` to visualize in (adds ``SceneGraph``).
         plan: reuse a nominal plan (so nominal and filtered flights share one trajectory).
         log_period: logging period [s] (default: the control period).
+
+    Raises:
+        TypeError: the controller breaks the contract, or the instance is already used.
+        ValueError: an unknown controller name or formulation.
     """
     params = scenario.vehicle_params()
+    ctrl = _make_controller(controller, params, scenario)
+    check_controller_contract(ctrl)
     plan = plan or plan_nominal(scenario, params)
     transfer = make_transfer(scenario, params)
     period = 1.0 / scenario.filter.rate
     log_period = log_period or period
-    if isinstance(controller, str):
-        if controller not in CONTROLLERS:
-            raise ValueError(
-                f"unknown controller {controller!r}; valid names are {sorted(CONTROLLERS)}"
-            )
-        ctrl = CONTROLLERS[controller](params, scenario)
-    else:
-        ctrl = controller
-    check_controller_contract(ctrl)
 
-    builder = DiagramBuilder()
-    plant = builder.AddNamedSystem("quadrotor", QuadrotorPlant(params))
-    source = builder.AddNamedSystem("minimum_snap_source", MinimumSnapSource(plan.trajectory))
-    builder.AddNamedSystem("nominal_controller", ctrl)
-    mixer = builder.AddNamedSystem("rotor_mixer", RotorMixer(params))
-    monitor = builder.AddNamedSystem("witness_map", WitnessMapBlock(transfer))
-    builder.Connect(plant.get_state_output_port(), ctrl.get_state_input_port())
-    builder.Connect(source.get_reference_output_port(), ctrl.get_reference_input_port())
-    builder.Connect(plant.get_state_output_port(), monitor.get_state_input_port())
+    inner = DiagramBuilder()
+    plant = inner.AddNamedSystem("quadrotor", QuadrotorPlant(params))
+    source = inner.AddNamedSystem("minimum_snap_source", MinimumSnapSource(plan.trajectory))
+    inner.AddNamedSystem("nominal_controller", ctrl)
+    mixer = inner.AddNamedSystem("rotor_mixer", RotorMixer(params))
+    monitor = inner.AddNamedSystem("witness_map", WitnessMapBlock(transfer))
+    inner.Connect(plant.get_state_output_port(), ctrl.get_state_input_port())
+    inner.Connect(source.get_reference_output_port(), ctrl.get_reference_input_port())
+    inner.Connect(plant.get_state_output_port(), monitor.get_state_input_port())
     loggers = {}
     filt = None
     if use_filter:
         formulation = make_formulation(scenario, params, transfer)
-        filt = builder.AddNamedSystem(
+        filt = inner.AddNamedSystem(
             "tcbf_filter", TcbfFilter(formulation, config=scenario.filter.config())
         )
-        builder.Connect(plant.get_state_output_port(), filt.get_state_input_port())
-        builder.Connect(ctrl.get_u_nom_output_port(), filt.get_u_nom_input_port())
+        inner.Connect(plant.get_state_output_port(), filt.get_state_input_port())
+        inner.Connect(ctrl.get_u_nom_output_port(), filt.get_u_nom_input_port())
         a_in = filt.get_a_nom_input_port()
         if a_in is not None and ctrl.HasOutputPort("a_nom"):
-            builder.Connect(ctrl.GetOutputPort("a_nom"), a_in)
+            inner.Connect(ctrl.GetOutputPort("a_nom"), a_in)
         u_out = filt.get_u_safe_output_port()
         u_nom_log = filt.get_u_nom_sampled_output_port()
         for name in (
@@ -230,28 +312,35 @@ def MakeNavigationDiagram(
             "qp_solution",
             "realisation_error",
         ):
-            loggers[name] = LogVectorOutput(filt.GetOutputPort(name), builder, log_period)
+            loggers[name] = LogVectorOutput(filt.GetOutputPort(name), inner, log_period)
     else:
-        zoh = builder.AddNamedSystem("control_hold", ZeroOrderHold(period, 4))
-        builder.Connect(ctrl.get_u_nom_output_port(), zoh.get_input_port())
+        zoh = inner.AddNamedSystem("control_hold", ZeroOrderHold(period, 4))
+        inner.Connect(ctrl.get_u_nom_output_port(), zoh.get_input_port())
         u_out = u_nom_log = zoh.get_output_port()
-    builder.Connect(u_out, mixer.get_thrust_moment_input_port())
-    builder.Connect(
+    inner.Connect(u_out, mixer.get_thrust_moment_input_port())
+    inner.Connect(
         mixer.get_rotor_speeds_squared_output_port(), plant.get_rotor_speeds_squared_input_port()
     )
-    loggers["state"] = LogVectorOutput(plant.get_state_output_port(), builder, log_period)
-    loggers["u_nom"] = LogVectorOutput(u_nom_log, builder, log_period)  # as sampled at ticks
-    loggers["u_applied"] = LogVectorOutput(u_out, builder, log_period)
-    loggers["saturated"] = LogVectorOutput(mixer.get_saturated_output_port(), builder, log_period)
+    loggers["state"] = LogVectorOutput(plant.get_state_output_port(), inner, log_period)
+    loggers["u_nom"] = LogVectorOutput(u_nom_log, inner, log_period)  # as sampled at ticks
+    loggers["u_applied"] = LogVectorOutput(u_out, inner, log_period)
+    loggers["saturated"] = LogVectorOutput(mixer.get_saturated_output_port(), inner, log_period)
     for name, sink in loggers.items():
         sink.set_name(f"log_{name}")
+    inner.ExportInput(plant.get_disturbance_input_port(), "disturbance")
+    inner.ExportOutput(plant.get_state_output_port(), "state")
+    inner.ExportOutput(u_nom_log, "u_nom")
+    inner.ExportOutput(u_out, "u_applied")
+    if filt is not None:
+        for name in ("status", "min_b2", "intervention", "slack"):
+            inner.ExportOutput(filt.GetOutputPort(name), f"filter_{name}")
 
     visualizer = scene_graph = None
     if meshcat is not None:
-        scene_graph = builder.AddNamedSystem("scene_graph", SceneGraph())
-        QuadrotorGeometry.AddToBuilder(builder, plant, scene_graph)
+        scene_graph = inner.AddNamedSystem("scene_graph", SceneGraph())
+        QuadrotorGeometry.AddToBuilder(inner, plant, scene_graph)
         visualizer = MeshcatVisualizer.AddToBuilder(
-            builder,
+            inner,
             scene_graph,
             meshcat,
             MeshcatVisualizerParams(
@@ -260,8 +349,13 @@ def MakeNavigationDiagram(
                 prefix=VEHICLE_PREFIX["filtered" if use_filter else "nominal"],
             ),
         )
-    diagram = builder.Build()
+    diagram = inner.Build()
     diagram.set_name("navigation")
+    root = diagram
+    if builder is not None:
+        builder.AddNamedSystem("navigation", diagram)
+        root = None
+    _PLACED.add(ctrl)
     return NavigationDiagram(
         diagram,
         params,
@@ -276,4 +370,6 @@ def MakeNavigationDiagram(
         loggers,
         visualizer,
         scene_graph,
+        root,
+        scenario,
     )

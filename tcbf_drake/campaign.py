@@ -37,7 +37,7 @@ from pathlib import Path
 
 import numpy as np
 
-from tcbf_drake.flight import RUN_KEYS
+from tcbf_drake.metrics import FlightMetrics
 from tcbf_drake.scenario import (
     Bounds,
     Obstacle,
@@ -47,6 +47,8 @@ from tcbf_drake.scenario import (
     load_scenario,
     validate_scenario,
 )
+
+RUN_KEYS = FlightMetrics.names()
 
 #: Columns of an ``ok`` row that must parse as numbers, and as ``True``/``False``.
 _NUMERIC = ("min_clearance_true", "intervention_fraction", "qp_failures", "real_time_factor")
@@ -177,7 +179,7 @@ def run_flight(
         set_param(scenario, name, value)
     plan = plan_nominal(scenario)
     result, _ = fly(scenario, use_filter=(mode == "filtered"), plan=plan, duration=duration)
-    return {**result.metrics, "attempt_pid": os.getpid()}
+    return {**result.metrics.as_dict(), "attempt_pid": os.getpid()}
 
 
 def _row(key, world, seed, params, mode, metrics=None, error=""):

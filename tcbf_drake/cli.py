@@ -3,7 +3,8 @@
 Subcommands: ``fly`` (the main job: nominal and filtered flights on a scenario),
 ``campaign`` (Monte-Carlo flights over random worlds on Dask) and ``certify`` (sampled check
 of CBF validity, Definition 1, for a formulation's QP rows).
-Errors in user input (scenario files, options) exit with code 2 and a one-line message.
+Errors in user input (scenario files, options, a missing command) exit with code 2 and a
+one-line message; an interrupted run (Ctrl-C) exits 130.
 """
 
 from __future__ import annotations
@@ -14,6 +15,23 @@ import sys
 from tcbf_drake import __version__
 
 
+def version_text() -> str:
+    """``tcbf-drake X (Drake Y, OMPL Z, numpy W)``."""
+    from importlib import metadata
+
+    import numpy as np
+
+    def v(dist):
+        try:
+            return metadata.version(dist)
+        except metadata.PackageNotFoundError:
+            return "not installed"
+
+    return (
+        f"tcbf-drake {__version__} (Drake {v('drake')}, OMPL {v('ompl')}, numpy {np.__version__})"
+    )
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argparse parser of ``tcbf-drake`` with its subcommands."""
     parser = argparse.ArgumentParser(
@@ -21,7 +39,7 @@ def build_parser() -> argparse.ArgumentParser:
         description="Transferred control barrier functions on Drake: plan, fly and "
         "safety-filter a quadrotor with a CBF transferred from a double integrator.",
     )
-    parser.add_argument("--version", action="version", version=f"tcbf-drake {__version__}")
+    parser.add_argument("--version", action="version", version=version_text())
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     from tcbf_drake.flight import add_fly_arguments
 
@@ -43,8 +61,13 @@ def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     if args.command is None:
-        parser.print_help()
-        return 0
+        parser.print_usage(sys.stderr)
+        print(
+            "tcbf-drake: error: a command is required (fly, campaign or certify); "
+            "`tcbf-drake fly` flies the default scenario",
+            file=sys.stderr,
+        )
+        return 2
     if args.command == "fly":
         from tcbf_drake.flight import run_fly_command
 

@@ -1,197 +1,67 @@
-"""Fly a scenario: the nominal-only flight and the filtered flight on the same nominal
-trajectory; metrics, logs, plots and the meshcat replay; the ``tcbf-drake fly`` command.
+"""The ``tcbf-drake fly`` command: the nominal-only flight and the filtered flight on the same
+nominal trajectory; metrics.json, signals.npz, the meshcat replay and the figures.
+
+Conventions: results (the summary table, the folder written) go to stdout, progress to
+stderr (a bar on a terminal, a line per quarter of each flight otherwise); Drake's meshcat URL
+is printed only with ``--serve``; bad input exits 2 before anything is flown, an existing
+non-empty ``--out`` included (unless ``--overwrite``, which clears it first); Ctrl-C ends the
+flight where it is, writes what was flown with ``"complete": false`` in metrics.json and exits
+130.
+
+The flights themselves are :func:`tcbf_drake.simulate.fly` and
+:func:`~tcbf_drake.simulate.fly_both` (re-exported here); the metrics are
+:class:`tcbf_drake.metrics.FlightMetrics`.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import logging
+import shutil
 import sys
 import time
-from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
-from tcbf_drake.builder import CONTROLLERS, MakeNavigationDiagram, NominalPlan, plan_nominal
+from tcbf_drake.builder import CONTROLLERS, plan_nominal
+from tcbf_drake.metrics import (
+    GOAL_TOLERANCE,
+    INTERVENTION_EPS,
+    SIGNALS,
+    SUMMARY_FIELDS,
+    FlightMetrics,
+    summary_table,
+)
 from tcbf_drake.nominal.planner import PlanningError
-from tcbf_drake.quadrotor import state as qs
 from tcbf_drake.safety.formulations import DEFAULT_FORMULATION, FORMULATIONS
 from tcbf_drake.scenario import (
     MAX_DURATION_S,
-    Scenario,
     ScenarioError,
     cut,
     default_scenario_path,
     load_scenario,
 )
-from tcbf_drake.simconfig import FLIGHT_SIMULATOR_CONFIG, make_simulator
-from tcbf_drake.threads import single_threaded_blas
+from tcbf_drake.simulate import FlightResult, fly, fly_both
 
-GOAL_TOLERANCE = 0.2  # [m] "reached the goal" in metrics.json
-INTERVENTION_EPS = 1e-9
+__all__ = [
+    "GOAL_TOLERANCE",
+    "INTERVENTION_EPS",
+    "RUN_KEYS",
+    "SUMMARY_FIELDS",
+    "FlightResult",
+    "add_fly_arguments",
+    "fly",
+    "fly_both",
+    "provenance",
+    "run_fly_command",
+    "summary_table",
+]
 
-
-@dataclass
-class FlightResult:
-    """One simulated flight: its metrics (the RUN record of metrics.json) and its logs."""
-
-    label: str
-    metrics: dict
-    logs: dict[str, np.ndarray] = field(default_factory=dict)
-
-
-def _log_arrays(nav, context) -> dict[str, np.ndarray]:
-    out = {}
-    for name, sink in nav.loggers.items():
-        log = sink.FindLog(context)
-        out[f"{name}_t"] = log.sample_times().copy()
-        out[name] = log.data().copy()
-    return out
-
-
-#: Keys of the RUN record of metrics.json, in order (see :func:`compute_metrics`).
-RUN_KEYS = (
-    "collided",
-    "out_of_bounds",
-    "below_ground",
-    "max_tilt_deg",
-    "min_clearance_true",
-    "min_clearance_inflated",
-    "min_b2",
-    "reached_goal",
-    "final_goal_error",
-    "max_intervention",
-    "intervention_fraction",
-    "qp_failures",
-    "slack_ticks",
-    "slack_max",
-    "active_rows_max",
-    "active_fraction",
-    "rotor_saturation_fraction",
-    "so3_error_max",
-    "sim_time",
-    "wall_time",
-    "real_time_factor",
-    "filtered",
-)
-
-
-def compute_metrics(nav, logs, scenario: Scenario, wall_time: float, filtered: bool) -> dict:
-    """The RUN record of metrics.json from the logs (see README for definitions)."""
-    X = logs["state"]
-    t = logs["state_t"]
-    p = X[qs.P].T
-    params = nav.params
-    centers, radii = scenario.centers, scenario.radii
-    rho = scenario.inflated_radii(params)
-    if len(centers):
-        dist = np.linalg.norm(p[:, None, :] - centers[None, :, :], axis=2)
-        clear_true = dist - radii[None, :] - params.body_radius
-        clear_infl = dist - rho[None, :]
-        b2 = nav.transfer.values(X.T)
-    else:
-        clear_true = clear_infl = np.full((len(t), 1), np.inf)
-        b2 = np.full((len(t), 1), np.inf)
-    u_nom, u_app = logs["u_nom"], logs["u_applied"]
-    interv = np.linalg.norm(u_app - u_nom, axis=0)
-    so3 = [qs.so3_error(x) for x in X.T]
-    lo, hi = np.asarray(scenario.bounds.lower, float), np.asarray(scenario.bounds.upper, float)
-    out_of_bounds = bool(np.any(p < lo[None, :]) or np.any(p > hi[None, :]))
-    below_ground = bool(np.any(p[:, 2] < lo[2]))  # z = bounds.lower[2] is the ground
-    tilt = np.degrees(np.arccos(np.clip(X[qs.BODY_Z[2]], -1.0, 1.0)))  # angle of body z to up
-    goal = np.asarray(scenario.goal, dtype=float)
-    final_err = float(np.linalg.norm(p[-1] - goal))
-    sim_time = float(t[-1] - t[0])
-    status = logs.get("status")
-    return {
-        "collided": bool(np.min(clear_true) < 0.0),
-        "out_of_bounds": out_of_bounds,
-        "below_ground": below_ground,
-        "max_tilt_deg": float(np.max(tilt)),
-        "min_clearance_true": float(np.min(clear_true)),
-        "min_clearance_inflated": float(np.min(clear_infl)),
-        "min_b2": float(np.min(b2)),
-        "reached_goal": bool(final_err <= GOAL_TOLERANCE),
-        "final_goal_error": final_err,
-        "max_intervention": float(np.max(interv)),
-        "intervention_fraction": float(np.mean(interv > INTERVENTION_EPS)),
-        "qp_failures": int(np.sum(status[0] >= 2)) if filtered else 0,
-        "slack_ticks": int(np.sum(status[0] == 1)) if filtered else 0,
-        "slack_max": float(np.max(logs["slack"])) if filtered else 0.0,
-        "active_rows_max": int(np.max(logs["active_rows"])) if filtered else 0,
-        "active_fraction": float(np.mean(logs["active_rows"][0] > 0)) if filtered else 0.0,
-        "rotor_saturation_fraction": float(np.mean(np.any(logs["saturated"] > 0.5, axis=0))),
-        "so3_error_max": float(np.max(so3)),
-        "sim_time": sim_time,
-        "wall_time": float(wall_time),
-        "real_time_factor": float(sim_time / wall_time) if wall_time > 0 else float("inf"),
-        "filtered": bool(filtered),
-    }
-
-
-def fly(
-    scenario: Scenario,
-    *,
-    use_filter: bool = True,
-    controller="se3",
-    plan: NominalPlan | None = None,
-    duration: float | None = None,
-    meshcat=None,
-    record: bool = False,
-    simulator_config=FLIGHT_SIMULATOR_CONFIG,
-) -> tuple[FlightResult, object]:
-    """Simulate one flight. Returns ``(FlightResult, NavigationDiagram)``.
-
-    Args:
-        duration: [s]; default ``scenario.duration`` or the trajectory's end + 3 s.
-        meshcat: visualize in this Meshcat; ``record`` keeps an animation recording.
-        simulator_config: Drake ``SimulatorConfig`` (default: fixed-step RK3 at 2 ms,
-            :data:`tcbf_drake.simconfig.FLIGHT_SIMULATOR_CONFIG`).
-    """
-    nav = MakeNavigationDiagram(
-        scenario, controller=controller, use_filter=use_filter, meshcat=meshcat, plan=plan
-    )
-    if duration is None:
-        duration = scenario.duration or (nav.plan.trajectory.end_time() + 3.0)
-    sim = make_simulator(nav.diagram, simulator_config)
-    ctx = sim.get_mutable_context()
-    nav.plant.GetMyMutableContextFromRoot(ctx).SetContinuousState(nav.initial_state())
-    if meshcat is not None and record:
-        nav.visualizer.StartRecording(set_transforms_while_recording=False)
-    t0 = time.perf_counter()
-    with single_threaded_blas():  # the per-tick solves are tiny (tcbf_drake.threads)
-        sim.Initialize()
-        sim.AdvanceTo(float(duration))
-    wall = time.perf_counter() - t0
-    if meshcat is not None and record:
-        nav.visualizer.StopRecording()
-    logs = _log_arrays(nav, ctx)
-    label = "filtered" if use_filter else "nominal"
-    return FlightResult(label, compute_metrics(nav, logs, scenario, wall, use_filter), logs), nav
-
-
-def fly_both(scenario: Scenario, controller="se3", duration=None, meshcat=None, progress=None):
-    """Nominal-only and filtered flights on the same nominal plan."""
-    progress = progress or (lambda msg: None)
-    progress("planning (RRT* + minimum snap)")
-    plan = plan_nominal(scenario)
-    progress(f"  {len(plan.waypoints)} waypoints, trajectory {plan.trajectory.end_time():.1f} s")
-    progress("flying nominal (no filter)")
-    nominal, _ = fly(
-        scenario, use_filter=False, controller=controller, plan=plan, duration=duration
-    )
-    progress("flying filtered (tCBF-QP)")
-    filtered, nav = fly(
-        scenario,
-        use_filter=True,
-        controller=controller,
-        plan=plan,
-        duration=duration,
-        meshcat=meshcat,
-        record=meshcat is not None,
-    )
-    return nominal, filtered, nav
+#: Keys of a RUN record of metrics.json, in order (:class:`FlightMetrics`' fields).
+RUN_KEYS = FlightMetrics.names()
+EXIT_INTERRUPTED = 130  # 128 + SIGINT, the shell's convention
 
 
 def add_fly_arguments(p: argparse.ArgumentParser) -> None:
@@ -221,46 +91,39 @@ def add_fly_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--serve",
         action="store_true",
-        help="keep a live meshcat (localhost) open after the flight until Ctrl-C",
+        help="keep a live meshcat (localhost) open after the flight, with sliders that "
+        "re-fly, until Ctrl-C",
+    )
+    p.add_argument(
+        "--overwrite",
+        action="store_true",
+        help="clear an existing non-empty --out folder first (otherwise it is refused)",
     )
 
 
-SUMMARY_KEYS = (
-    "collided",
-    "below_ground",
-    "max_tilt_deg",
-    "min_clearance_true",
-    "min_clearance_inflated",
-    "min_b2",
-    "reached_goal",
-    "final_goal_error",
-    "max_intervention",
-    "intervention_fraction",
-    "qp_failures",
-    "slack_max",
-    "rotor_saturation_fraction",
-    "so3_error_max",
-    "real_time_factor",
-)
-
-
-def summary_table(runs: dict[str, dict]) -> str:
-    """A fixed-width table of :data:`SUMMARY_KEYS` for each run (column) in ``runs``."""
-    names = list(runs)
-    lines = [f"{'metric':28s}" + "".join(f"{n:>14s}" for n in names)]
-    for k in SUMMARY_KEYS:
-        row = f"{k:28s}"
-        for n in names:
-            v = runs[n][k]
-            row += f"{str(v):>14s}" if isinstance(v, bool) else f"{v:14.4g}"
-        lines.append(row)
-    return "\n".join(lines)
-
-
-def _prepare_out(out: Path) -> None:
-    """Create ``out`` and check that it can be written; raise :class:`ScenarioError` if not."""
+def _prepare_out(out: Path, overwrite: bool) -> None:
+    """Create ``out`` and check that it can be written; raise :class:`ScenarioError` if not,
+    or if it holds files and ``overwrite`` is false (with ``overwrite`` they are removed)."""
     if out.exists() and not out.is_dir():
         raise ScenarioError(f"--out: {cut(str(out))} exists and is not a folder")
+    if out.is_dir() and any(out.iterdir()):
+        if not overwrite:
+            raise ScenarioError(
+                f"--out: {cut(str(out))} exists and is not empty; choose another folder or "
+                "pass --overwrite to clear it first"
+            )
+        resolved = out.resolve()
+        protected = {Path("/").resolve(), Path.home().resolve(), Path.cwd().resolve()}
+        if resolved in protected or any(resolved in p.parents for p in protected):
+            raise ScenarioError(
+                f"--out: refusing to clear {cut(str(resolved))} (the root, home or working "
+                "folder, or a parent of one)"
+            )
+        for child in out.iterdir():
+            if child.is_dir() and not child.is_symlink():
+                shutil.rmtree(child)
+            else:
+                child.unlink()
     try:
         out.mkdir(parents=True, exist_ok=True)
         probe = out / ".tcbf_write_test"
@@ -270,13 +133,115 @@ def _prepare_out(out: Path) -> None:
         raise ScenarioError(f"--out: cannot write to {cut(str(out))}: {e.strerror or e}") from None
 
 
-def run_fly_command(args) -> int:
-    """Entry point of ``tcbf-drake fly``; exit code 2 on bad input."""
+def provenance(scenario, seed: int | None = None) -> dict:
+    """What produced a result: package, Drake, OMPL, numpy and Python versions, the planner
+    seed, the formulation and the scenario's YAML text."""
+    import platform
+    from importlib import metadata
+
+    from tcbf_drake import __version__
+
+    def version(dist):
+        try:
+            return metadata.version(dist)
+        except metadata.PackageNotFoundError:
+            return None
+
+    return {
+        "tcbf_drake": __version__,
+        "drake": version("drake"),
+        "ompl": version("ompl"),
+        "numpy": np.__version__,
+        "python": platform.python_version(),
+        "seed": int(scenario.seed if seed is None else seed),
+        "formulation": scenario.filter.formulation,
+        "scenario_yaml": scenario.to_yaml(),
+    }
+
+
+def metrics_document(scenario, controller: str, runs: dict, complete: bool) -> dict:
+    """The content of metrics.json: identity, provenance, one RUN record per flight (strict
+    JSON: a non-finite value is ``null``, listed in ``notes``) and ``complete``."""
+    doc = {
+        "scenario": scenario.name,
+        "controller": controller,
+        "formulation": scenario.filter.formulation,
+        "complete": bool(complete),
+        "provenance": provenance(scenario),
+    }
+    notes = []
+    for label, result in runs.items():
+        record, run_notes = result.metrics.to_json()
+        record["complete"] = bool(result.complete)
+        doc[label] = record
+        notes += [f"{label}.{n}" for n in run_notes]
+    doc["notes"] = notes
+    return doc
+
+
+def write_signals(path: Path, runs: dict) -> None:
+    """signals.npz: ``label/name`` and ``label/name_t`` arrays per logged signal, and
+    ``signals.json``, a JSON text of ``{name: [unit, description]}``."""
+    arrays = {}
+    for label, result in runs.items():
+        arrays.update(result.logs.npz_items(label))
+    names = sorted({n for r in runs.values() for n in r.logs.signals})
+    table = {n: list(SIGNALS.get(n, ("?", ""))) for n in names}
+    np.savez_compressed(path, **arrays, **{"signals.json": np.array(json.dumps(table))})
+
+
+class Progress:
+    """Progress on stderr: stage lines, and the simulated time of each flight — a bar that
+    redraws on a terminal, a line per quarter of the flight otherwise."""
+
+    def __init__(self, stream=None):
+        self.stream = stream or sys.stderr
+        self.tty = bool(getattr(self.stream, "isatty", lambda: False)())
+        self._quarter = -1
+
+    def __call__(self, message: str) -> None:
+        self._quarter = -1
+        print(f"[tcbf-drake] {message}", file=self.stream, flush=True)
+
+    def flight(self, t: float, duration: float) -> None:
+        frac = min(max(t / duration, 0.0), 1.0) if duration > 0 else 1.0
+        if self.tty:
+            bar = "#" * int(30 * frac)
+            end = "\n" if frac >= 1.0 else ""
+            print(
+                f"\r[tcbf-drake]   [{bar:<30s}] {t:6.2f} / {duration:.2f} s simulated",
+                end=end,
+                file=self.stream,
+                flush=True,
+            )
+        elif int(4 * frac) > self._quarter:
+            self._quarter = int(4 * frac)
+            print(
+                f"[tcbf-drake]   {t:.2f} / {duration:.2f} s simulated",
+                file=self.stream,
+                flush=True,
+            )
+
+
+def _quiet_meshcat(serve: bool):
+    """A localhost Meshcat; Drake's "listening at" line is shown only with ``--serve``."""
     from tcbf_drake import viz
 
-    def progress(msg):
-        print(f"[tcbf-drake] {msg}", flush=True)
+    logger = logging.getLogger("drake")
+    level = logger.level
+    if not serve:
+        logger.setLevel(logging.WARNING)
+    try:
+        return viz.start_meshcat()
+    finally:
+        logger.setLevel(level)
 
+
+def run_fly_command(args) -> int:
+    """Entry point of ``tcbf-drake fly``: 0 done, 2 bad input, 130 interrupted (Ctrl-C)."""
+    from tcbf_drake import viz
+
+    progress = Progress()
     try:
         scenario = load_scenario(args.scenario or default_scenario_path())
         if args.seed is not None:
@@ -289,8 +254,12 @@ def run_fly_command(args) -> int:
                 f"got {args.duration}"
             )
         out = Path(args.out) if args.out else Path("tcbf_out") / scenario.name
-        _prepare_out(out)  # before flying: a folder that cannot be written is bad input
-        meshcat = viz.start_meshcat()
+        _prepare_out(out, getattr(args, "overwrite", False))  # before flying
+    except ScenarioError as e:
+        print(f"tcbf-drake fly: error: {e}", file=sys.stderr)
+        return 2
+    try:
+        meshcat = _quiet_meshcat(args.serve)
         if args.no_filter:
             progress("planning (RRT* + minimum snap)")
             plan = plan_nominal(scenario)
@@ -303,33 +272,42 @@ def run_fly_command(args) -> int:
                 duration=args.duration,
                 meshcat=meshcat,
                 record=True,
+                progress=progress.flight,
             )
             runs = {"nominal": nominal}
         else:
             nominal, filtered, nav = fly_both(
-                scenario, args.controller, args.duration, meshcat, progress
+                scenario,
+                args.controller,
+                args.duration,
+                meshcat,
+                progress,
+                flight_progress=progress.flight,
             )
-            runs = {"nominal": nominal, "filtered": filtered}
-    except (ScenarioError, PlanningError) as e:
+            runs = {"nominal": nominal}
+            if filtered is not None:
+                runs["filtered"] = filtered
+    except PlanningError as e:
         print(f"tcbf-drake fly: error: {e}", file=sys.stderr)
         return 2
-    progress("writing outputs")
-    metrics = {
-        "scenario": scenario.name,
-        "controller": args.controller,
-        "formulation": scenario.filter.formulation,
-        **{k: r.metrics for k, r in runs.items()},
-    }
-    (out / "metrics.json").write_text(json.dumps(metrics, indent=2))
-    np.savez_compressed(
-        out / "signals.npz", **{f"{k}/{n}": v for k, r in runs.items() for n, v in r.logs.items()}
-    )
+    except KeyboardInterrupt:  # during planning or before a flight had two samples
+        print("\n[tcbf-drake] interrupted before anything was flown", file=sys.stderr)
+        return EXIT_INTERRUPTED
+    complete = all(r.complete for r in runs.values()) and (args.no_filter or "filtered" in runs)
+    progress("writing outputs" if complete else "interrupted: writing what was flown")
+    doc = metrics_document(scenario, args.controller, runs, complete)
+    (out / "metrics.json").write_text(json.dumps(doc, indent=2, allow_nan=False))
+    write_signals(out / "signals.npz", runs)
     title = f"tcbf-drake: {scenario.name} ({scenario.filter.formulation} formulation)"
-    (out / "replay.html").write_text(viz.publish_replay(meshcat, scenario, nav, runs, title))
+    if nav.visualizer is not None:
+        (out / "replay.html").write_text(viz.publish_replay(meshcat, scenario, nav, runs, title))
     viz.save_plots(out, scenario, nav, runs)
     print(f"scenario {scenario.name}, formulation {scenario.filter.formulation}")
     print(summary_table({k: r.metrics for k, r in runs.items()}))
-    print(f"[tcbf-drake] wrote {out}/ (metrics.json, replay.html, signals.npz, *.png)")
+    written = "metrics.json, replay.html, signals.npz, *.png"
+    print(f"wrote {out}/ ({written})" + ("" if complete else ", INCOMPLETE (interrupted)"))
+    if not complete:
+        return EXIT_INTERRUPTED
     if args.serve:
         from tcbf_drake.live import LiveSession
 

@@ -215,7 +215,7 @@ class LiveSession:
         g, f = scenario.gains, scenario.filter
         self.report(
             f"[tcbf-drake live] flight {self.flights}: {f.formulation}, k_b1={g.k_b1:g}, "
-            f"k_b2={g.k_b2:g}, margin={f.margin:g} m, mu={f.mu:g} -> collided={m['collided']}, "
-            f"min true clearance {m['min_clearance_true']:.3f} m, "
-            f"max intervention {m['max_intervention']:.3g}"
+            f"k_b2={g.k_b2:g}, margin={f.margin:g} m, mu={f.mu:g} -> collided={m.collided}, "
+            f"min true clearance {m.min_clearance_true:.3f} m, "
+            f"max intervention {m.max_intervention:.3g}"
         )

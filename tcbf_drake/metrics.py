@@ -220,3 +220,36 @@ class FlightLogs:
     def units(self) -> dict[str, str]:
         """``{name: unit}`` of the logged signals."""
         return {name: SIGNALS.get(name, ("?", ""))[0] for name in self.signals}
+
+
+#: The metrics in the summary table of ``tcbf-drake fly``, in order.
+SUMMARY_FIELDS = (
+    "collided",
+    "below_ground",
+    "max_tilt_deg",
+    "min_clearance_true",
+    "min_clearance_inflated",
+    "min_b2",
+    "reached_goal",
+    "final_goal_error",
+    "max_intervention",
+    "intervention_fraction",
+    "qp_failures",
+    "slack_max",
+    "rotor_saturation_fraction",
+    "so3_error_max",
+    "real_time_factor",
+)
+
+
+def summary_table(runs: dict[str, FlightMetrics]) -> str:
+    """A fixed-width table of :data:`SUMMARY_FIELDS`, one column per run in ``runs``."""
+    names = list(runs)
+    lines = [f"{'metric':28s}" + "".join(f"{n:>14s}" for n in names)]
+    for k in SUMMARY_FIELDS:
+        row = f"{k:28s}"
+        for n in names:
+            v = getattr(runs[n], k)
+            row += f"{str(v):>14s}" if isinstance(v, bool) else f"{v:14.4g}"
+        lines.append(row)
+    return "\n".join(lines)

@@ -231,10 +231,11 @@ def draw_scene(
 
     Obstacles (red), inflated shells ρ_i = r_i + body radius + margin (translucent cyan),
     start (blue box) and goal (green sphere), the bounds box (grey edges), the RRT* path
-    (green tube, waypoints as dots) and the minimum-snap curve (black tube); the camera frames
-    the scene (or looks from ``camera = (eye, target)``, two points [m]). With ``runs`` (``{"nominal": FlightResult, "filtered": FlightResult}``, either
-    or both) the flights' marks are drawn statically too (:func:`animate_flights` animates
-    them in a recording instead).
+    (green tube, waypoints as dots) and the minimum-snap curve (black tube). The camera frames
+    the scene, or looks from ``camera = (eye, target)`` (two points [m]). With ``runs``
+    (``{"nominal": FlightResult, "filtered": FlightResult}``, either or both) the flights'
+    marks are drawn statically too (:func:`animate_flights` animates them in a recording
+    instead).
     """
     style = style or ReplayStyle()
     meshcat.Delete(ROOT)

@@ -183,7 +183,7 @@ def test_run_keys_are_the_metrics_and_results_columns():
     from tcbf_drake.flight import RUN_KEYS, fly
 
     result, _ = fly(load_scenario("overhang"), duration=1.0)
-    assert tuple(result.metrics) == RUN_KEYS
+    assert result.metrics.names() == RUN_KEYS
     assert set(RUN_KEYS) - {"filtered"} <= set(C.FIELDS)
 
 

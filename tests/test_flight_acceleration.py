@@ -40,7 +40,7 @@ def test_every_shipped_scenario_is_covered():
 @pytest.mark.parametrize("name", SCENARIOS)
 def test_nominal_collides_and_filtered_is_safe_and_reaches_goal(name):
     scenario, nominal, filtered, nav = flown(name)
-    assert nominal.metrics["collided"] is True, "the nominal flight must need the filter"
+    assert nominal.metrics.collided is True, "the nominal flight must need the filter"
     L = filtered.logs
     p = L["state"][0:3].T
     dist = np.linalg.norm(p[:, None, :] - scenario.centers[None], axis=2)
@@ -56,8 +56,8 @@ def test_nominal_collides_and_filtered_is_safe_and_reaches_goal(name):
     if np.any(status >= 2):
         problems.append(f"{int(np.sum(status >= 2))} QP failure tick(s)")
     assert not problems, f"{name}: " + "; ".join(problems)
-    assert filtered.metrics["min_clearance_true"] == pytest.approx(true_clear, abs=1e-12)
-    assert filtered.metrics["qp_failures"] == 0
+    assert filtered.metrics.min_clearance_true == pytest.approx(true_clear, abs=1e-12)
+    assert filtered.metrics.qp_failures == 0
 
 
 @pytest.mark.parametrize("name", ("forest_c", "straight_forest_20", "straight_wall", "head_on"))
@@ -109,8 +109,8 @@ def test_deadlock_without_circulation_is_reported_not_hidden():
     scenario.duration = 9.0
     _, filtered, _ = fly_both(scenario)
     m = filtered.metrics
-    assert m["collided"] is False
-    assert m["reached_goal"] is False and m["final_goal_error"] > 3.0
+    assert m.collided is False
+    assert m.reached_goal is False and m.final_goal_error > 3.0
     assert np.linalg.norm(filtered.logs["state"][3:6, -1]) < 0.05  # at rest
 
 
@@ -120,4 +120,4 @@ def test_paper_formulation_stays_available_and_unchanged():
     scenario.filter.formulation = "paper"
     _, filtered, nav = fly_both(scenario)
     assert nav.filter.formulation.name == "paper"
-    assert filtered.metrics["slack_ticks"] > 0
+    assert filtered.metrics.slack_ticks > 0

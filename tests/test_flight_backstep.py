@@ -60,14 +60,14 @@ def test_backstep_is_safe_everywhere(name):
     true_clear = float(np.min(dist - scenario.radii[None] - nav.params.body_radius))
     assert true_clear > 0, f"{name}: collided (true clearance {true_clear:.3f} m)"
     assert int(np.sum(L["status"][0] >= 2)) == 0, f"{name}: QP failure ticks"
-    assert result.metrics["qp_failures"] == 0
-    assert not result.metrics["below_ground"]
+    assert result.metrics.qp_failures == 0
+    assert not result.metrics.below_ground
     lo, hi = np.asarray(scenario.bounds.lower), np.asarray(scenario.bounds.upper)
     excursion = float(max(np.max(lo - p), np.max(p - hi), 0.0))
     if name in LEAVES_BOUNDS:  # documented: overshoots the goal at the box's edge, by cm
         assert excursion < 0.1, f"{name}: {excursion:.3f} m outside the bounds"
     else:
-        assert not result.metrics["out_of_bounds"], f"{name}: {excursion:.3f} m out of bounds"
+        assert not result.metrics.out_of_bounds, f"{name}: {excursion:.3f} m out of bounds"
 
 
 @pytest.mark.parametrize(

@@ -162,9 +162,9 @@ def record(name, **values):
 def test_nominal_flight_collides(name):
     _, nominal, _, _ = flown(name)
     m = nominal.metrics
-    record(name, nominal_min_clearance=m["min_clearance_true"])
-    assert m["collided"] is True
-    assert m["min_clearance_true"] < 0
+    record(name, nominal_min_clearance=m.min_clearance_true)
+    assert m.collided is True
+    assert m.min_clearance_true < 0
 
 
 @pytest.mark.parametrize("name", _marked(SCENARIOS))
@@ -180,23 +180,23 @@ def test_filtered_flight_safe_reaches_goal_no_fallback(name):
     record(
         name,
         min_clearance_true=true_clear,
-        min_clearance_inflated=m["min_clearance_inflated"],
-        min_b2=m["min_b2"],
+        min_clearance_inflated=m.min_clearance_inflated,
+        min_b2=m.min_b2,
         final_goal_error=final_err,
     )
-    assert m["min_clearance_true"] == pytest.approx(true_clear, abs=1e-12)
-    assert m["qp_failures"] == int(np.sum(status >= 2))
+    assert m.min_clearance_true == pytest.approx(true_clear, abs=1e-12)
+    assert m.qp_failures == int(np.sum(status >= 2))
     problems = []
-    if not (true_clear > 0 and m["collided"] is False):
+    if not (true_clear > 0 and m.collided is False):
         k = int(np.argmin(np.min(dist - scenario.radii[None], axis=1)))
         problems.append(
             f"collided (true clearance {true_clear:.3f} m at t = {L['state_t'][k]:.2f} s)"
         )
-    if not (final_err <= GOAL_TOLERANCE and m["reached_goal"] is True):
+    if not (final_err <= GOAL_TOLERANCE and m.reached_goal is True):
         problems.append(f"missed the goal by {final_err:.3f} m")
-    if m["qp_failures"] != 0:
+    if m.qp_failures != 0:
         ticks = L["status_t"][status >= 2]
-        problems.append(f"{m['qp_failures']} fallback tick(s) (status 2) at t = {ticks[:5]}")
+        problems.append(f"{m.qp_failures} fallback tick(s) (status 2) at t = {ticks[:5]}")
     assert not problems, f"{name}: " + "; ".join(problems)
     assert np.all(np.isin(status, [0.0, 1.0]))
 

@@ -50,7 +50,7 @@ def test_a_settled_slider_refiles_with_its_value(session):
     after = session.runs["filtered"]
     assert after is not before and session.runs["nominal"] is nominal  # nominal kept
     # a smaller k_b1 lets the vehicle come closer before the filter acts (a different flight)
-    assert after.metrics["min_b2"] != before.metrics["min_b2"]
+    assert after.metrics.min_b2 != before.metrics.min_b2
     assert "flight 2" in session.lines[-1] and "k_b1=0.3" in session.lines[-1]
     assert session.poll(now=20.0) is False  # unchanged since the flight
 

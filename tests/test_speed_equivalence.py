@@ -120,6 +120,6 @@ def test_fixed_step_flight_equals_the_error_controlled_one():
     a, b = fixed.logs["state"], ec.logs["state"]
     assert a.shape == b.shape
     assert np.abs(a[0:3] - b[0:3]).max() <= 1e-9
-    assert fixed.metrics["min_clearance_true"] == pytest.approx(
-        ec.metrics["min_clearance_true"], abs=1e-9
+    assert fixed.metrics.min_clearance_true == pytest.approx(
+        ec.metrics.min_clearance_true, abs=1e-9
     )

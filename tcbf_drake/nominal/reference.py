@@ -86,26 +86,35 @@ class NominalController(LeafSystem):
 
 
 def check_controller_contract(system) -> None:
-    """Raise ``TypeError`` if ``system`` does not meet the nominal-controller contract."""
+    """Raise ``TypeError`` if ``system`` does not meet the nominal-controller contract: inputs
+    ``state`` (18) and ``reference`` (:data:`REFERENCE_SIZE`), output ``u_nom`` (4: f [N],
+    M [N m]), optional output ``a_nom`` (3, m/s²), and the accessors
+    ``get_state_input_port``, ``get_reference_input_port``, ``get_u_nom_output_port``. The
+    message names the system and the port, and what was expected and got."""
+    who = f"nominal controller {system.get_name() or type(system).__name__!r}"
+    contract = "the contract is inputs 'state' (18), 'reference' (17), output 'u_nom' (4)"
     expected = {"state": 18, "reference": REFERENCE_SIZE}
     for name, size in expected.items():
         if not system.HasInputPort(name):
-            raise TypeError(
-                f"{system.get_name() or type(system).__name__}: missing input port "
-                f"'{name}' ({size}); the contract needs inputs {list(expected)} and "
-                "output 'u_nom'"
-            )
+            raise TypeError(f"{who}: missing input port '{name}' ({size}); {contract}")
         got = system.GetInputPort(name).size()
         if got != size:
-            raise TypeError(f"input port '{name}' must have size {size}, got {got}")
-    if not system.HasOutputPort("u_nom") or system.GetOutputPort("u_nom").size() != U_NOM_SIZE:
-        raise TypeError("the contract needs an output port 'u_nom' of size 4 (f, M)")
+            raise TypeError(f"{who}: input port '{name}' must have size {size}, got {got}")
+    if not system.HasOutputPort("u_nom"):
+        raise TypeError(f"{who}: missing output port 'u_nom' ({U_NOM_SIZE}: f, M); {contract}")
+    got = system.GetOutputPort("u_nom").size()
+    if got != U_NOM_SIZE:
+        raise TypeError(
+            f"{who}: output port 'u_nom' must have size {U_NOM_SIZE} (f [N], M [N m]), got {got}"
+        )
     if system.HasOutputPort("a_nom") and system.GetOutputPort("a_nom").size() != A_NOM_SIZE:
         got = system.GetOutputPort("a_nom").size()
-        raise TypeError(f"the optional output port 'a_nom' must have size 3 (m/s²), got {got}")
+        raise TypeError(
+            f"{who}: the optional output port 'a_nom' must have size {A_NOM_SIZE} (m/s²), got {got}"
+        )
     for accessor in ("get_state_input_port", "get_reference_input_port", "get_u_nom_output_port"):
         if not hasattr(system, accessor):
-            raise TypeError(f"nominal controller lacks the accessor {accessor}()")
+            raise TypeError(f"{who}: lacks the accessor {accessor}()")
 
 
 def hover_reference(p, yaw: float = 0.0) -> np.ndarray:

@@ -1,0 +1,221 @@
+"""Run a navigation diagram: :func:`simulate` (any diagram made by
+:func:`~tcbf_drake.builder.MakeNavigationDiagram`, on its own or inside a user's diagram),
+:func:`fly` (one flight of a scenario) and :func:`fly_both` (the nominal and the filtered
+flight on one nominal plan).
+
+    nav = MakeNavigationDiagram(scenario)
+    result = simulate(nav, 10.0)
+    result.metrics.min_clearance_true, result.logs["state"]
+
+A Ctrl-C (``KeyboardInterrupt``) during a simulation ends it where it is: the result holds the
+logs and metrics of the part flown, with ``complete = False``.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+from pydrake.systems.framework import EventStatus
+
+from tcbf_drake.builder import MakeNavigationDiagram, NominalPlan, plan_nominal
+from tcbf_drake.metrics import FlightLogs, FlightMetrics
+from tcbf_drake.scenario import Scenario
+from tcbf_drake.simconfig import FLIGHT_SIMULATOR_CONFIG, make_simulator
+from tcbf_drake.threads import single_threaded_blas
+
+#: ``progress(t, duration)`` is called about this many times per flight (and at its end).
+PROGRESS_STEPS = 100
+
+
+@dataclass
+class FlightResult:
+    """One simulated flight.
+
+    Attributes:
+        label: ``"filtered"`` or ``"nominal"``.
+        metrics: :class:`~tcbf_drake.metrics.FlightMetrics` of the part flown.
+        logs: :class:`~tcbf_drake.metrics.FlightLogs`.
+        complete: ``False`` if the flight was interrupted (Ctrl-C) before its duration.
+    """
+
+    label: str
+    metrics: FlightMetrics
+    logs: FlightLogs
+    complete: bool = True
+
+
+def _logs(nav, context) -> FlightLogs:
+    signals, times = {}, {}
+    for name, sink in nav.loggers.items():
+        log = sink.FindLog(context)
+        times[name] = log.sample_times().copy()
+        signals[name] = log.data().copy()
+    return FlightLogs(signals, times, filtered=nav.filter is not None)
+
+
+def simulate(
+    nav,
+    duration: float,
+    *,
+    diagram=None,
+    initial_state=None,
+    progress: Callable[[float, float], None] | None = None,
+    record: bool = False,
+    simulator_config=FLIGHT_SIMULATOR_CONFIG,
+) -> FlightResult:
+    """Simulate the navigation diagram ``nav`` for ``duration`` seconds.
+
+    Args:
+        nav: a :class:`~tcbf_drake.builder.NavigationDiagram`.
+        duration: simulated time [s], > 0.
+        diagram: the root diagram, when ``nav`` was added into a user's builder (its
+            ``Build()``); default ``nav.root``.
+        initial_state: x2 at t = 0 (default: hover at the start, ``nav.initial_state()``).
+        progress: ``progress(t, duration)``, called from the simulator's monitor about
+            :data:`PROGRESS_STEPS` times (and once at the end).
+        record: keep a meshcat recording (needs the diagram built with a ``meshcat``).
+        simulator_config: Drake ``SimulatorConfig`` (default: fixed-step RK3 at 2 ms,
+            :data:`tcbf_drake.simconfig.FLIGHT_SIMULATOR_CONFIG`).
+
+    Raises:
+        ValueError: a non-positive or non-finite ``duration``; no root diagram.
+    """
+    duration = float(duration)
+    if not (np.isfinite(duration) and duration > 0):
+        raise ValueError(f"simulate: duration must be a finite number > 0 s, got {duration}")
+    root = diagram if diagram is not None else nav.root
+    if root is None:
+        raise ValueError(
+            "simulate: this navigation diagram was added into your DiagramBuilder; pass the "
+            "built diagram: simulate(nav, T, diagram=builder.Build())"
+        )
+    if record and nav.visualizer is None:
+        raise ValueError("simulate: record=True needs a diagram built with meshcat=...")
+    sim = make_simulator(root, simulator_config)
+    ctx = sim.get_mutable_context()
+    x0 = nav.initial_state() if initial_state is None else np.asarray(initial_state, float)
+    nav.plant.GetMyMutableContextFromRoot(ctx).SetContinuousState(x0)
+    if progress is not None:
+        step = duration / PROGRESS_STEPS
+        state = {"next": 0.0}
+
+        def monitor(context):
+            t = context.get_time()
+            if t >= state["next"]:
+                state["next"] = t + step
+                progress(t, duration)
+            return EventStatus.Succeeded()
+
+        sim.set_monitor(monitor)
+    if record:
+        nav.visualizer.StartRecording(set_transforms_while_recording=False)
+    complete = True
+    t0 = time.perf_counter()
+    try:
+        with single_threaded_blas():  # the per-tick solves are tiny (tcbf_drake.threads)
+            sim.Initialize()
+            sim.AdvanceTo(duration)
+    except KeyboardInterrupt:
+        complete = False
+    wall = time.perf_counter() - t0
+    if record:
+        nav.visualizer.StopRecording()
+    if progress is not None:
+        progress(ctx.get_time(), duration)
+    logs = _logs(nav, ctx)
+    if len(logs.t("state")) < 2:  # interrupted before the second sample: nothing to measure
+        raise KeyboardInterrupt
+    metrics = FlightMetrics.from_logs(nav, logs, nav.scenario, wall)
+    label = "filtered" if nav.filter is not None else "nominal"
+    return FlightResult(label, metrics, logs, complete)
+
+
+def default_duration(scenario: Scenario, plan: NominalPlan) -> float:
+    """``scenario.duration``, else the trajectory's end + 3 s."""
+    return float(scenario.duration or (plan.trajectory.end_time() + 3.0))
+
+
+def fly(
+    scenario: Scenario,
+    *,
+    use_filter: bool = True,
+    controller="se3",
+    plan: NominalPlan | None = None,
+    duration: float | None = None,
+    meshcat=None,
+    record: bool = False,
+    simulator_config=FLIGHT_SIMULATOR_CONFIG,
+    progress: Callable[[float, float], None] | None = None,
+) -> tuple[FlightResult, object]:
+    """One flight: ``simulate(MakeNavigationDiagram(scenario, ...))``.
+    Returns ``(FlightResult, NavigationDiagram)``.
+
+    Args:
+        duration: [s]; default :func:`default_duration`.
+        meshcat: visualize in this Meshcat; ``record`` keeps an animation recording.
+        controller, plan: as :func:`~tcbf_drake.builder.MakeNavigationDiagram`.
+        simulator_config, progress: as :func:`simulate`.
+    """
+    nav = MakeNavigationDiagram(
+        scenario, controller=controller, use_filter=use_filter, meshcat=meshcat, plan=plan
+    )
+    if duration is None:
+        duration = default_duration(scenario, nav.plan)
+    result = simulate(
+        nav,
+        duration,
+        progress=progress,
+        record=meshcat is not None and record,
+        simulator_config=simulator_config,
+    )
+    return result, nav
+
+
+def fly_both(
+    scenario: Scenario,
+    controller="se3",
+    duration=None,
+    meshcat=None,
+    progress=None,
+    flight_progress=None,
+):
+    """The nominal-only and the filtered flight on the same nominal plan; the filtered one in
+    ``meshcat`` (recorded) when given. Returns ``(nominal, filtered, nav_of_filtered)``; if
+    the nominal flight is interrupted, ``filtered`` is ``None`` and ``nav`` the nominal's.
+
+    Args:
+        controller: a registered name or a factory (a fresh controller per flight).
+        progress: ``progress(message)``, a line per stage.
+        flight_progress: ``flight_progress(t, duration)`` during each flight (:func:`simulate`).
+    """
+    say = progress or (lambda msg: None)
+    tick = flight_progress
+    say("planning (RRT* + minimum snap)")
+    plan = plan_nominal(scenario)
+    say(f"  {len(plan.waypoints)} waypoints, trajectory {plan.trajectory.end_time():.1f} s")
+    say("flying nominal (no filter)")
+    nominal, nav = fly(
+        scenario,
+        use_filter=False,
+        controller=controller,
+        plan=plan,
+        duration=duration,
+        progress=tick,
+    )
+    if not nominal.complete:
+        return nominal, None, nav
+    say("flying filtered (tCBF-QP)")
+    filtered, nav = fly(
+        scenario,
+        use_filter=True,
+        controller=controller,
+        plan=plan,
+        duration=duration,
+        meshcat=meshcat,
+        record=meshcat is not None,
+        progress=tick,
+    )
+    return nominal, filtered, nav
