@@ -123,7 +123,7 @@ def simulate(
     wall = time.perf_counter() - t0
     if record:
         nav.visualizer.StopRecording()
-    if progress is not None:
+    if progress is not None and complete:
         progress(ctx.get_time(), duration)
     logs = _logs(nav, ctx)
     if len(logs.t("state")) < 2:  # interrupted before the second sample: nothing to measure
