@@ -14,6 +14,7 @@ an estimator or a logger there.
 
 from __future__ import annotations
 
+import warnings
 import weakref
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -292,6 +293,16 @@ def MakeNavigationDiagram(
     filt = None
     if use_filter:
         formulation = make_formulation(scenario, params, transfer)
+        if formulation.nominal_input_size and not ctrl.HasOutputPort("a_nom"):
+            warnings.warn(
+                f"nominal controller {ctrl.get_name() or type(ctrl).__name__!r} has no 'a_nom' "
+                f"output: the {formulation.name} formulation reads a_nom off u_nom, and its "
+                "realisation can then fight the controller's attitude loop (measured: the LQR "
+                "on head_on collides); give the controller desired_acceleration(x, r), or use "
+                "filter.formulation paper or backstep",
+                RuntimeWarning,
+                stacklevel=2,
+            )
         filt = inner.AddNamedSystem(
             "tcbf_filter", TcbfFilter(formulation, config=scenario.filter.config())
         )

@@ -9,7 +9,7 @@
 
 import os
 
-from pydrake.geometry import StartMeshcat
+from pydrake.geometry import MeshcatAnimation, Rgba, StartMeshcat
 from pydrake.math import cos, sin
 from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import BasicVector, DiagramBuilder, LeafSystem
@@ -20,6 +20,8 @@ __all__ = [
     "DiagramBuilder",
     "LeafSystem",
     "LogVectorOutput",
+    "MeshcatAnimation",
+    "Rgba",
     "Simulator",
     "StartMeshcat",
     "cos",

@@ -43,7 +43,6 @@ GREEN = Rgba(0.0, 0.7, 0.0, 1.0)
 BLACK = Rgba(0.05, 0.05, 0.05, 1.0)
 GREY = Rgba(0.45, 0.45, 0.45, 1.0)
 ORANGE = Rgba(1.0, 0.5, 0.0, 1.0)
-ORANGE_BODY = Rgba(1.0, 0.5, 0.0, 0.35)
 PURPLE_BODY = Rgba(0.55, 0.0, 0.85, 0.25)
 MAGENTA = Rgba(1.0, 0.0, 1.0, 0.9)
 SHELL = Rgba(0.0, 0.75, 0.85, 0.22)
@@ -413,14 +412,9 @@ def animate_flights(meshcat: Meshcat, animation, scenario, nav, runs: dict, styl
         key = "collision" if item.path == LEGEND["collision"] else item.path.rsplit("/", 2)[-2]
         drawn[key] = drawn.get(key, 0) + 1
     if "filtered" in runs and "nominal" in runs:
-        logs = runs["nominal"].logs
-        root = LEGEND["nominal_vehicle"]
-        for name, shape, X_BS in _vehicle_shapes(nav.params.arm_length):
-            meshcat.SetObject(f"{root}/{name}", shape, ORANGE)
-            meshcat.SetTransform(f"{root}/{name}", X_BS)
-        meshcat.SetObject(f"{root}/body radius", Sphere(nav.params.body_radius), ORANGE_BODY)
-        n = _animate_pose(animation, root, logs["state_t"], logs["state"])
-        drawn["nominal_vehicle"] = n
+        drawn["nominal_vehicle"] = animate_vehicle(
+            meshcat, animation, LEGEND["nominal_vehicle"], runs["nominal"].logs, ORANGE, nav.params
+        )
     if "filtered" in runs:
         logs = runs["filtered"].logs
         vectors = thrust_vectors(scenario, nav, logs)
@@ -443,6 +437,19 @@ def animate_flights(meshcat: Meshcat, animation, scenario, nav, runs: dict, styl
             meshcat.SetObject(path, Sphere(0.05), ABSTRACT)
             drawn["abstract"] = _animate_positions(animation, path, logs["state_t"], pi)
     return drawn
+
+
+def animate_vehicle(meshcat, animation, path, logs, rgba, params, body_alpha=0.35) -> int:
+    """A "+" quadrotor of colour ``rgba`` under ``path`` with a translucent sphere of the body
+    radius, posed in ``animation`` from the logged states of a flight (``logs["state"]``,
+    ``logs["state_t"]``; e.g. a ``FlightLogs``). Returns the number of frames set. Use it to
+    show several flights in one recording (notebook 02 shows three controllers)."""
+    for name, shape, X_BS in _vehicle_shapes(params.arm_length):
+        meshcat.SetObject(f"{path}/{name}", shape, rgba)
+        meshcat.SetTransform(f"{path}/{name}", X_BS)
+    body = Rgba(rgba.r(), rgba.g(), rgba.b(), body_alpha)
+    meshcat.SetObject(f"{path}/body radius", Sphere(params.body_radius), body)
+    return _animate_pose(animation, path, logs["state_t"], logs["state"])
 
 
 def _frame_indices(animation, t):
