@@ -3,20 +3,26 @@
 * :func:`running_as_test` — the short-horizon switch: ``True`` when the environment variable
   ``TCBF_NOTEBOOK_TEST`` is set (the test suite sets it), so notebooks shorten flights.
 * :func:`StartMeshcat` — Drake's ``StartMeshcat`` (one call per notebook).
-* Re-exports of the Drake framework classes (and the scalar-generic ``cos``/``sin``) the
-  notebooks use to write their own systems, so a notebook needs nothing but ``tcbf_drake``.
+* Re-exports of the Drake framework classes (and the scalar-generic ``cos``/``sin``), shapes
+  and transforms the notebooks use to write their own systems and scenes, so a notebook needs
+  nothing but ``tcbf_drake``.
 """
 
 import os
 
-from pydrake.geometry import MeshcatAnimation, Rgba, StartMeshcat
-from pydrake.math import cos, sin
+from pydrake.geometry import Box, Cylinder, MeshcatAnimation, Rgba, Sphere, StartMeshcat
+from pydrake.math import RigidTransform, RotationMatrix, cos, sin
 from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import BasicVector, DiagramBuilder, LeafSystem
 from pydrake.systems.primitives import LogVectorOutput
 
 __all__ = [
     "BasicVector",
+    "Box",
+    "Cylinder",
+    "RigidTransform",
+    "RotationMatrix",
+    "Sphere",
     "DiagramBuilder",
     "LeafSystem",
     "LogVectorOutput",

@@ -154,6 +154,7 @@ def fly(
     Returns ``(FlightResult, NavigationDiagram)``.
 
     Args:
+        scenario: a validated scenario.  use_filter: insert the tCBF filter.
         duration: [s]; default :func:`default_duration`.
         meshcat: visualize in this Meshcat; ``record`` keeps an animation recording.
         controller, plan: as :func:`~tcbf_drake.builder.MakeNavigationDiagram`.
@@ -187,6 +188,8 @@ def fly_both(
     the nominal flight is interrupted, ``filtered`` is ``None`` and ``nav`` the nominal's.
 
     Args:
+        scenario: a validated scenario.  duration: [s] (default :func:`default_duration`).
+        meshcat: fly the filtered flight in this Meshcat, recorded.
         controller: a registered name or a factory (a fresh controller per flight).
         progress: ``progress(message)``, a line per stage.
         flight_progress: ``flight_progress(t, duration)`` during each flight (:func:`simulate`).

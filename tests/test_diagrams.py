@@ -11,8 +11,10 @@ def _normalize(dot: str) -> list[str]:
     """Replace the process-dependent system ids by the systems' names and sort the lines
     (Graphviz output orders systems by id, which depends on what the process built before)."""
     names = dict(re.findall(r"\b(s\d+) \[shape=none.*?name=(\w+)", dot, flags=re.S))
-    dot = re.sub(r"\b(s\d+)\b", lambda m: names.get(m.group(1), "s#"), dot)
+    # system ids, also as the prefix of a diagram's exported-port nodes (s12in, s12out)
+    dot = re.sub(r"\b(s\d+)(?=(?:in|out)?\b)", lambda m: names.get(m.group(1), "s#"), dot)
     dot = re.sub(r"\b(cluster|_)(\d+)", r"\1#", dot)
+    dot = re.sub(r"\bclusters\d+(in|out)\b", r"clusters#\1", dot)
     return sorted(dot.splitlines())
 
 

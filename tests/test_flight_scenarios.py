@@ -332,8 +332,36 @@ def test_logged_ticks_replay_to_certified_optimum(name):
         assert kkt_certificate(u, u_nom[:, k], C, d) <= 1e-6, k
 
 
-def test_print_summary():
-    """Prints the per-scenario table (``pytest -s``); fails only if a flight is missing."""
+def test_summary_metrics_match_the_logs():
+    """Prints the per-scenario table (``pytest -s``) and checks, for both flights of every
+    scenario, the metrics the table and README quote against a recomputation from the logs:
+    the true clearance (and the collision flag it implies), the goal error, the tilt, the
+    intervention and the sim time."""
+    problems = []
+    for name in SCENARIOS:
+        scenario, nominal, filtered, nav = flown(name)
+        for run in (nominal, filtered):
+            m, L = run.metrics, run.logs
+            p = L["state"][0:3].T
+            dist = np.linalg.norm(p[:, None, :] - scenario.centers[None], axis=2)
+            clear = float(np.min(dist - scenario.radii[None] - nav.params.body_radius))
+            err = float(np.linalg.norm(p[-1] - np.asarray(scenario.goal)))
+            tilt = float(np.degrees(np.max(np.arccos(np.clip(L["state"][14], -1, 1)))))
+            interv = float(np.max(np.linalg.norm(L["u_applied"] - L["u_nom"], axis=0)))
+            checks = {
+                "min_clearance_true": (m.min_clearance_true, clear),
+                "final_goal_error": (m.final_goal_error, err),
+                "max_tilt_deg": (m.max_tilt_deg, tilt),
+                "max_intervention": (m.max_intervention, interv),
+                "sim_time": (m.sim_time, float(L["state_t"][-1])),
+            }
+            for key, (got, want) in checks.items():
+                if abs(got - want) > 1e-9 * (1 + abs(want)):
+                    problems.append(f"{name}/{run.label}: {key} {got} != {want}")
+            if m.collided != (clear < 0):
+                problems.append(f"{name}/{run.label}: collided={m.collided} with clearance {clear}")
+            if run.label == "nominal" and m.max_intervention != 0.0:
+                problems.append(f"{name}/nominal: intervention {m.max_intervention}")
     for name in SCENARIOS:
         flown(name)
     keys = (
@@ -367,4 +395,4 @@ def test_print_summary():
             row += f"{v:15d}" if isinstance(v, int) else f"{v:15.4g}"
         lines.append(row)
     print("\n" + "\n".join(lines))
-    assert set(SCENARIOS) <= set(_CACHE)
+    assert not problems, "\n".join(problems)

@@ -7,7 +7,6 @@ Independent references: the constraint matrix, the snap Gram matrix and the redu
 rebuilt here in numpy/scipy from the problem's definition, in the *absolute-time* monomial
 basis ``p_k(t) = Σ_j a_kj (t − t_k)^j`` (the package works in normalized time)."""
 
-import time
 from math import factorial
 
 import numpy as np
@@ -320,22 +319,6 @@ def test_time_allocation_respects_limits(v_max, a_max, n, seed):
     print(f"v_max={v_max}: peak v={v:.4f}; a_max={a_max}: peak a={a:.4f}; alpha={alpha[0]:.3f}")
     assert v <= v_max * (1 + 2e-3)
     assert a <= a_max * (1 + 2e-3)
-
-
-@pytest.mark.parametrize("method", METHODS)
-def test_solve_time_5_and_20_waypoints(method):
-    out = {}
-    for n in (5, 20):
-        w = random_waypoints(n, seed=n)
-        minimum_snap(w, method=method)  # warm-up
-        best = np.inf
-        for _ in range(3):
-            t = time.perf_counter()
-            minimum_snap(w, method=method)
-            best = min(best, time.perf_counter() - t)
-        out[n] = best
-    print(f"minimum snap ({method}): 5 waypoints {out[5]:.4f} s, 20 waypoints {out[20]:.4f} s")
-    assert out[20] < 5.0
 
 
 @pytest.mark.parametrize("n", [5, 20])

@@ -266,6 +266,8 @@ class PicardMargin(_TabulatedMargin):
     Args:
         alpha_b, alpha_V: class-K callables (vectorized). r: class-K callable or ``None`` (≡ 0).
         s0, eta: anchor φ(s0) = η.  s_max: upper end of the tabulated range.
+        tol: relative sup-norm change that ends the iteration.  max_iterations: its cap.
+        num_points: points of the log-spaced grid.
     Attributes:
         iterations: number of Picard iterations used.
     """

@@ -109,6 +109,7 @@ class SphereAccelerationRows(AbstractInputRows):
     (gravity included): ``a = (f/m) R e3 − g e3`` when realised exactly.
 
     Args:
+        sigma1: the abstract system Σ1 (the 3D double integrator).
         barrier: a :class:`SphereExponentialCBF` on ``x1 ∈ R⁶``.
         witness: the witness map ``x2 ↦ x2[0:6]`` (any :class:`WitnessMap` that is it).
         epsilon: ε [m/s²] ≥ 0.

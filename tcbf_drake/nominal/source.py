@@ -30,7 +30,9 @@ def yaw_profile(
     ``|ψ̇| ≤ ψ̇_max`` holds everywhere, not only at the samples.
 
     Args:
+        traj: the position trajectory (minimum snap).
         speed_threshold: v_thr [m/s].  yaw_gain: k_ψ [1/s].  max_yaw_rate: ψ̇_max [rad/s].
+        dt: [s] between the spline's samples.
     """
     t0, t1 = traj.start_time(), traj.end_time()
     ts = np.linspace(t0, t1, max(int(np.ceil((t1 - t0) / dt)) + 1, 2))
