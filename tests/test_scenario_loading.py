@@ -359,7 +359,8 @@ def test_cli_bad_scenario_exit_code_2(tmp_path, capsys, case):
     captured = capsys.readouterr()
     assert code == 2
     assert re.search(pattern, captured.err), captured.err
-    assert captured.err.startswith("tcbf-drake fly: error:")
+    # the error is the last line (progress lines, on stderr too, may precede it)
+    assert captured.err.strip().splitlines()[-1].startswith("tcbf-drake fly: error:")
     assert "Traceback" not in captured.err
     assert not (out / "metrics.json").exists()
 

@@ -1,0 +1,235 @@
+"""Disturbances and faults as LeafSystems, wired by the builder from a scenario's
+``disturbances:`` section (:class:`tcbf_drake.scenario.DisturbancesSection`); every random
+source is seeded.
+
+* :class:`WindDrag` — wind ``w = w̄ + g(t)`` with a gust ``g`` from a first-order
+  Gauss–Markov process per axis, ``ġ = −(V/L) g + σ √(2V/L) ξ`` (white ``ξ``), which has the
+  variance ``σ²`` and the correlation time ``L/V`` of the Dryden model's first-order
+  (longitudinal) shaping filter; it is integrated exactly on a fixed step. The force is
+  quadratic drag on the airspeed, ``F = c_d ‖w − v‖ (w − v)``, with ``c_d`` the vehicle file's
+  ``drag_coefficient`` [N s²/m²]. Without a ``wind`` section the vehicle has no aerodynamic
+  model (the paper's), so flights without disturbances are unchanged.
+* :class:`RotorEfficiency` — between the mixer and the plant: rotor ``i``'s ``ω²`` times a
+  factor from an onset time on (a partial loss of thrust and drag torque of that rotor).
+* :class:`SensorNoise` — the state the controller and the filter see: ``p``, ``v``, ``Ω`` plus
+  Gaussian noise, ``R`` turned by a random small rotation; resampled at the control rate. The
+  plant, the loggers and the metrics keep the true state.
+* a control delay — Drake's ``DiscreteTimeDelay`` of whole control ticks between the filter
+  and the mixer.
+* :class:`DisturbanceMonitor` — what the certificate can be told and checked against: the
+  disturbance acceleration estimated from consecutive (measured) states and the applied input,
+  ``d̂ = (v_k − v_{k−1})/T − ((f/m) R̄ e3 − g e3)`` (``R̄`` the mean attitude over the tick),
+  low-pass filtered with time constant ``tau``; its output ``certificate_violated`` is 1 where
+  ``‖d̂‖`` exceeds the bound ``d̄`` the certificate assumed (``disturbances.bound``).
+
+The constant ``external_force`` (world, N) and ``external_torque`` (body, N m) are a
+``ConstantVectorSource``; all wrenches are summed into the plant's ``disturbance`` input.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from pydrake.systems.framework import BasicVector, LeafSystem
+
+from tcbf_drake.quadrotor import state as qs
+
+
+class WindDrag(LeafSystem):
+    """Quadratic drag of the wind relative to the vehicle, with a Gauss–Markov gust.
+
+    .. pydrake_system::
+
+        name: WindDrag
+        input_ports:
+        - state
+        output_ports:
+        - wrench
+        - wind
+
+    Args:
+        drag_coefficient: c_d [N s²/m²] ≥ 0.
+        mean: w̄ [m/s], world frame (3).
+        gust_sigma: σ [m/s] per axis ≥ 0.
+        gust_length: L [m] > 0 (Dryden's scale length).
+        airspeed: V [m/s] > 0 of the correlation time L/V.
+        period: [s] > 0 of the gust update.
+        seed: of the gust's random numbers.
+    """
+
+    def __init__(
+        self,
+        drag_coefficient: float,
+        mean,
+        gust_sigma: float = 0.0,
+        gust_length: float = 10.0,
+        airspeed: float = 2.0,
+        period: float = 0.01,
+        seed: int = 0,
+    ):
+        super().__init__()
+        self.c_d = float(drag_coefficient)
+        self.mean = np.asarray(mean, dtype=float).reshape(3)
+        self.sigma = float(gust_sigma)
+        beta = float(airspeed) / float(gust_length)
+        self._phi = math.exp(-beta * period)  # exact one-step transition of the OU process
+        self._q = self.sigma * math.sqrt(1.0 - self._phi**2)
+        self._rng = np.random.default_rng(seed)
+        self._seed = int(seed)
+        self._x = self.DeclareVectorInputPort("state", qs.NUM_STATES)
+        g0 = self.sigma * np.random.default_rng(seed + 1).standard_normal(3)  # stationary start
+        self._gust = self.DeclareDiscreteState(g0)
+        self.DeclarePeriodicDiscreteUpdateEvent(period, 0.0, self._update)
+        self.DeclareVectorOutputPort("wrench", 6, self._wrench)
+        self.DeclareVectorOutputPort("wind", 3, self._wind)
+
+    def _update(self, context, discrete_state):
+        g = context.get_discrete_state(self._gust).CopyToVector()
+        g = self._phi * g + self._q * self._rng.standard_normal(3)
+        discrete_state.get_mutable_vector(self._gust).SetFromVector(g)
+
+    def _wind(self, context, output: BasicVector):
+        output.SetFromVector(self.mean + context.get_discrete_state(self._gust).CopyToVector())
+
+    def _wrench(self, context, output: BasicVector):
+        w = self.mean + context.get_discrete_state(self._gust).CopyToVector()
+        rel = w - self._x.Eval(context)[qs.V]
+        F = self.c_d * np.linalg.norm(rel) * rel
+        output.SetFromVector(np.concatenate([F, np.zeros(3)]))
+
+
+class RotorEfficiency(LeafSystem):
+    """``ω²`` of rotor ``rotor`` (1–4) times ``factor`` from ``onset`` [s] on.
+
+    .. pydrake_system::
+
+        name: RotorEfficiency
+        input_ports:
+        - rotor_speeds_squared
+        output_ports:
+        - rotor_speeds_squared
+
+    Args:
+        rotor: 1..4 (the mixer's numbering: rotor 1 on +x).
+        factor: in [0, 1]; 0.8 is a 20% loss.
+        onset: [s] ≥ 0.
+    """
+
+    def __init__(self, rotor: int, factor: float, onset: float = 0.0):
+        super().__init__()
+        self.scale = np.ones(4)
+        self.scale[int(rotor) - 1] = float(factor)
+        self.onset = float(onset)
+        self._in = self.DeclareVectorInputPort("rotor_speeds_squared", 4)
+        self.DeclareVectorOutputPort("rotor_speeds_squared", 4, self._calc)
+
+    def _calc(self, context, output: BasicVector):
+        w2 = self._in.Eval(context)
+        output.SetFromVector(w2 * self.scale if context.get_time() >= self.onset else w2)
+
+
+def _small_rotation(axis_angle) -> np.ndarray:
+    """``exp([θ]×)`` by Rodrigues' formula."""
+    th = float(np.linalg.norm(axis_angle))
+    if th < 1e-15:
+        return np.eye(3)
+    k = np.asarray(axis_angle) / th
+    K = np.array([[0.0, -k[2], k[1]], [k[2], 0.0, -k[0]], [-k[1], k[0], 0.0]])
+    return np.eye(3) + math.sin(th) * K + (1.0 - math.cos(th)) * (K @ K)
+
+
+class SensorNoise(LeafSystem):
+    """The measured state: ``p + n_p``, ``v + n_v``, ``R exp([n_R]×)``, ``Ω + n_Ω``, Gaussian and
+    resampled every ``period``.
+
+    .. pydrake_system::
+
+        name: SensorNoise
+        input_ports:
+        - state
+        output_ports:
+        - measured_state
+
+    Args:
+        position, velocity: σ [m], [m/s].  attitude_deg: σ [deg] per axis.  rates: σ [rad/s].
+        period: [s] (the control period).  seed: of the noise.
+    """
+
+    def __init__(self, position, velocity, attitude_deg, rates, period, seed=0):
+        super().__init__()
+        self.sigmas = (float(position), float(velocity), math.radians(attitude_deg), float(rates))
+        self._rng = np.random.default_rng(seed)
+        self._x = self.DeclareVectorInputPort("state", qs.NUM_STATES)
+        self._meas = self.DeclareDiscreteState(qs.NUM_STATES)
+        self.DeclarePeriodicDiscreteUpdateEvent(period, 0.0, self._update)
+        self.DeclareInitializationDiscreteUpdateEvent(self._update)
+        self.DeclareStateOutputPort("measured_state", self._meas)
+
+    def _update(self, context, discrete_state):
+        x = np.array(self._x.Eval(context), dtype=float)
+        sp, sv, sR, sw = self.sigmas
+        n = self._rng.standard_normal(12)
+        x[qs.P] += sp * n[0:3]
+        x[qs.V] += sv * n[3:6]
+        R = x[qs.R].reshape(3, 3) @ _small_rotation(sR * n[6:9])
+        x[qs.R] = R.reshape(-1)
+        x[qs.W] += sw * n[9:12]
+        discrete_state.get_mutable_vector(self._meas).SetFromVector(x)
+
+
+class DisturbanceMonitor(LeafSystem):
+    """Estimates the disturbance acceleration ``d̂`` [m/s²] once per control tick and flags
+    where ``‖d̂‖`` exceeds the certificate's bound (module docstring).
+
+    .. pydrake_system::
+
+        name: DisturbanceMonitor
+        input_ports:
+        - state
+        - u_applied
+        output_ports:
+        - disturbance_estimate
+        - certificate_violated
+
+    Args:
+        mass, gravity: [kg], [m/s²].
+        bound: d̄ [m/s²] ≥ 0 the certificate assumed.
+        period: T [s], the control period.
+        tau: [s] > 0, time constant of the estimate's low-pass filter.
+    """
+
+    def __init__(self, mass, gravity, bound, period, tau=0.05):
+        super().__init__()
+        self.m, self.g, self.bound = float(mass), float(gravity), float(bound)
+        self.T = float(period)
+        self._a = 1.0 - math.exp(-self.T / float(tau))
+        self._x = self.DeclareVectorInputPort("state", qs.NUM_STATES)
+        self._u = self.DeclareVectorInputPort("u_applied", 4)
+        # previous (v, body z, f), the estimate, the flag, a started flag
+        self._prev = self.DeclareDiscreteState(8)
+        self._est = self.DeclareDiscreteState(3)
+        self._flag = self.DeclareDiscreteState(1)
+        self.DeclarePeriodicDiscreteUpdateEvent(self.T, 0.0, self._update)
+        self.DeclareStateOutputPort("disturbance_estimate", self._est)
+        self.DeclareStateOutputPort("certificate_violated", self._flag)
+
+    def _update(self, context, discrete_state):
+        x = self._x.Eval(context)
+        f = float(self._u.Eval(context)[0])
+        prev = context.get_discrete_state(self._prev).CopyToVector()
+        est = context.get_discrete_state(self._est).CopyToVector()
+        v, bz = np.asarray(x[qs.V]), np.asarray(x[qs.BODY_Z])
+        flag = 0.0
+        if prev[7] > 0.5:  # a previous tick exists
+            bz_mean = 0.5 * (prev[3:6] + bz)
+            model = (prev[6] / self.m) * bz_mean - np.array([0.0, 0.0, self.g])
+            raw = (v - prev[0:3]) / self.T - model
+            if np.all(np.isfinite(raw)):
+                est = est + self._a * (raw - est)
+            flag = float(np.linalg.norm(est) > self.bound)
+        discrete_state.get_mutable_vector(self._prev).SetFromVector(
+            np.concatenate([v, bz, [f, 1.0]])
+        )
+        discrete_state.get_mutable_vector(self._est).SetFromVector(est)
+        discrete_state.get_mutable_vector(self._flag).SetFromVector([flag])
