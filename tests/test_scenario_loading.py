@@ -473,12 +473,12 @@ def test_cli_version(capsys):
     with pytest.raises(SystemExit) as info:
         main(["--version"])
     assert info.value.code == 0
-    assert capsys.readouterr().out.strip() == f"tcbf-drake {__version__}"
+    assert capsys.readouterr().out.startswith(f"tcbf-drake {__version__} (Drake ")
 
 
-def test_cli_without_command_prints_help(capsys):
-    assert main([]) == 0
-    assert "fly" in capsys.readouterr().out
+def test_cli_without_command_is_a_usage_error(capsys):
+    assert main([]) == 2
+    assert "fly" in capsys.readouterr().err
 
 
 def test_cli_unknown_option_is_usage_error(capsys):
