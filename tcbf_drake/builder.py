@@ -22,13 +22,26 @@ from dataclasses import dataclass, field
 import numpy as np
 from pydrake.geometry import MeshcatVisualizer, MeshcatVisualizerParams, Role, SceneGraph
 from pydrake.systems.framework import Diagram, DiagramBuilder, LeafSystem
-from pydrake.systems.primitives import LogVectorOutput, VectorLogSink, ZeroOrderHold
+from pydrake.systems.primitives import (
+    ConstantVectorSource,
+    DiscreteTimeDelay,
+    LogVectorOutput,
+    VectorLogSink,
+    ZeroOrderHold,
+)
 from pydrake.trajectories import PiecewisePolynomial
 
 from tcbf_drake.core.backstep import BackstepBarrier, BackstepGains
 from tcbf_drake.core.instances import paper_instance
 from tcbf_drake.core.reduced_order import SphereAccelerationRows
 from tcbf_drake.core.transfer import TransferredBarrier
+from tcbf_drake.disturbances import (
+    DisturbanceMonitor,
+    RotorEfficiency,
+    SensorNoise,
+    WindDrag,
+    WrenchSum,
+)
 from tcbf_drake.nominal.lqr import LqrController
 from tcbf_drake.nominal.minsnap import minimum_snap
 from tcbf_drake.nominal.planner import plan_rrt_star
@@ -107,7 +120,10 @@ def make_formulation(scenario: Scenario, params: QuadrotorParams, transfer: Tran
         return PaperFormulation(transfer, G, h, vertices)
     if sec.formulation == "acceleration":
         rows = SphereAccelerationRows(
-            transfer.sigma1, transfer.barrier, transfer.witness, sec.epsilon
+            transfer.sigma1,
+            transfer.barrier,
+            transfer.witness,
+            sec.epsilon + scenario.disturbances.bound,  # the declared disturbance tightens too
         )
         thrust_set = ThrustVectorSet(floor_fraction=sec.rotor_floor, max_tilt_deg=sec.max_tilt_deg)
         return AccelerationFormulation(
@@ -286,7 +302,17 @@ def MakeNavigationDiagram(
     inner.AddNamedSystem("nominal_controller", ctrl)
     mixer = inner.AddNamedSystem("rotor_mixer", RotorMixer(params))
     monitor = inner.AddNamedSystem("witness_map", WitnessMapBlock(transfer))
-    inner.Connect(plant.get_state_output_port(), ctrl.get_state_input_port())
+    dist = scenario.disturbances
+    sensed = plant.get_state_output_port()  # what the controller and the filter see
+    if dist.sensor_noise.active():
+        n = dist.sensor_noise
+        noise = inner.AddNamedSystem(
+            "sensor_noise",
+            SensorNoise(n.position, n.velocity, n.attitude_deg, n.rates, period, seed=dist.seed),
+        )
+        inner.Connect(plant.get_state_output_port(), noise.get_input_port(0))
+        sensed = noise.GetOutputPort("measured_state")
+    inner.Connect(sensed, ctrl.get_state_input_port())
     inner.Connect(source.get_reference_output_port(), ctrl.get_reference_input_port())
     inner.Connect(plant.get_state_output_port(), monitor.get_state_input_port())
     loggers = {}
@@ -306,7 +332,7 @@ def MakeNavigationDiagram(
         filt = inner.AddNamedSystem(
             "tcbf_filter", TcbfFilter(formulation, config=scenario.filter.config())
         )
-        inner.Connect(plant.get_state_output_port(), filt.get_state_input_port())
+        inner.Connect(sensed, filt.get_state_input_port())
         inner.Connect(ctrl.get_u_nom_output_port(), filt.get_u_nom_input_port())
         a_in = filt.get_a_nom_input_port()
         if a_in is not None and ctrl.HasOutputPort("a_nom"):
@@ -328,17 +354,67 @@ def MakeNavigationDiagram(
         zoh = inner.AddNamedSystem("control_hold", ZeroOrderHold(period, 4))
         inner.Connect(ctrl.get_u_nom_output_port(), zoh.get_input_port())
         u_out = u_nom_log = zoh.get_output_port()
-    inner.Connect(u_out, mixer.get_thrust_moment_input_port())
-    inner.Connect(
-        mixer.get_rotor_speeds_squared_output_port(), plant.get_rotor_speeds_squared_input_port()
-    )
+    u_mix = u_out  # what the mixer gets: u_out, delayed by whole ticks with a control delay
+    if dist.delay_ticks:
+        delay = inner.AddNamedSystem(
+            "control_delay", DiscreteTimeDelay(period, int(dist.delay_ticks), 4)
+        )
+        inner.Connect(u_out, delay.get_input_port())
+        u_mix = delay.get_output_port()
+    inner.Connect(u_mix, mixer.get_thrust_moment_input_port())
+    rotor_out = mixer.get_rotor_speeds_squared_output_port()
+    if dist.rotor_efficiency.active():
+        r = dist.rotor_efficiency
+        fault = inner.AddNamedSystem("rotor_fault", RotorEfficiency(r.rotor, r.factor, r.onset))
+        inner.Connect(rotor_out, fault.get_input_port(0))
+        rotor_out = fault.get_output_port(0)
+    inner.Connect(rotor_out, plant.get_rotor_speeds_squared_input_port())
+    wrenches = []
+    if dist.wind.active():
+        w = dist.wind
+        wind = inner.AddNamedSystem(
+            "wind",
+            WindDrag(
+                params.drag_coefficient,
+                w.mean,
+                w.gust_sigma,
+                w.gust_length,
+                w.airspeed,
+                seed=dist.seed,
+            ),
+        )
+        inner.Connect(plant.get_state_output_port(), wind.get_input_port(0))
+        wrenches.append(wind.GetOutputPort("wrench"))
+        loggers["wind"] = LogVectorOutput(wind.GetOutputPort("wind"), inner, log_period)
+    if any(dist.external_force) or any(dist.external_torque):
+        wrench = np.concatenate([dist.external_force, dist.external_torque]).astype(float)
+        const = inner.AddNamedSystem("external_wrench", ConstantVectorSource(wrench))
+        wrenches.append(const.get_output_port())
+    disturbance_in = plant.get_disturbance_input_port()
+    if wrenches:
+        total = inner.AddNamedSystem("wrench_sum", WrenchSum(len(wrenches)))
+        for i, port in enumerate(wrenches):
+            inner.Connect(port, total.get_input_port(i))
+        inner.Connect(total.GetOutputPort("wrench"), plant.get_disturbance_input_port())
+        disturbance_in = total.get_external_input_port()
+    if dist.active():
+        watch = inner.AddNamedSystem(
+            "disturbance_monitor",
+            DisturbanceMonitor(
+                params.mass, params.gravity, dist.bound + dist.monitor_floor, period
+            ),
+        )
+        inner.Connect(sensed, watch.get_input_port(0))
+        inner.Connect(u_mix, watch.get_input_port(1))
+        for name in ("disturbance_estimate", "certificate_violated"):
+            loggers[name] = LogVectorOutput(watch.GetOutputPort(name), inner, log_period)
     loggers["state"] = LogVectorOutput(plant.get_state_output_port(), inner, log_period)
     loggers["u_nom"] = LogVectorOutput(u_nom_log, inner, log_period)  # as sampled at ticks
     loggers["u_applied"] = LogVectorOutput(u_out, inner, log_period)
     loggers["saturated"] = LogVectorOutput(mixer.get_saturated_output_port(), inner, log_period)
     for name, sink in loggers.items():
         sink.set_name(f"log_{name}")
-    inner.ExportInput(plant.get_disturbance_input_port(), "disturbance")
+    inner.ExportInput(disturbance_in, "disturbance")
     inner.ExportOutput(plant.get_state_output_port(), "state")
     inner.ExportOutput(u_nom_log, "u_nom")
     inner.ExportOutput(u_out, "u_applied")

@@ -26,7 +26,6 @@ raises, or whose worker dies, is retried once; then it is recorded as failed wit
 from __future__ import annotations
 
 import csv
-import dataclasses
 import itertools
 import json
 import math
@@ -45,6 +44,7 @@ from tcbf_drake.scenario import (
     Scenario,
     ScenarioError,
     load_scenario,
+    set_param,  # noqa: F401  (re-exported: campaign --param)
     validate_scenario,
 )
 
@@ -106,37 +106,6 @@ def random_world(seed: int, index: int, duration: float | None = None) -> Scenar
         obstacles.append(Obstacle(c.round(3).tolist(), round(r, 3)))
     base.obstacles = obstacles
     return validate_scenario(base)
-
-
-def set_param(scenario: Scenario, name: str, value: str) -> None:
-    """Set a dotted field (``gains.k_b1``, ``filter.margin``, ``planner.v_max``, ...)."""
-    obj = scenario
-    parts = name.split(".")
-    for part in parts[:-1]:
-        if not dataclasses.is_dataclass(obj) or not hasattr(obj, part):
-            raise ScenarioError(f"--param {name}: unknown section {part!r}")
-        obj = getattr(obj, part)
-    leaf = parts[-1]
-    fields = {f.name: f for f in dataclasses.fields(obj)} if dataclasses.is_dataclass(obj) else {}
-    if leaf not in fields:
-        raise ScenarioError(
-            f"--param {name}: unknown field {leaf!r}; valid names are {sorted(fields)}"
-        )
-    current = getattr(obj, leaf)
-    try:
-        if isinstance(current, bool):
-            parsed = value.lower() in ("1", "true", "yes")
-        elif isinstance(current, int):
-            parsed = int(value)
-        elif isinstance(current, float) or current is None:
-            parsed = float(value)
-        else:
-            parsed = value
-    except ValueError:
-        raise ScenarioError(
-            f"--param {name}: cannot parse {value!r} as {type(current).__name__}"
-        ) from None
-    setattr(obj, leaf, parsed)
 
 
 def parse_params(specs: list[str]) -> list[dict[str, str]]:

@@ -233,3 +233,39 @@ class DisturbanceMonitor(LeafSystem):
         )
         discrete_state.get_mutable_vector(self._est).SetFromVector(est)
         discrete_state.get_mutable_vector(self._flag).SetFromVector([flag])
+
+
+class WrenchSum(LeafSystem):
+    """The sum of ``n`` wrench inputs (6: F_W [N], τ_B [N m]) and an optional ``external`` one
+    (zero when unconnected: the navigation diagram's exported ``disturbance`` input).
+
+    .. pydrake_system::
+
+        name: WrenchSum
+        input_ports:
+        - wrench_0
+        - ...
+        - external (optional)
+        output_ports:
+        - wrench
+
+    Args:
+        n: the number of internal wrench inputs (≥ 0).
+    """
+
+    def __init__(self, n: int):
+        super().__init__()
+        self._ins = [self.DeclareVectorInputPort(f"wrench_{i}", 6) for i in range(int(n))]
+        self._ext = self.DeclareVectorInputPort("external", 6)
+        self.DeclareVectorOutputPort("wrench", 6, self._calc)
+
+    def get_external_input_port(self):
+        return self._ext
+
+    def _calc(self, context, output: BasicVector):
+        total = np.zeros(6)
+        for port in self._ins:
+            total += port.Eval(context)
+        if self._ext.HasValue(context):
+            total += self._ext.Eval(context)
+        output.SetFromVector(total)

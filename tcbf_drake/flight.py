@@ -42,6 +42,8 @@ from tcbf_drake.scenario import (
     cut,
     default_scenario_path,
     load_scenario,
+    set_param,
+    validate_scenario,
 )
 from tcbf_drake.simulate import FlightResult, fly, fly_both
 
@@ -93,6 +95,14 @@ def add_fly_arguments(p: argparse.ArgumentParser) -> None:
         action="store_true",
         help="keep a live meshcat (localhost) open after the flight, with sliders that "
         "re-fly, until Ctrl-C",
+    )
+    p.add_argument(
+        "--disturbance",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="set a field of the scenario's disturbances section, e.g. wind.gust_sigma=4, "
+        "rotor_efficiency.factor=0.8, external_force=0,1,0, bound=2 (repeatable)",
     )
     p.add_argument(
         "--overwrite",
@@ -248,6 +258,13 @@ def run_fly_command(args) -> int:
             scenario.seed = int(args.seed)
         if args.formulation is not None:
             scenario.filter.formulation = args.formulation
+        for spec in getattr(args, "disturbance", []) or []:
+            key, sep, value = spec.partition("=")
+            if not sep or not key:
+                raise ScenarioError(f"--disturbance: expected KEY=VALUE, got {cut(spec)!r}")
+            set_param(scenario, f"disturbances.{key}", value, flag="--disturbance")
+        if args.formulation is not None or getattr(args, "disturbance", None):
+            validate_scenario(scenario)
         if args.duration is not None and not (0 < args.duration <= MAX_DURATION_S):
             raise ScenarioError(
                 f"--duration: must be a finite number in (0, {MAX_DURATION_S:g}] seconds, "

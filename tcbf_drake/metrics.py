@@ -49,6 +49,10 @@ class FlightMetrics:
         wall_time: [s] wall-clock time of the simulation (not planning, not writing).
         real_time_factor: ``sim_time / wall_time``.
         filtered: whether the tCBF filter was in the loop.
+        certificate_violated_ticks: control ticks at which the disturbance monitor's estimate
+            ``‖d̂‖`` [m/s²] exceeded the bound the certificate assumed (``disturbances.bound``
+            plus ``monitor_floor``); 0 without a ``disturbances`` section.
+        max_disturbance_estimate: [m/s²] ``max_t ‖d̂‖`` (0 without the monitor).
     """
 
     collided: bool
@@ -73,6 +77,8 @@ class FlightMetrics:
     wall_time: float
     real_time_factor: float
     filtered: bool
+    certificate_violated_ticks: int = 0
+    max_disturbance_estimate: float = 0.0
 
     @classmethod
     def names(cls) -> tuple[str, ...]:
@@ -141,6 +147,14 @@ class FlightMetrics:
             wall_time=float(wall_time),
             real_time_factor=float(sim_time / wall_time) if wall_time > 0 else float("inf"),
             filtered=bool(filtered),
+            certificate_violated_ticks=int(np.sum(logs.signals["certificate_violated"] > 0.5))
+            if "certificate_violated" in logs.signals
+            else 0,
+            max_disturbance_estimate=float(
+                np.max(np.linalg.norm(logs.signals["disturbance_estimate"], axis=0))
+            )
+            if "disturbance_estimate" in logs.signals
+            else 0.0,
         )
 
 
@@ -158,6 +172,9 @@ SIGNALS = {
     "b2": ("m²/s", "the barrier the formulation keeps, per obstacle"),
     "qp_solution": ("decision units", "the QP's decision w (a [m/s²] or (κ f, M))"),
     "realisation_error": ("decision units", "the formulation's realisation error"),
+    "wind": ("m/s", "the wind velocity w = mean + gust, world frame"),
+    "disturbance_estimate": ("m/s²", "the disturbance monitor's estimate d̂"),
+    "certificate_violated": ("1", "1 where ‖d̂‖ exceeds the certificate's bound"),
 }
 
 

@@ -165,6 +165,85 @@ class PlannerSection:
 
 
 @dataclass
+class WindSection:
+    """``mean`` [m/s]: the mean wind, world frame; ``gust_sigma`` [m/s]: the gust's standard
+    deviation per axis; ``gust_length`` [m]: the Dryden scale length L; ``airspeed`` [m/s]: V
+    of the gust's correlation time L/V (:class:`tcbf_drake.disturbances.WindDrag`). Active
+    when ``mean`` or ``gust_sigma`` is nonzero; the drag coefficient is the vehicle's."""
+
+    mean: list[float] = field(default_factory=lambda: [0.0, 0.0, 0.0])
+    gust_sigma: float = 0.0
+    gust_length: float = 10.0
+    airspeed: float = 2.0
+
+    def active(self) -> bool:
+        return bool(any(self.mean) or self.gust_sigma > 0)
+
+
+@dataclass
+class RotorFaultSection:
+    """Rotor ``rotor`` (1–4) delivers ``factor`` (in [0, 1]) of its commanded ω² from
+    ``onset`` [s] on (:class:`tcbf_drake.disturbances.RotorEfficiency`)."""
+
+    rotor: int = 1
+    factor: float = 1.0
+    onset: float = 0.0
+
+    def active(self) -> bool:
+        return self.factor != 1.0
+
+
+@dataclass
+class SensorNoiseSection:
+    """Standard deviations of the noise on the state the controller and the filter see:
+    ``position`` [m], ``velocity`` [m/s], ``attitude_deg`` [deg] per axis, ``rates``
+    [rad/s] (:class:`tcbf_drake.disturbances.SensorNoise`)."""
+
+    position: float = 0.0
+    velocity: float = 0.0
+    attitude_deg: float = 0.0
+    rates: float = 0.0
+
+    def active(self) -> bool:
+        return bool(self.position or self.velocity or self.attitude_deg or self.rates)
+
+
+@dataclass
+class DisturbancesSection:
+    """Disturbances and faults (:mod:`tcbf_drake.disturbances`), all off by default.
+
+    ``external_force`` [N] (world) and ``external_torque`` [N m] (body) are constant;
+    ``delay_ticks`` delays the applied input by whole control ticks; ``seed`` seeds the
+    gusts and the noise. ``bound`` [m/s²] is the disturbance acceleration the certificate is
+    told about: the acceleration formulation tightens its rows by it (``ε + bound``), and the
+    ``DisturbanceMonitor`` flags the ticks where its estimate exceeds it (plus
+    ``monitor_floor`` [m/s²], the estimate's error without disturbance)."""
+
+    seed: int = 0
+    wind: WindSection = field(default_factory=WindSection)
+    external_force: list[float] = field(default_factory=lambda: [0.0, 0.0, 0.0])
+    external_torque: list[float] = field(default_factory=lambda: [0.0, 0.0, 0.0])
+    rotor_efficiency: RotorFaultSection = field(default_factory=RotorFaultSection)
+    sensor_noise: SensorNoiseSection = field(default_factory=SensorNoiseSection)
+    delay_ticks: int = 0
+    bound: float = 0.0
+    monitor_floor: float = 0.5
+
+    def active(self) -> bool:
+        """Whether any disturbance or fault is on (the monitor is added only then, or with a
+        ``bound``)."""
+        return bool(
+            self.wind.active()
+            or any(self.external_force)
+            or any(self.external_torque)
+            or self.rotor_efficiency.active()
+            or self.sensor_noise.active()
+            or self.delay_ticks
+            or self.bound
+        )
+
+
+@dataclass
 class Scenario:
     name: str = ""
     bounds: Bounds = field(default_factory=Bounds)
@@ -177,6 +256,7 @@ class Scenario:
     gains: GainsSection = field(default_factory=GainsSection)
     filter: FilterSection = field(default_factory=FilterSection)
     planner: PlannerSection = field(default_factory=PlannerSection)
+    disturbances: DisturbancesSection = field(default_factory=DisturbancesSection)
 
     # -- derived quantities ----------------------------------------------------------------
     @property
@@ -221,6 +301,44 @@ class Scenario:
         from pydrake.common.yaml import yaml_dump_typed
 
         return yaml_dump_typed(self)
+
+
+def set_param(scenario: Scenario, name: str, value: str, flag: str = "--param") -> None:
+    """Set a dotted field (``gains.k_b1``, ``filter.margin``, ``disturbances.wind.gust_sigma``,
+    ...) from its text; a list field (``disturbances.external_force``) takes numbers separated
+    by ``,``, ``:`` or spaces (``:`` in a campaign sweep, whose values are comma-separated).
+    ``flag`` names the option in the error message."""
+    obj = scenario
+    parts = name.split(".")
+    for part in parts[:-1]:
+        if not dataclasses.is_dataclass(obj) or not hasattr(obj, part):
+            raise ScenarioError(f"{flag} {name}: unknown section {part!r}")
+        obj = getattr(obj, part)
+    leaf = parts[-1]
+    fields = {f.name: f for f in dataclasses.fields(obj)} if dataclasses.is_dataclass(obj) else {}
+    if leaf not in fields:
+        raise ScenarioError(
+            f"{flag} {name}: unknown field {leaf!r}; valid names are {sorted(fields)}"
+        )
+    current = getattr(obj, leaf)
+    try:
+        if isinstance(current, list):
+            parsed = [float(v) for v in re.split(r"[,:\s]+", value.strip()) if v]
+            if len(parsed) != len(current):
+                raise ValueError
+        elif isinstance(current, bool):
+            parsed = value.lower() in ("1", "true", "yes")
+        elif isinstance(current, int):
+            parsed = int(value)
+        elif isinstance(current, float) or current is None:
+            parsed = float(value)
+        else:
+            parsed = value
+    except ValueError:
+        raise ScenarioError(
+            f"{flag} {name}: cannot parse {value!r} as {type(current).__name__}"
+        ) from None
+    setattr(obj, leaf, parsed)
 
 
 REQUIRED = ("name", "bounds", "start", "goal", "obstacles")
@@ -336,6 +454,7 @@ def validate_scenario(s: Scenario) -> Scenario:
         raise ScenarioError(f"filter.rotor_floor: must be in [0, 1), got {s.filter.rotor_floor}")
     _finite_in(s.filter.margin, "filter.margin", 0.0, 1e3, lo_open=False, unit=" m")
     _finite_in(s.planner.margin, "planner.margin", 0.0, 1e3, lo_open=False, unit=" m")
+    _validate_disturbances(s)
     params = s.vehicle_params()
     if s.filter.formulation == "acceleration":  # its thrust-vector set must exist
         try:
@@ -359,6 +478,53 @@ def validate_scenario(s: Scenario) -> Scenario:
                     f"(center {s.obstacles[i].center}, inflated radius {rho[i]:.3f} m)"
                 )
     return s
+
+
+def _validate_disturbances(s: Scenario) -> None:
+    """Ranges of the ``disturbances:`` section (raise naming the field)."""
+    d = s.disturbances
+    name = "disturbances"
+    if isinstance(d.seed, bool) or not isinstance(d.seed, int) or not 0 <= d.seed < 2**63:
+        raise ScenarioError(f"{name}.seed: must be an integer >= 0, got {show(d.seed)}")
+    for key, limit, unit in (("external_force", 1e3, "N"), ("external_torque", 1e2, "N m")):
+        v = _vec3(getattr(d, key), f"{name}.{key}")
+        if np.any(np.abs(v) > limit):
+            raise ScenarioError(
+                f"{name}.{key}: each entry must be in [-{limit:g}, {limit:g}] {unit}"
+            )
+    mean = _vec3(d.wind.mean, f"{name}.wind.mean")
+    if np.linalg.norm(mean) > 50.0:
+        raise ScenarioError(f"{name}.wind.mean: at most 50 m/s, got {np.linalg.norm(mean):.3g}")
+    _finite_in(d.wind.gust_sigma, f"{name}.wind.gust_sigma", 0.0, 30.0, lo_open=False, unit=" m/s")
+    _finite_in(d.wind.gust_length, f"{name}.wind.gust_length", 0.1, 1e4, lo_open=False, unit=" m")
+    _finite_in(d.wind.airspeed, f"{name}.wind.airspeed", 0.01, 100.0, lo_open=False, unit=" m/s")
+    r = d.rotor_efficiency
+    if isinstance(r.rotor, bool) or not isinstance(r.rotor, int) or not 1 <= r.rotor <= 4:
+        raise ScenarioError(
+            f"{name}.rotor_efficiency.rotor: must be 1, 2, 3 or 4, got {show(r.rotor)}"
+        )
+    _finite_in(r.factor, f"{name}.rotor_efficiency.factor", 0.0, 1.0, lo_open=False)
+    _finite_in(
+        r.onset, f"{name}.rotor_efficiency.onset", 0.0, MAX_DURATION_S, lo_open=False, unit=" s"
+    )
+    n = d.sensor_noise
+    for key, hi, unit in (
+        ("position", 10.0, " m"),
+        ("velocity", 10.0, " m/s"),
+        ("attitude_deg", 90.0, " deg"),
+        ("rates", 100.0, " rad/s"),
+    ):
+        _finite_in(getattr(n, key), f"{name}.sensor_noise.{key}", 0.0, hi, lo_open=False, unit=unit)
+    k = d.delay_ticks
+    if isinstance(k, bool) or not isinstance(k, int) or not 0 <= k <= 100:
+        raise ScenarioError(f"{name}.delay_ticks: must be an integer in [0, 100], got {show(k)}")
+    _finite_in(d.bound, f"{name}.bound", 0.0, 100.0, lo_open=False, unit=" m/s²")
+    _finite_in(d.monitor_floor, f"{name}.monitor_floor", 0.0, 100.0, lo_open=False, unit=" m/s²")
+    if d.bound > 0 and s.filter.formulation != "acceleration":
+        raise ScenarioError(
+            f"{name}.bound: only the acceleration formulation takes a disturbance bound (it "
+            f"tightens its rows by ε + bound); got formulation {s.filter.formulation!r}"
+        )
 
 
 def _type_errors(raw, schema, where: str):

@@ -14,3 +14,4 @@ k_m: 1.36e-7                # [N m / (rad/s)^2] rotor drag-torque coefficient, t
 rotor_speed_max: 1500.0     # [rad/s]  -> w^2_max = 2.25e6 (rad/s)^2, ~12.5 N per rotor
 body_radius: 0.25           # [m] radius of the sphere that encloses the vehicle, for collision checks
 gravity: 9.81               # [m/s^2]
+drag_coefficient: 5.0e-3    # [N s^2/m^2] quadratic airspeed drag (RotorPy's c_Dx), used with wind

@@ -31,6 +31,9 @@ class QuadrotorParams:
         rotor_speed_max: ω_max [rad/s]; rotor commands are ``ω² ∈ [0, ω_max²]``.
         body_radius: radius of the sphere enclosing the vehicle [m].
         gravity: g [m/s²].
+        drag_coefficient: c_d [N s²/m²] ≥ 0 of the quadratic airspeed drag
+            ``c_d ‖w − v‖ (w − v)``; used only when a scenario has a ``disturbances.wind``
+            section (:mod:`tcbf_drake.disturbances`). Optional in a vehicle file (default 0).
     """
 
     mass: float = 0.0
@@ -41,6 +44,7 @@ class QuadrotorParams:
     rotor_speed_max: float = 0.0
     body_radius: float = 0.0
     gravity: float = 9.81
+    drag_coefficient: float = 0.0
 
     def __post_init__(self):
         if self.mass == 0.0 and not self.inertia:  # yaml_load_typed's default-constructed schema
@@ -77,6 +81,7 @@ class QuadrotorParams:
         "rotor_speed_max": (1.0, 1e5),  # rad/s
         "body_radius": (1e-4, 10.0),  # m
         "gravity": (0.1, 100.0),  # m/s²
+        "drag_coefficient": (0.0, 10.0),  # N s²/m²
     }
 
     def validate(self) -> None:
@@ -111,7 +116,11 @@ class QuadrotorParams:
             )
 
 
-REQUIRED_FIELDS = tuple(f.name for f in dataclasses.fields(QuadrotorParams) if f.name != "gravity")
+REQUIRED_FIELDS = tuple(
+    f.name
+    for f in dataclasses.fields(QuadrotorParams)
+    if f.name not in ("gravity", "drag_coefficient")
+)
 
 
 def params_from_dict(data: dict, source: str = "<dict>") -> QuadrotorParams:
