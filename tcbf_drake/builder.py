@@ -41,6 +41,7 @@ from tcbf_drake.disturbances import (
     SensorNoise,
     WindDrag,
     WrenchSum,
+    noise_allowance,
 )
 from tcbf_drake.nominal.lqr import LqrController
 from tcbf_drake.nominal.minsnap import minimum_snap
@@ -397,15 +398,16 @@ def MakeNavigationDiagram(
             inner.Connect(port, total.get_input_port(i))
         inner.Connect(total.GetOutputPort("wrench"), plant.get_disturbance_input_port())
         disturbance_in = total.get_external_input_port()
-    if dist.active():
+    if dist.active() or dist.monitor:
+        threshold = (
+            dist.bound + dist.monitor_floor + noise_allowance(dist.sensor_noise.velocity, period)
+        )
         watch = inner.AddNamedSystem(
             "disturbance_monitor",
-            DisturbanceMonitor(
-                params.mass, params.gravity, dist.bound + dist.monitor_floor, period
-            ),
+            DisturbanceMonitor(params.mass, params.gravity, params.k_f, threshold, period),
         )
         inner.Connect(sensed, watch.get_input_port(0))
-        inner.Connect(u_mix, watch.get_input_port(1))
+        inner.Connect(mixer.get_rotor_speeds_squared_output_port(), watch.get_input_port(1))
         for name in ("disturbance_estimate", "certificate_violated"):
             loggers[name] = LogVectorOutput(watch.GetOutputPort(name), inner, log_period)
     loggers["state"] = LogVectorOutput(plant.get_state_output_port(), inner, log_period)

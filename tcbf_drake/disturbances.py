@@ -17,10 +17,16 @@ source is seeded.
 * a control delay — Drake's ``DiscreteTimeDelay`` of whole control ticks between the filter
   and the mixer.
 * :class:`DisturbanceMonitor` — what the certificate can be told and checked against: the
-  disturbance acceleration estimated from consecutive (measured) states and the applied input,
+  disturbance acceleration estimated from consecutive (measured) states and the thrust the
+  mixer commands (after its clipping, so rotor saturation is not mistaken for a disturbance),
   ``d̂ = (v_k − v_{k−1})/T − ((f/m) R̄ e3 − g e3)`` (``R̄`` the mean attitude over the tick),
   low-pass filtered with time constant ``tau``; its output ``certificate_violated`` is 1 where
-  ``‖d̂‖`` exceeds the bound ``d̄`` the certificate assumed (``disturbances.bound``).
+  ``‖d̂‖`` exceeds its threshold: the bound ``d̄`` the certificate assumed
+  (``disturbances.bound``), plus ``monitor_floor``, plus an allowance for the declared velocity
+  noise σ_v: the filtered estimate of differenced white noise has the standard deviation
+  ``(a/T) √(2/(2 − a)) σ_v`` per axis (``a = 1 − e^{−T/τ}``), and the allowance is 5 of
+  those on the norm, ``5 √3 (a/T) √(2/(2 − a)) σ_v`` (:func:`noise_allowance`). Under sensor
+  noise the monitor is therefore blind below that level; it says so rather than flag noise.
 
 The constant ``external_force`` (world, N) and ``external_torque`` (body, N m) are a
 ``ConstantVectorSource``; all wrenches are summed into the plant's ``disturbance`` input.
@@ -178,6 +184,17 @@ class SensorNoise(LeafSystem):
         discrete_state.get_mutable_vector(self._meas).SetFromVector(x)
 
 
+#: Default time constant [s] of the monitor's low-pass filter.
+TAU = 0.1
+
+
+def noise_allowance(velocity_sigma: float, period: float, tau: float = TAU) -> float:
+    """``5 √3 (a/T) √(2/(2 − a)) σ_v`` [m/s²], ``a = 1 − e^{−T/τ}``: five standard deviations
+    (on the norm of 3 axes) of the monitor's estimate under white velocity noise σ_v."""
+    a = 1.0 - math.exp(-period / tau)
+    return 5.0 * math.sqrt(3.0) * (a / period) * math.sqrt(2.0 / (2.0 - a)) * velocity_sigma
+
+
 class DisturbanceMonitor(LeafSystem):
     """Estimates the disturbance acceleration ``d̂`` [m/s²] once per control tick and flags
     where ``‖d̂‖`` exceeds the certificate's bound (module docstring).
@@ -187,25 +204,27 @@ class DisturbanceMonitor(LeafSystem):
         name: DisturbanceMonitor
         input_ports:
         - state
-        - u_applied
+        - rotor_speeds_squared
         output_ports:
         - disturbance_estimate
         - certificate_violated
 
     Args:
-        mass, gravity: [kg], [m/s²].
-        bound: d̄ [m/s²] ≥ 0 the certificate assumed.
+        mass, gravity: [kg], [m/s²].  k_f: the rotors' thrust coefficient [N/(rad/s)²].
+        threshold: [m/s²] ≥ 0 above which ``‖d̂‖`` is flagged (the certificate's bound plus
+            the allowances, see the module docstring).
         period: T [s], the control period.
         tau: [s] > 0, time constant of the estimate's low-pass filter.
     """
 
-    def __init__(self, mass, gravity, bound, period, tau=0.05):
+    def __init__(self, mass, gravity, k_f, threshold, period, tau=TAU):
         super().__init__()
-        self.m, self.g, self.bound = float(mass), float(gravity), float(bound)
+        self.m, self.g, self.k_f = float(mass), float(gravity), float(k_f)
+        self.bound = float(threshold)
         self.T = float(period)
         self._a = 1.0 - math.exp(-self.T / float(tau))
         self._x = self.DeclareVectorInputPort("state", qs.NUM_STATES)
-        self._u = self.DeclareVectorInputPort("u_applied", 4)
+        self._u = self.DeclareVectorInputPort("rotor_speeds_squared", 4)
         # previous (v, body z, f), the estimate, the flag, a started flag
         self._prev = self.DeclareDiscreteState(8)
         self._est = self.DeclareDiscreteState(3)
@@ -216,7 +235,7 @@ class DisturbanceMonitor(LeafSystem):
 
     def _update(self, context, discrete_state):
         x = self._x.Eval(context)
-        f = float(self._u.Eval(context)[0])
+        f = self.k_f * float(np.sum(self._u.Eval(context)))
         prev = context.get_discrete_state(self._prev).CopyToVector()
         est = context.get_discrete_state(self._est).CopyToVector()
         v, bz = np.asarray(x[qs.V]), np.asarray(x[qs.BODY_Z])

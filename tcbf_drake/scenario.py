@@ -217,7 +217,9 @@ class DisturbancesSection:
     gusts and the noise. ``bound`` [m/s²] is the disturbance acceleration the certificate is
     told about: the acceleration formulation tightens its rows by it (``ε + bound``), and the
     ``DisturbanceMonitor`` flags the ticks where its estimate exceeds it (plus
-    ``monitor_floor`` [m/s²], the estimate's error without disturbance)."""
+    ``monitor_floor`` [m/s²], the estimate's error without disturbance, and an allowance for
+    the declared velocity noise). ``monitor: true`` adds the monitor even without any
+    disturbance (it is added whenever one is on)."""
 
     seed: int = 0
     wind: WindSection = field(default_factory=WindSection)
@@ -228,6 +230,7 @@ class DisturbancesSection:
     delay_ticks: int = 0
     bound: float = 0.0
     monitor_floor: float = 0.5
+    monitor: bool = False
 
     def active(self) -> bool:
         """Whether any disturbance or fault is on (the monitor is added only then, or with a

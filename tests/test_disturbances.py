@@ -15,11 +15,13 @@ from pydrake.systems.primitives import ConstantVectorSource, LogVectorOutput
 from tcbf_drake.builder import MakeNavigationDiagram, make_formulation, make_transfer
 from tcbf_drake.cli import main
 from tcbf_drake.disturbances import (
+    TAU,
     DisturbanceMonitor,
     RotorEfficiency,
     SensorNoise,
     WindDrag,
     WrenchSum,
+    noise_allowance,
 )
 from tcbf_drake.quadrotor import state as qs
 from tcbf_drake.quadrotor.state import QuadrotorState
@@ -223,13 +225,36 @@ def test_monitor_is_quiet_without_disturbance():
     b = DiagramBuilder()
     plant = b.AddSystem(QuadrotorPlant(params))
     w2 = b.AddSystem(ConstantVectorSource(np.full(4, params.hover_omega2)))
-    f = b.AddSystem(ConstantVectorSource([params.mass * params.gravity, 0, 0, 0]))
-    mon = b.AddSystem(DisturbanceMonitor(params.mass, params.gravity, 0.01, 0.002))
+    mon = b.AddSystem(DisturbanceMonitor(params.mass, params.gravity, params.k_f, 0.01, 0.002))
     b.Connect(w2.get_output_port(), plant.get_rotor_speeds_squared_input_port())
     b.Connect(plant.get_state_output_port(), mon.get_input_port(0))
-    b.Connect(f.get_output_port(), mon.get_input_port(1))
+    b.Connect(w2.get_output_port(), mon.get_input_port(1))
     est = LogVectorOutput(mon.GetOutputPort("disturbance_estimate"), b, 0.002)
     sim = Simulator(b.Build())
     plant.GetMyMutableContextFromRoot(sim.get_mutable_context()).SetContinuousState(hover_state())
     sim.AdvanceTo(1.0)
     assert np.max(np.abs(est.FindLog(sim.get_context()).data())) < 1e-9
+
+
+def test_noise_allowance_is_five_sigma_of_the_estimate_under_velocity_noise():
+    """The monitor on a hovering vehicle seen through velocity noise σ_v: the estimate's
+    standard deviation per axis is the closed form (a/T)√(2/(2 − a)) σ_v."""
+    sc = load_scenario("head_on")
+    params = sc.vehicle_params()
+    T, sigma_v = 0.002, 0.05
+    b = DiagramBuilder()
+    src = b.AddSystem(ConstantVectorSource(hover_state()))
+    noise = b.AddSystem(SensorNoise(0.0, sigma_v, 0.0, 0.0, period=T, seed=2))
+    w2 = b.AddSystem(ConstantVectorSource(np.full(4, params.hover_omega2)))
+    mon = b.AddSystem(DisturbanceMonitor(params.mass, params.gravity, params.k_f, 0.0, T))
+    b.Connect(src.get_output_port(), noise.get_input_port(0))
+    b.Connect(noise.GetOutputPort("measured_state"), mon.get_input_port(0))
+    b.Connect(w2.get_output_port(), mon.get_input_port(1))
+    log = LogVectorOutput(mon.GetOutputPort("disturbance_estimate"), b, T)
+    sim = Simulator(b.Build())
+    sim.AdvanceTo(40.0)
+    d = log.FindLog(sim.get_context()).data()[:, 500:]
+    a = 1.0 - math.exp(-T / TAU)
+    expected = (a / T) * math.sqrt(2.0 / (2.0 - a)) * sigma_v
+    np.testing.assert_allclose(d.std(axis=1), expected, rtol=0.1)
+    assert noise_allowance(sigma_v, T) == pytest.approx(5 * math.sqrt(3) * expected)

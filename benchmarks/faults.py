@@ -1,0 +1,165 @@
+"""Fault table: filtered flights under disturbances and faults, with and without the
+disturbance bound in the certificate (``disturbances.bound``).
+
+    python -m benchmarks.faults [--seeds 5] [--workers 2] [--out benchmarks/results]
+
+Every stress level is flown on shipped scenarios whose nominal path runs into the obstacles,
+once per seed (the seed draws the gusts and the noise), in the acceleration formulation, with
+``bound = 0`` (the certificate knows nothing of the disturbance) and with the level's bound.
+A *warning* is a flight in which the disturbance monitor flagged ``‖d̂‖ > bound + floor``;
+*warned before contact* counts the collisions whose first flag came before the first
+contact. Writes ``faults.json`` and ``faults.md`` (the table in README).
+"""
+
+from __future__ import annotations
+
+import argparse
+import copy
+import json
+import time
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+
+import numpy as np
+
+SCENARIOS = ("head_on", "straight_passage", "straight_forest_20", "straight_offset_head_on")
+
+#: Stress level -> (disturbances fields, the bound [m/s²] the certificate is told).
+LEVELS = {
+    "none": ({}, 0.5),
+    "moderate": (
+        {
+            "wind.mean": "0,4,0",
+            "wind.gust_sigma": "4",
+            "rotor_efficiency.factor": "0.8",
+            "rotor_efficiency.onset": "2",
+            "sensor_noise.position": "0.01",
+            "sensor_noise.velocity": "0.05",
+            "sensor_noise.attitude_deg": "1",
+            "delay_ticks": "10",
+        },
+        1.5,
+    ),
+    "severe": (
+        {
+            "wind.mean": "0,4,0",
+            "wind.gust_sigma": "8",
+            "rotor_efficiency.factor": "0.6",
+            "rotor_efficiency.onset": "2",
+        },
+        3.0,
+    ),
+}
+
+
+def fly_one(job):
+    """One filtered flight; returns its row (runs in a worker process)."""
+    from tcbf_drake.quadrotor import state as qs
+    from tcbf_drake.scenario import load_scenario, set_param, validate_scenario
+    from tcbf_drake.simulate import fly
+
+    name, level, seed, with_bound = job
+    fields, bound = LEVELS[level]
+    sc = load_scenario(name)
+    for key, value in fields.items():
+        set_param(sc, f"disturbances.{key}", value)
+    sc.disturbances.seed = seed
+    sc.disturbances.monitor = True  # the warning column in every cell, "none" included
+    if with_bound:
+        sc.disturbances.bound = bound
+    else:  # the monitor still watches (for the warning column), the rows are not tightened
+        sc.disturbances.monitor_floor = bound
+    validate_scenario(sc)
+    sc_flown = copy.deepcopy(sc)
+    t0 = time.process_time()
+    result, nav = fly(sc_flown)
+    cpu = time.process_time() - t0
+    logs, m = result.logs, result.metrics
+    p = logs["state"][qs.P].T
+    t = logs["state_t"]
+    dist = np.linalg.norm(p[:, None] - sc.centers[None], axis=2) - sc.radii - nav.params.body_radius
+    hit = np.flatnonzero(dist.min(axis=1) < 0)
+    flags = logs.get("certificate_violated")
+    flag_t = None
+    if flags is not None and np.any(flags[0] > 0.5):
+        flag_t = float(logs["certificate_violated_t"][np.argmax(flags[0] > 0.5)])
+    return {
+        "scenario": name,
+        "level": level,
+        "seed": seed,
+        "bound": bool(with_bound),
+        "collided": bool(m.collided),
+        "min_clearance": m.min_clearance_true,
+        "reached_goal": bool(m.reached_goal),
+        "qp_failures": m.qp_failures,
+        "slack_ticks": m.slack_ticks,
+        "warning_ticks": m.certificate_violated_ticks,
+        "max_disturbance_estimate": m.max_disturbance_estimate,
+        "first_warning": flag_t,
+        "first_contact": float(t[hit[0]]) if len(hit) else None,
+        "cpu_s": cpu,
+    }
+
+
+def table(rows) -> str:
+    lines = [
+        "| stress | bound in the certificate | flights | collisions | warned | warned before "
+        "contact | min clearance [m] | reached goal | QP failures | max ‖d̂‖ [m/s²] |",
+        "|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for level, (_, bound) in LEVELS.items():
+        for with_bound in (False, True):
+            rs = [r for r in rows if r["level"] == level and r["bound"] == with_bound]
+            if not rs:
+                continue
+            col = [r for r in rs if r["collided"]]
+            warned = [r for r in rs if r["warning_ticks"] > 0]
+            before = [
+                r
+                for r in col
+                if r["first_warning"] is not None and r["first_warning"] < r["first_contact"]
+            ]
+            label = f"{bound:g} m/s²" if with_bound else "none (0)"
+            lines.append(
+                f"| {level} | {label} | {len(rs)} | {len(col)} | {len(warned)} | "
+                f"{len(before)}/{len(col)} | {min(r['min_clearance'] for r in rs):+.3f} | "
+                f"{sum(r['reached_goal'] for r in rs)} | {sum(r['qp_failures'] for r in rs)} | "
+                f"{max(r['max_disturbance_estimate'] for r in rs):.2f} |"
+            )
+    return "\n".join(lines)
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--seeds", type=int, default=5)
+    ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--out", default=str(Path(__file__).resolve().parent / "results"))
+    args = ap.parse_args(argv)
+    jobs = [
+        (name, level, seed, with_bound)
+        for level in LEVELS
+        for with_bound in (False, True)
+        for name in SCENARIOS
+        for seed in range(args.seeds)
+    ]
+    t0 = time.perf_counter()
+    with ProcessPoolExecutor(max_workers=args.workers) as pool:
+        rows = list(pool.map(fly_one, jobs))
+    wall = time.perf_counter() - t0
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "faults.json").write_text(
+        json.dumps({"levels": {k: v[0] for k, v in LEVELS.items()}, "rows": rows}, indent=1)
+    )
+    md = table(rows)
+    (out / "faults.md").write_text(
+        f"{md}\n\n{len(rows)} flights on {', '.join(SCENARIOS)}, {args.seeds} seeds, "
+        f"{wall:.0f} s wall on {args.workers} workers.\n"
+    )
+    print(md)
+    print(f"{len(rows)} flights, {wall:.0f} s; wrote {out}/faults.json and faults.md")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
