@@ -50,8 +50,8 @@ from tcbf_drake.nominal.reference import check_controller_contract
 from tcbf_drake.nominal.se3 import SE3Controller
 from tcbf_drake.nominal.source import MinimumSnapSource
 from tcbf_drake.quadrotor.params import QuadrotorParams
-from tcbf_drake.quadrotor.plant import QuadrotorGeometry, QuadrotorPlant, RotorMixer
-from tcbf_drake.safety.filter import TcbfFilter, rotor_polytope
+from tcbf_drake.quadrotor.plant import QuadrotorGeometry, QuadrotorPlant, RotorMixer, rotor_polytope
+from tcbf_drake.safety.filter import TcbfFilter
 from tcbf_drake.safety.formulations import (
     FORMULATIONS,
     AccelerationFormulation,

@@ -365,7 +365,7 @@ def paper_rows(scenario: Scenario, params: QuadrotorParams, input_set: str, *, r
     """``(rows, G, h)`` of the paper's tCBF-QP on ``u2 = (f, M)`` (eq. (19)); ``rotor`` is the
     rotor box with ``floor_fraction = rotor_floor`` (default 0.0, the plain ``[0, ω²_max]``)."""
     from tcbf_drake.builder import make_transfer
-    from tcbf_drake.safety.filter import rotor_polytope
+    from tcbf_drake.quadrotor.plant import rotor_polytope
 
     _check_input_set(input_set)
     transfer = make_transfer(scenario, params)
@@ -476,7 +476,7 @@ def backstep_rows(scenario: Scenario, params: QuadrotorParams, input_set: str, *
     ``safe_only`` a sample must have ``b3_j ≥ −1e-9`` for the other obstacles.
     """
     from tcbf_drake.builder import make_formulation, make_transfer
-    from tcbf_drake.safety.filter import rotor_polytope
+    from tcbf_drake.quadrotor.plant import rotor_polytope
 
     _check_input_set(input_set)
     sec = scenario.filter

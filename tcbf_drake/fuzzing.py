@@ -37,7 +37,8 @@ HOSTILE_VALUES = (
     True,
 )
 
-#: Scenario fields a mutation may replace: (section or None for top level, key).
+#: Scenario fields a mutation may replace: (section — dotted when nested — or None for the top
+#: level, key).
 FIELDS = (
     (None, "name"),
     (None, "duration"),
@@ -71,6 +72,22 @@ FIELDS = (
     ("vehicle", "arm_length"),
     ("vehicle", "rotor_speed_max"),
     ("vehicle", "body_radius"),
+    ("disturbances", "seed"),
+    ("disturbances", "external_force"),
+    ("disturbances", "external_torque"),
+    ("disturbances", "delay_ticks"),
+    ("disturbances", "bound"),
+    ("disturbances", "monitor_floor"),
+    ("disturbances", "monitor"),
+    ("disturbances.wind", "mean"),
+    ("disturbances.wind", "gust_sigma"),
+    ("disturbances.wind", "gust_length"),
+    ("disturbances.wind", "airspeed"),
+    ("disturbances.rotor_efficiency", "rotor"),
+    ("disturbances.rotor_efficiency", "factor"),
+    ("disturbances.rotor_efficiency", "onset"),
+    ("disturbances.sensor_noise", "velocity"),
+    ("disturbances.sensor_noise", "attitude_deg"),
 )
 
 BASE = {
@@ -95,7 +112,11 @@ def mutated_scenario(mutations) -> str:
     for fi, vi in mutations:
         section, key = FIELDS[fi % len(FIELDS)]
         value = HOSTILE_VALUES[vi % len(HOSTILE_VALUES)]
-        target = doc if section is None else doc.setdefault(section, {})
+        target = doc
+        for part in [] if section is None else section.split("."):
+            if not isinstance(target.get(part), dict):
+                target[part] = {}
+            target = target[part]
         target[key] = value
     return yaml.safe_dump(doc)
 

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import itertools
+
 import numpy as np
 from pydrake.common.value import Value
 from pydrake.geometry import FramePoseVector, SceneGraph
@@ -324,3 +326,27 @@ class RotorMixer(LeafSystem):
     def _calc_sat(self, context, output: BasicVector):
         w2 = self.inverse @ self._in.Eval(context)
         output.SetFromVector(((w2 < 0.0) | (w2 > self.params.omega2_max)).astype(float))
+
+
+#: Default rotor floor of the filter's input set, as a fraction of the hover command ω²_hover.
+ROTOR_FLOOR_FRACTION = 0.25
+
+
+def rotor_polytope(params, floor_fraction: float = ROTOR_FLOOR_FRACTION):
+    """``(G, h, vertices)`` of the filter's input set on ``(f, M)``: the rotor box
+    ``ω²_min ≤ mixer⁻¹ (f, M) ≤ ω²_max`` with ``ω²_min = floor_fraction · mg/(4k_F)``.
+
+    Why a floor: the rotor limits ``[0, ω²_max]`` would let the slack stage cut the thrust to
+    0 N, and at zero thrust the box leaves no moment authority, so the attitude loop is lost
+    and the vehicle tumbles (seen in forest_c). With the floor, every stage keeps
+    ``f ≥ 4 k_F ω²_min`` and moments around it. ``floor_fraction = 0`` gives the plain limits.
+    """
+    if not 0.0 <= floor_fraction < 1.0:
+        raise ValueError(f"rotor_polytope: floor_fraction must be in [0, 1), got {floor_fraction}")
+    Mx = mixer_matrix(params)
+    Minv = np.linalg.inv(Mx)
+    lo = floor_fraction * params.hover_omega2
+    G = np.vstack([Minv, -Minv])
+    h = np.concatenate([np.full(4, params.omega2_max), np.full(4, -lo)])
+    corners = np.array(list(itertools.product([lo, params.omega2_max], repeat=4)))
+    return G, h, corners @ Mx.T

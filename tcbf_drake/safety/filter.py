@@ -45,7 +45,6 @@ not change the solution.
 
 from __future__ import annotations
 
-import itertools
 from dataclasses import dataclass
 
 import numpy as np
@@ -53,6 +52,7 @@ from pydrake.solvers import ClarabelSolver, MathematicalProgram, OsqpSolver, Sol
 from pydrake.systems.framework import LeafSystem
 
 from tcbf_drake.core.transfer import TransferredBarrier
+from tcbf_drake.quadrotor.plant import ROTOR_FLOOR_FRACTION, rotor_polytope  # noqa: F401
 from tcbf_drake.safety import ldp
 from tcbf_drake.safety.formulations import PaperFormulation
 
@@ -568,29 +568,3 @@ class TcbfFilter(LeafSystem):
         out = self.filter(self._state.Eval(context), self._u_nom.Eval(context), a_nom, u_prev)
         for name, index in self._groups.items():
             discrete_state.get_mutable_vector(index).SetFromVector(np.atleast_1d(out[name]))
-
-
-#: Default rotor floor of the filter's input set, as a fraction of the hover command ω²_hover.
-ROTOR_FLOOR_FRACTION = 0.25
-
-
-def rotor_polytope(params, floor_fraction: float = ROTOR_FLOOR_FRACTION):
-    """``(G, h, vertices)`` of the filter's input set on ``(f, M)``: the rotor box
-    ``ω²_min ≤ mixer⁻¹ (f, M) ≤ ω²_max`` with ``ω²_min = floor_fraction · mg/(4k_F)``.
-
-    Why a floor: the rotor limits ``[0, ω²_max]`` would let the slack stage cut the thrust to
-    0 N, and at zero thrust the box leaves no moment authority, so the attitude loop is lost
-    and the vehicle tumbles (seen in forest_c). With the floor, every stage keeps
-    ``f ≥ 4 k_F ω²_min`` and moments around it. ``floor_fraction = 0`` gives the plain limits.
-    """
-    from tcbf_drake.quadrotor.params import mixer_matrix
-
-    if not 0.0 <= floor_fraction < 1.0:
-        raise ValueError(f"rotor_polytope: floor_fraction must be in [0, 1), got {floor_fraction}")
-    Mx = mixer_matrix(params)
-    Minv = np.linalg.inv(Mx)
-    lo = floor_fraction * params.hover_omega2
-    G = np.vstack([Minv, -Minv])
-    h = np.concatenate([np.full(4, params.omega2_max), np.full(4, -lo)])
-    corners = np.array(list(itertools.product([lo, params.omega2_max], repeat=4)))
-    return G, h, corners @ Mx.T

@@ -1,27 +1,5 @@
-"""Safety campaigns: Monte-Carlo flights over seeded random worlds, on Dask.
-
-``tcbf-drake campaign --worlds N --seed S [--workers K] [--scheduler ADDRESS]
-[--param NAME=V1,V2,...] --out DIR`` flies the nominal and the filtered flight on every world
-(and every parameter combination) and appends one row per flight to ``DIR/results.csv`` as
-each finishes, so a crash loses nothing and a rerun skips finished flights; then writes
-``DIR/report.md`` and plots.
-
-Random worlds (:func:`random_world`), with ``rng = numpy.random.default_rng([seed, index])``:
-
-* box ``[0, 10] × [0, 10] × [0, 4]`` m; start ``(1, U(2, 8), U(1, 3))``, goal
-  ``(9, U(2, 8), U(1, 3))``;
-* a guaranteed free path: a polyline start → ``(5, U(1.5, 8.5), U(1, 3))`` → goal; no sphere
-  may come closer to it than body radius + planner margin + 0.15 m;
-* ``n ~ U{6, …, 14}`` spheres, radius ``U(0.4, 1.0)`` m, centre uniform in
-  ``[2.5, 7.5] × [0.5, 9.5] × [0.3, 3.7]``, rejected (and redrawn, at most 2000 draws) if it
-  violates the free path or comes within 0.5 m of start or goal (inflated);
-* the RRT* seed is the world index. Worlds are written as scenario YAML that ``tcbf-drake fly``
-  accepts (``DIR/worlds/world_0000.yaml``, ``world_0001.yaml``, …).
-
-Execution: a Dask ``LocalCluster`` with one single-threaded worker process per core by default
-(``--workers``), or an existing cluster (``--scheduler tcp://host:8786``). A flight that
-raises, or whose worker dies, is retried once; then it is recorded as failed with its error.
-"""
+"""Campaign execution: the flights on Dask, one fsynced CSV row per flight as it finishes
+(resumable: a rerun skips finished flights, re-flies a torn last row)."""
 
 from __future__ import annotations
 
@@ -34,25 +12,20 @@ import sys
 import time
 from pathlib import Path
 
-import numpy as np
-
+from tcbf_drake.campaign.worlds import random_world
 from tcbf_drake.metrics import FlightMetrics
-from tcbf_drake.scenario import (
-    Bounds,
-    Obstacle,
-    PlannerSection,
-    Scenario,
-    ScenarioError,
-    load_scenario,
-    set_param,  # noqa: F401  (re-exported: campaign --param)
-    validate_scenario,
-)
+from tcbf_drake.scenario import ScenarioError, load_scenario, set_param
 
 RUN_KEYS = FlightMetrics.names()
 
+
 #: Columns of an ``ok`` row that must parse as numbers, and as ``True``/``False``.
 _NUMERIC = ("min_clearance_true", "intervention_fraction", "qp_failures", "real_time_factor")
+
+
 _BOOLEAN = ("collided",)
+
+
 #: Columns of results.csv: the flight's identity, then every RUN metric of metrics.json.
 FIELDS = [
     "key",
@@ -65,47 +38,9 @@ FIELDS = [
     *(k for k in RUN_KEYS if k != "filtered"),
     "attempt_pid",
 ]
+
+
 MODES = ("nominal", "filtered")
-
-
-def _segment_distance(p, a, b):
-    d = b - a
-    t = np.clip((p - a) @ d / (d @ d), 0.0, 1.0)
-    return float(np.linalg.norm(a + t * d - p))
-
-
-def random_world(seed: int, index: int, duration: float | None = None) -> Scenario:
-    """World ``index`` of the campaign with seed ``seed`` (distribution in module docstring)."""
-    rng = np.random.default_rng([int(seed), int(index)])
-    start = np.array([1.0, rng.uniform(2, 8), rng.uniform(1, 3)])
-    goal = np.array([9.0, rng.uniform(2, 8), rng.uniform(1, 3)])
-    via = np.array([5.0, rng.uniform(1.5, 8.5), rng.uniform(1, 3)])
-    base = Scenario(
-        name=f"world_{index:04d}",
-        bounds=Bounds([0, 0, 0], [10, 10, 4]),
-        start=start.round(3).tolist(),
-        goal=goal.round(3).tolist(),
-        duration=duration,
-        seed=int(index),
-    )
-    base.planner = PlannerSection(margin=0.05, v_max=2.0, a_max=3.0)
-    params = base.vehicle_params()
-    corridor = params.body_radius + base.planner.margin + 0.15
-    keep_out = params.body_radius + max(base.planner.margin, base.filter.margin) + 0.5
-    n = int(rng.integers(6, 15))
-    obstacles = []
-    for _ in range(2000):
-        if len(obstacles) == n:
-            break
-        c = rng.uniform([2.5, 0.5, 0.3], [7.5, 9.5, 3.7])
-        r = float(rng.uniform(0.4, 1.0))
-        if min(_segment_distance(c, start, via), _segment_distance(c, via, goal)) < r + corridor:
-            continue
-        if min(np.linalg.norm(c - start), np.linalg.norm(c - goal)) < r + keep_out:
-            continue
-        obstacles.append(Obstacle(c.round(3).tolist(), round(r, 3)))
-    base.obstacles = obstacles
-    return validate_scenario(base)
 
 
 def parse_params(specs: list[str]) -> list[dict[str, str]]:
@@ -367,171 +302,3 @@ def _progress_printer(stream=None):
         stream.flush()
 
     return show
-
-
-def wilson_interval(k: int, n: int, z: float = 1.959963984540054) -> tuple[float, float]:
-    """95% Wilson score interval for a binomial proportion ``k/n``."""
-    if n == 0:
-        return (float("nan"), float("nan"))
-    p = k / n
-    den = 1 + z * z / n
-    centre = (p + z * z / (2 * n)) / den
-    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / den
-    return (max(0.0, centre - half), min(1.0, centre + half))
-
-
-def read_rows(csv_path: Path) -> list[dict]:
-    """Rows of the results table; for a key flown more than once (a failure retried by a
-    rerun) the last row counts."""
-    last = {r["key"]: r for r in _valid_rows(Path(csv_path))}
-    return list(last.values())
-
-
-def summarize(csv_path: Path, out: Path | None = None) -> str:
-    """Markdown report (collision rates with 95% CIs, distributions) and plots."""
-    rows = read_rows(csv_path)
-    out = Path(out or Path(csv_path).parent)
-    lines = [f"# Safety campaign: {Path(csv_path).parent.name}", ""]
-    groups = sorted({r["params"] for r in rows})
-    lines += [
-        "| parameters | mode | flights | failed | collisions | collision rate (95% CI) | "
-        "median min clearance [m] | median intervention | QP failures (total) | "
-        "median RTF |",
-        "|---|---|---|---|---|---|---|---|---|---|",
-    ]
-    stats = {}
-    for g in groups:
-        for mode in MODES:
-            rs = [r for r in rows if r["params"] == g and r["mode"] == mode]
-            ok = [r for r in rs if r["status"] == "ok"]
-            k = sum(r["collided"] == "True" for r in ok)
-            lo, hi = wilson_interval(k, len(ok))
-            clear = np.array([float(r["min_clearance_true"]) for r in ok]) if ok else np.array([])
-            interv = (
-                np.array([float(r["intervention_fraction"]) for r in ok]) if ok else np.array([])
-            )
-            qpf = sum(int(float(r["qp_failures"])) for r in ok)
-            rtf = np.array([float(r["real_time_factor"]) for r in ok]) if ok else np.array([])
-            stats[(g, mode)] = (clear, interv, rtf)
-            rate = k / len(ok) if ok else float("nan")
-            med = lambda a: f"{np.median(a):.3f}" if a.size else "–"  # noqa: E731
-            lines.append(
-                f"| {g} | {mode} | {len(rs)} | {len(rs) - len(ok)} | {k} | "
-                f"{rate:.1%} [{lo:.1%}, {hi:.1%}] | {med(clear)} | {med(interv)} | "
-                f"{qpf} | {med(rtf)} |"
-            )
-    failed = [r for r in rows if r["status"] != "ok"]
-    if failed:
-        lines += ["", "## Failed flights", ""]
-        lines += [f"- {r['world']} {r['mode']} {r['params']}: {r['error']}" for r in failed]
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, ax = plt.subplots(1, 3, figsize=(14, 4))
-    for (g, mode), (clear, interv, rtf) in stats.items():
-        label = f"{mode} {g if len(groups) > 1 else ''}".strip()
-        if clear.size:
-            ax[0].hist(clear, bins=20, alpha=0.5, label=label)
-            ax[1].hist(interv, bins=20, alpha=0.5, label=label)
-            ax[2].hist(rtf, bins=20, alpha=0.5, label=label)
-    ax[0].axvline(0, c="k")
-    ax[0].set(xlabel="min true clearance [m]", ylabel="flights")
-    ax[1].set(xlabel="intervention fraction")
-    ax[2].set(xlabel="real-time factor")
-    ax[0].legend()
-    fig.tight_layout()
-    fig.savefig(out / "campaign_distributions.png", dpi=100)
-    plt.close(fig)
-    lines += ["", "![distributions](campaign_distributions.png)", ""]
-    report = "\n".join(lines) + "\n"
-    (out / "report.md").write_text(report)
-    return report
-
-
-def add_campaign_arguments(p) -> None:
-    """Add the ``tcbf-drake campaign`` options to the argparse parser ``p``."""
-    p.add_argument("--worlds", type=int, required=True, help="number of random worlds")
-    p.add_argument("--seed", type=int, default=0, help="campaign seed")
-    p.add_argument(
-        "--workers", type=int, default=None, help="local worker processes (default: all cores)"
-    )
-    p.add_argument(
-        "--scheduler",
-        default=None,
-        help="address of an existing Dask scheduler, e.g. tcp://host:8786",
-    )
-    p.add_argument(
-        "--param",
-        action="append",
-        default=[],
-        help="sweep NAME=V1,V2,... (dotted scenario field, e.g. gains.k_b1=1,2)",
-    )
-    p.add_argument(
-        "--formulation",
-        default=None,
-        help="tCBF-QP formulation(s) for the filtered flights, comma-separated "
-        "(e.g. paper,acceleration; a sweep over filter.formulation)",
-    )
-    p.add_argument(
-        "--planner",
-        default=None,
-        choices=("rrt_star", "straight"),
-        help="nominal planner for every world (straight: the segment start → goal, through "
-        "the obstacles, so that the filter alone must avoid them)",
-    )
-    p.add_argument("--duration", type=float, default=None, help="simulated seconds per flight")
-    p.add_argument("--out", required=True, help="output folder")
-
-
-def campaign_params(args) -> list[str]:
-    """The ``--param`` sweeps with ``--formulation`` and ``--planner`` folded in (as the
-    fields ``filter.formulation`` and ``planner.algorithm``, so they are recorded in the
-    ``params`` column of results.csv and reruns tell them apart)."""
-    params = list(args.param or [])
-    if getattr(args, "formulation", None):
-        params.append(f"filter.formulation={args.formulation}")
-    if getattr(args, "planner", None):
-        params.append(f"planner.algorithm={args.planner}")
-    return params
-
-
-def run_campaign_command(args) -> int:
-    """Entry point of ``tcbf-drake campaign``; exit code 2 on bad input."""
-    try:
-        if args.worlds < 1:
-            raise ScenarioError(f"--worlds: must be >= 1, got {args.worlds}")
-        params = campaign_params(args)
-        for combo in parse_params(params):
-            probe = random_world(args.seed, 0)
-            for name, value in combo.items():
-                set_param(probe, name, value)
-            validate_scenario(probe)
-    except ScenarioError as e:
-        print(f"tcbf-drake campaign: error: {e}", file=sys.stderr)
-        return 2
-    t0 = time.monotonic()
-    try:
-        csv_path = run_campaign(
-            args.worlds,
-            args.seed,
-            Path(args.out),
-            args.workers,
-            args.scheduler,
-            params,
-            args.duration,
-        )
-    except KeyboardInterrupt:
-        print(
-            f"\n[tcbf-drake] campaign interrupted; the finished flights are in "
-            f"{Path(args.out) / 'results.csv'}: run the same command again to resume",
-            file=sys.stderr,
-        )
-        return 130
-    print(summarize(csv_path))
-    print(
-        f"[tcbf-drake] campaign finished in {time.monotonic() - t0:.0f} s; wrote {csv_path} "
-        f"and {Path(args.out) / 'report.md'}"
-    )
-    return 0

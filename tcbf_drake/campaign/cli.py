@@ -1,0 +1,101 @@
+"""The ``tcbf-drake campaign`` command."""
+
+from __future__ import annotations
+
+import sys
+import time
+from pathlib import Path
+
+from tcbf_drake.campaign.execution import parse_params
+from tcbf_drake.campaign.report import summarize
+from tcbf_drake.campaign.worlds import random_world
+from tcbf_drake.scenario import ScenarioError, set_param, validate_scenario
+
+
+def add_campaign_arguments(p) -> None:
+    """Add the ``tcbf-drake campaign`` options to the argparse parser ``p``."""
+    p.add_argument("--worlds", type=int, required=True, help="number of random worlds")
+    p.add_argument("--seed", type=int, default=0, help="campaign seed")
+    p.add_argument(
+        "--workers", type=int, default=None, help="local worker processes (default: all cores)"
+    )
+    p.add_argument(
+        "--scheduler",
+        default=None,
+        help="address of an existing Dask scheduler, e.g. tcp://host:8786",
+    )
+    p.add_argument(
+        "--param",
+        action="append",
+        default=[],
+        help="sweep NAME=V1,V2,... (dotted scenario field, e.g. gains.k_b1=1,2)",
+    )
+    p.add_argument(
+        "--formulation",
+        default=None,
+        help="tCBF-QP formulation(s) for the filtered flights, comma-separated "
+        "(e.g. paper,acceleration; a sweep over filter.formulation)",
+    )
+    p.add_argument(
+        "--planner",
+        default=None,
+        choices=("rrt_star", "straight"),
+        help="nominal planner for every world (straight: the segment start → goal, through "
+        "the obstacles, so that the filter alone must avoid them)",
+    )
+    p.add_argument("--duration", type=float, default=None, help="simulated seconds per flight")
+    p.add_argument("--out", required=True, help="output folder")
+
+
+def campaign_params(args) -> list[str]:
+    """The ``--param`` sweeps with ``--formulation`` and ``--planner`` folded in (as the
+    fields ``filter.formulation`` and ``planner.algorithm``, so they are recorded in the
+    ``params`` column of results.csv and reruns tell them apart)."""
+    params = list(args.param or [])
+    if getattr(args, "formulation", None):
+        params.append(f"filter.formulation={args.formulation}")
+    if getattr(args, "planner", None):
+        params.append(f"planner.algorithm={args.planner}")
+    return params
+
+
+def run_campaign_command(args) -> int:
+    """Entry point of ``tcbf-drake campaign``; exit code 2 on bad input."""
+    try:
+        if args.worlds < 1:
+            raise ScenarioError(f"--worlds: must be >= 1, got {args.worlds}")
+        params = campaign_params(args)
+        for combo in parse_params(params):
+            probe = random_world(args.seed, 0)
+            for name, value in combo.items():
+                set_param(probe, name, value)
+            validate_scenario(probe)
+    except ScenarioError as e:
+        print(f"tcbf-drake campaign: error: {e}", file=sys.stderr)
+        return 2
+    t0 = time.monotonic()
+    try:
+        import tcbf_drake.campaign as campaign  # the public entry point (patchable in tests)
+
+        csv_path = campaign.run_campaign(
+            args.worlds,
+            args.seed,
+            Path(args.out),
+            args.workers,
+            args.scheduler,
+            params,
+            args.duration,
+        )
+    except KeyboardInterrupt:
+        print(
+            f"\n[tcbf-drake] campaign interrupted; the finished flights are in "
+            f"{Path(args.out) / 'results.csv'}: run the same command again to resume",
+            file=sys.stderr,
+        )
+        return 130
+    print(summarize(csv_path))
+    print(
+        f"[tcbf-drake] campaign finished in {time.monotonic() - t0:.0f} s; wrote {csv_path} "
+        f"and {Path(args.out) / 'report.md'}"
+    )
+    return 0

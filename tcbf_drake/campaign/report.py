@@ -1,0 +1,91 @@
+"""Campaign report: Wilson intervals, the results table and the plots of ``report.md``."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+
+from tcbf_drake.campaign.execution import MODES, _valid_rows
+
+
+def wilson_interval(k: int, n: int, z: float = 1.959963984540054) -> tuple[float, float]:
+    """95% Wilson score interval for a binomial proportion ``k/n``."""
+    if n == 0:
+        return (float("nan"), float("nan"))
+    p = k / n
+    den = 1 + z * z / n
+    centre = (p + z * z / (2 * n)) / den
+    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / den
+    return (max(0.0, centre - half), min(1.0, centre + half))
+
+
+def read_rows(csv_path: Path) -> list[dict]:
+    """Rows of the results table; for a key flown more than once (a failure retried by a
+    rerun) the last row counts."""
+    last = {r["key"]: r for r in _valid_rows(Path(csv_path))}
+    return list(last.values())
+
+
+def summarize(csv_path: Path, out: Path | None = None) -> str:
+    """Markdown report (collision rates with 95% CIs, distributions) and plots."""
+    rows = read_rows(csv_path)
+    out = Path(out or Path(csv_path).parent)
+    lines = [f"# Safety campaign: {Path(csv_path).parent.name}", ""]
+    groups = sorted({r["params"] for r in rows})
+    lines += [
+        "| parameters | mode | flights | failed | collisions | collision rate (95% CI) | "
+        "median min clearance [m] | median intervention | QP failures (total) | "
+        "median RTF |",
+        "|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    stats = {}
+    for g in groups:
+        for mode in MODES:
+            rs = [r for r in rows if r["params"] == g and r["mode"] == mode]
+            ok = [r for r in rs if r["status"] == "ok"]
+            k = sum(r["collided"] == "True" for r in ok)
+            lo, hi = wilson_interval(k, len(ok))
+            clear = np.array([float(r["min_clearance_true"]) for r in ok]) if ok else np.array([])
+            interv = (
+                np.array([float(r["intervention_fraction"]) for r in ok]) if ok else np.array([])
+            )
+            qpf = sum(int(float(r["qp_failures"])) for r in ok)
+            rtf = np.array([float(r["real_time_factor"]) for r in ok]) if ok else np.array([])
+            stats[(g, mode)] = (clear, interv, rtf)
+            rate = k / len(ok) if ok else float("nan")
+            med = lambda a: f"{np.median(a):.3f}" if a.size else "–"  # noqa: E731
+            lines.append(
+                f"| {g} | {mode} | {len(rs)} | {len(rs) - len(ok)} | {k} | "
+                f"{rate:.1%} [{lo:.1%}, {hi:.1%}] | {med(clear)} | {med(interv)} | "
+                f"{qpf} | {med(rtf)} |"
+            )
+    failed = [r for r in rows if r["status"] != "ok"]
+    if failed:
+        lines += ["", "## Failed flights", ""]
+        lines += [f"- {r['world']} {r['mode']} {r['params']}: {r['error']}" for r in failed]
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(1, 3, figsize=(14, 4))
+    for (g, mode), (clear, interv, rtf) in stats.items():
+        label = f"{mode} {g if len(groups) > 1 else ''}".strip()
+        if clear.size:
+            ax[0].hist(clear, bins=20, alpha=0.5, label=label)
+            ax[1].hist(interv, bins=20, alpha=0.5, label=label)
+            ax[2].hist(rtf, bins=20, alpha=0.5, label=label)
+    ax[0].axvline(0, c="k")
+    ax[0].set(xlabel="min true clearance [m]", ylabel="flights")
+    ax[1].set(xlabel="intervention fraction")
+    ax[2].set(xlabel="real-time factor")
+    ax[0].legend()
+    fig.tight_layout()
+    fig.savefig(out / "campaign_distributions.png", dpi=100)
+    plt.close(fig)
+    lines += ["", "![distributions](campaign_distributions.png)", ""]
+    report = "\n".join(lines) + "\n"
+    (out / "report.md").write_text(report)
+    return report
