@@ -26,6 +26,7 @@ Every error is a :class:`ScenarioError` (a ``ValueError``) naming the field and 
 import dataclasses
 import math
 import re
+import typing
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Optional
@@ -82,31 +83,29 @@ class VehicleSection:
     body_radius: Optional[float] = None
 
 
-@dataclass
-class GainsSection:
-    """Transfer gains (Sec. 4.1-4.2) and SE(3) gains (Sec. 4.3)."""
+def _subset(section, config_class):
+    """``config_class`` built from the fields of ``section`` it defines (a section inherits
+    them: each field and its default is written once, in the library's config class)."""
+    return config_class(
+        **{f.name: getattr(section, f.name) for f in dataclasses.fields(config_class)}
+    )
 
-    Kp: float = TransferGains.Kp
-    Kv: float = TransferGains.Kv
-    Q: float = TransferGains.Q
-    k_b1: float = TransferGains.k_b1
-    k_b2: float = TransferGains.k_b2
-    eta: float = TransferGains.eta
-    s0: float = TransferGains.s0
-    k_p: float = SE3Gains.k_p
-    k_v: float = SE3Gains.k_v
-    k_R: float = SE3Gains.k_R
-    k_Omega: float = SE3Gains.k_Omega
+
+@dataclass
+class GainsSection(SE3Gains, TransferGains):
+    """Transfer gains (Sec. 4.1-4.2; the fields of :class:`TransferGains`) and SE(3) gains
+    (Sec. 4.3; the fields of :class:`SE3Gains`): the section *is* those classes' fields, so a
+    new gain there is a new YAML key here, with its default."""
 
     def transfer(self) -> TransferGains:
-        return TransferGains(self.Kp, self.Kv, self.Q, self.k_b1, self.k_b2, self.eta, self.s0)
+        return _subset(self, TransferGains)
 
     def se3(self) -> SE3Gains:
-        return SE3Gains(self.k_p, self.k_v, self.k_R, self.k_Omega)
+        return _subset(self, SE3Gains)
 
 
 @dataclass
-class FilterSection:
+class FilterSection(FilterConfig):
     """``margin`` [m] is added to obstacle + body radius to give the inflated ρ_i;
     ``rotor_floor`` is the filter's lowest rotor command as a fraction of hover
     (see :func:`tcbf_drake.safety.filter.rotor_polytope`; in the acceleration formulation, the
@@ -122,10 +121,8 @@ class FilterSection:
     ``γ`` is ``gains.k_b2``.
     """
 
-    rate: float = FilterConfig.rate
-    solver: str = FilterConfig.solver
+    # rate, solver, residual_tol, slack_penalty, prune_rows: inherited from FilterConfig
     margin: float = 0.1
-    slack_penalty: float = FilterConfig.slack_penalty
     rotor_floor: float = ROTOR_FLOOR_FRACTION
     formulation: str = DEFAULT_FORMULATION
     epsilon: float = DEFAULT_EPSILON
@@ -135,11 +132,11 @@ class FilterSection:
     nu: float = BackstepGains.nu
 
     def config(self) -> FilterConfig:
-        return FilterConfig(rate=self.rate, solver=self.solver, slack_penalty=self.slack_penalty)
+        return _subset(self, FilterConfig)
 
 
 @dataclass
-class PlannerSection:
+class PlannerSection(PlannerConfig, MinimumSnapConfig):
     """``margin`` [m] is added to obstacle + body radius for RRT*'s collision checks.
 
     ``algorithm``: ``rrt_star`` (default, Sec. 4.3) or ``straight`` — the straight segment
@@ -147,21 +144,29 @@ class PlannerSection:
     trajectory that goes through obstacles.
     """
 
+    # v_max, a_max (MinimumSnapConfig); time_budget, max_iterations, range, goal_bias,
+    # simplify (PlannerConfig): inherited
     algorithm: str = "rrt_star"
-    time_budget: float = PlannerConfig.time_budget
-    max_iterations: int = PlannerConfig.max_iterations
-    range: float = PlannerConfig.range
     margin: float = 0.3
-    v_max: float = MinimumSnapConfig.v_max
-    a_max: float = MinimumSnapConfig.a_max
 
     def planner(self) -> PlannerConfig:
-        return PlannerConfig(
-            time_budget=self.time_budget, max_iterations=self.max_iterations, range=self.range
-        )
+        return _subset(self, PlannerConfig)
 
     def minsnap(self) -> MinimumSnapConfig:
-        return MinimumSnapConfig(v_max=self.v_max, a_max=self.a_max)
+        return _subset(self, MinimumSnapConfig)
+
+
+def _resolve_field_types(*classes) -> None:
+    """Replace string annotations (PEP 563, as in the config modules the sections inherit
+    from) by the types: Drake's ``yaml_load_typed`` reads ``Field.type`` as it is."""
+    for cls in classes:
+        hints = typing.get_type_hints(cls)
+        for f in dataclasses.fields(cls):
+            if isinstance(f.type, str):
+                f.type = hints[f.name]
+
+
+_resolve_field_types(GainsSection, FilterSection, PlannerSection)
 
 
 @dataclass
@@ -421,6 +426,14 @@ def validate_scenario(s: Scenario) -> Scenario:
         )
     _finite_in(s.filter.rate, "filter.rate", 0.0, MAX_RATE_HZ, unit=" Hz")
     _finite_in(s.filter.slack_penalty, "filter.slack_penalty", 0.0, 1e12)
+    _finite_in(s.filter.residual_tol, "filter.residual_tol", 0.0, 1e-1)
+    _finite_in(s.planner.goal_bias, "planner.goal_bias", 0.0, 1.0, lo_open=False)
+    for key, value in (
+        ("filter.prune_rows", s.filter.prune_rows),
+        ("planner.simplify", s.planner.simplify),
+    ):
+        if not isinstance(value, bool):
+            raise ScenarioError(f"{key}: expected true or false, got {show(value)}")
     if s.filter.formulation not in FORMULATIONS:
         raise ScenarioError(
             f"filter.formulation: unknown formulation {s.filter.formulation!r}; valid names "

@@ -486,3 +486,38 @@ def test_cli_unknown_option_is_usage_error(capsys):
         main(["fly", "--bogus"])
     assert info.value.code == 2
     assert "--bogus" in capsys.readouterr().err
+
+
+def test_sections_are_the_config_classes(tmp_path):
+    """One definition per field: each library config's fields are its section's YAML keys,
+    with the same defaults, and a value in the file reaches the config object."""
+    import dataclasses
+
+    from tcbf_drake.core.instances import TransferGains
+    from tcbf_drake.nominal.minsnap import MinimumSnapConfig
+    from tcbf_drake.nominal.planner import PlannerConfig
+    from tcbf_drake.nominal.se3 import SE3Gains
+    from tcbf_drake.safety.filter import FilterConfig
+    from tcbf_drake.scenario import FilterSection, GainsSection, PlannerSection
+
+    for section, configs in (
+        (GainsSection, (TransferGains, SE3Gains)),
+        (FilterSection, (FilterConfig,)),
+        (PlannerSection, (PlannerConfig, MinimumSnapConfig)),
+    ):
+        keys = {f.name: f.default for f in dataclasses.fields(section)}
+        for config in configs:
+            for f in dataclasses.fields(config):
+                assert keys[f.name] == f.default, (section.__name__, f.name)
+    text = (
+        "name: cfg\nbounds: {lower: [0, 0, 0], upper: [10, 10, 4]}\nstart: [1, 5, 2]\n"
+        "goal: [9, 5, 2]\nobstacles: []\nfilter: {residual_tol: 1.0e-7, prune_rows: false}\n"
+        "planner: {goal_bias: 0.2, simplify: false}\ngains: {k_Omega: 30.0}\n"
+    )
+    s = load_scenario(write(tmp_path, text))
+    assert s.filter.config().residual_tol == 1e-7 and s.filter.config().prune_rows is False
+    assert s.planner.planner().goal_bias == 0.2 and s.planner.planner().simplify is False
+    assert s.gains.se3().k_Omega == 30.0
+    bad = text.replace("goal_bias: 0.2", "goal_bias: 1.5")
+    with pytest.raises(ScenarioError, match="planner.goal_bias"):
+        load_scenario(write(tmp_path, bad))

@@ -63,7 +63,7 @@ def quadrotor_thrust_moment_system(params: QuadrotorParams) -> ControlAffineSyst
     )
 
 
-@dataclass(frozen=True)
+@dataclass
 class TransferGains:
     """Design parameters of the paper's instance.
 
@@ -87,7 +87,7 @@ def paper_instance(
     params: QuadrotorParams,
     centers,
     inflated_radii,
-    gains: TransferGains = TransferGains(),
+    gains: TransferGains | None = None,
     phi: Margin | None = None,
 ) -> TransferredBarrier:
     """The tCBF of the paper's experiment (Sec. 4.1-4.2). See module docstring.
@@ -95,13 +95,15 @@ def paper_instance(
     Args:
         params: quadrotor parameters (m, g, J).
         centers: (N, 3) obstacle centres [m].  inflated_radii: (N,) ρ_i [m].
-        gains: :class:`TransferGains`.  phi: margin override (default Prop. 1, r ≡ 0:
+        gains: :class:`TransferGains` (default: its defaults).
+        phi: margin override (default Prop. 1, r ≡ 0:
             φ(s) = η (s/s0)^λ, λ = k_b2 λmax(P)/λmin(Q)).
     """
     sigma1 = double_integrator(3)
     sigma2 = quadrotor_thrust_moment_system(params)
     H = np.zeros((6, qs.NUM_STATES))
     H[:6, :6] = np.eye(6)
+    gains = gains or TransferGains()
     V = LyapunovSimulationFunction(gains.Kp, gains.Kv, gains.Q, H, dim=3)
     witness = ClosedFormWitnessMap(lambda x2: x2[:6], 6, qs.NUM_STATES, jacobian_fn=lambda x2: H)
     m, g = params.mass, params.gravity

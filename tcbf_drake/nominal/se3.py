@@ -32,7 +32,7 @@ from tcbf_drake.quadrotor.params import QuadrotorParams, load_vehicle
 E3 = np.array([0.0, 0.0, 1.0])
 
 
-@dataclass(frozen=True)
+@dataclass
 class SE3Gains:
     """Gains. k_p [N/m], k_v [N s/m] (force gains, as in the paper's ``F_d``);
     k_R [1/s²], k_Omega [1/s] (multiplied by J, as in the paper's ``M``)."""
@@ -114,14 +114,14 @@ class SE3Controller(ref.NominalController):
     def __init__(
         self,
         params: QuadrotorParams | None = None,
-        gains: SE3Gains = SE3Gains(),
+        gains: SE3Gains | None = None,
         flatness_step: float = 1e-3,
         max_tilt: float = math.radians(60.0),
         f_min_fraction: float = 0.2,
     ):
         super().__init__()
         self.params = params if params is not None else load_vehicle()
-        self.gains = gains
+        self.gains = gains if gains is not None else SE3Gains()
         self.h = float(flatness_step)
         self.max_tilt = float(max_tilt)
         self.f_min_fraction = float(f_min_fraction)
