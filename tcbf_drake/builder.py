@@ -162,7 +162,8 @@ def make_formulation(scenario: Scenario, params: QuadrotorParams, transfer: Tran
 EXPORTED_OUTPUTS = {
     "state": "x2, the plant's 18 states",
     "u_nom": "the nominal (f, M) as sampled at the control ticks",
-    "u_applied": "the (f, M) sent to the mixer: u_safe, or the held u_nom without filter",
+    "u_applied": "the (f, M) the filter outputs (u_safe), or the held u_nom without filter; "
+    "with disturbances.delay_ticks the mixer gets it that many ticks later",
     "filter_status": "0 hard QP, 1 slack, 2 fallback (only with the filter)",
     "filter_min_b2": "min_i of the barrier the formulation keeps (only with the filter)",
     "filter_intervention": "‖u_safe − u_nom‖ (only with the filter)",

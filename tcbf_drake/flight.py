@@ -16,6 +16,7 @@ The flights themselves are :func:`tcbf_drake.simulate.fly` and
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import logging
 import shutil
@@ -338,11 +339,9 @@ def run_fly_command(args) -> int:
         if "filtered" in runs:
             session.adopt(nav.plan, runs, nav)
             session.serve()
-        else:
-            try:
+        else:  # the nominal flight alone: nothing to re-fly, keep the server up
+            with contextlib.suppress(KeyboardInterrupt):
                 while True:
                     time.sleep(1.0)
-            except KeyboardInterrupt:
-                pass
         print("[tcbf-drake] meshcat stopped", file=sys.stderr, flush=True)
     return 0

@@ -17,6 +17,7 @@ server binds to localhost only (:func:`tcbf_drake.viz.start_meshcat`).
 
 from __future__ import annotations
 
+import contextlib
 import copy
 import sys
 import time
@@ -183,12 +184,10 @@ class LiveSession:
 
     def serve(self, period: float = 0.1) -> None:
         """Poll every ``period`` s until Ctrl-C (``KeyboardInterrupt`` ends it cleanly)."""
-        try:
+        with contextlib.suppress(KeyboardInterrupt):
             while True:
                 self.poll()
                 time.sleep(period)
-        except KeyboardInterrupt:
-            pass
 
     # -- internals ------------------------------------------------------------------------------
     def _fly_filtered(self, scenario: Scenario) -> None:
