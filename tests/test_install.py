@@ -40,3 +40,22 @@ def test_console_script_from_another_directory(tmp_path, args):
     assert ("tcbf-drake" in out) or ("usage" in out)
     if args == ["--version"]:
         assert tcbf_drake.__version__ in out
+
+
+def test_every_subpackage_is_listed_for_the_wheel():
+    """pyproject.toml lists the packages explicitly: a new subpackage missing there installs
+    fine in editable mode and breaks a wheel install (as tcbf_drake.campaign once did)."""
+    import tomllib
+
+    root = Path(__file__).resolve().parents[1]
+    listed = set(
+        tomllib.loads((root / "pyproject.toml").read_text())["tool"]["setuptools"]["packages"]
+    )
+    found = {
+        ".".join(p.parent.relative_to(root).parts)
+        for p in (root / "tcbf_drake").rglob("__init__.py")
+        if "__pycache__" not in p.parts
+    }
+    assert found <= listed, (
+        f"not listed in pyproject.toml [tool.setuptools] packages: {found - listed}"
+    )
