@@ -14,7 +14,6 @@ contact. Writes ``faults.json`` and ``faults.md`` (the table in README).
 from __future__ import annotations
 
 import argparse
-import copy
 import json
 import time
 from concurrent.futures import ProcessPoolExecutor
@@ -54,9 +53,9 @@ LEVELS = {
 
 def fly_one(job):
     """One filtered flight; returns its row (runs in a worker process)."""
-    from tcbf_drake.quadrotor import state as qs
     from tcbf_drake.scenario import load_scenario, set_param, validate_scenario
     from tcbf_drake.simulate import fly
+    from tcbf_drake.viz import first_collision
 
     name, level, seed, with_bound = job
     fields, bound = LEVELS[level]
@@ -70,15 +69,11 @@ def fly_one(job):
     else:  # the monitor still watches (for the warning column), the rows are not tightened
         sc.disturbances.monitor_floor = bound
     validate_scenario(sc)
-    sc_flown = copy.deepcopy(sc)
     t0 = time.process_time()
-    result, nav = fly(sc_flown)
+    result, nav = fly(sc)
     cpu = time.process_time() - t0
     logs, m = result.logs, result.metrics
-    p = logs["state"][qs.P].T
-    t = logs["state_t"]
-    dist = np.linalg.norm(p[:, None] - sc.centers[None], axis=2) - sc.radii - nav.params.body_radius
-    hit = np.flatnonzero(dist.min(axis=1) < 0)
+    hit = first_collision(sc, nav.params, logs)
     flags = logs.get("certificate_violated")
     flag_t = None
     if flags is not None and np.any(flags[0] > 0.5):
@@ -96,7 +91,7 @@ def fly_one(job):
         "warning_ticks": m.certificate_violated_ticks,
         "max_disturbance_estimate": m.max_disturbance_estimate,
         "first_warning": flag_t,
-        "first_contact": float(t[hit[0]]) if len(hit) else None,
+        "first_contact": None if hit is None else hit[0],
         "cpu_s": cpu,
     }
 

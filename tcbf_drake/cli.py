@@ -15,21 +15,22 @@ import sys
 from tcbf_drake import __version__
 
 
-def version_text() -> str:
-    """``tcbf-drake X (Drake Y, OMPL Z, numpy W)``."""
+def installed_version(dist: str) -> str | None:
+    """The installed version of the distribution ``dist`` (``None`` if it is not installed)."""
     from importlib import metadata
 
+    try:
+        return metadata.version(dist)
+    except metadata.PackageNotFoundError:
+        return None
+
+
+def version_text() -> str:
+    """``tcbf-drake X (Drake Y, OMPL Z, numpy W)``."""
     import numpy as np
 
-    def v(dist):
-        try:
-            return metadata.version(dist)
-        except metadata.PackageNotFoundError:
-            return "not installed"
-
-    return (
-        f"tcbf-drake {__version__} (Drake {v('drake')}, OMPL {v('ompl')}, numpy {np.__version__})"
-    )
+    drake, ompl = (installed_version(d) or "not installed" for d in ("drake", "ompl"))
+    return f"tcbf-drake {__version__} (Drake {drake}, OMPL {ompl}, numpy {np.__version__})"
 
 
 def build_parser() -> argparse.ArgumentParser:

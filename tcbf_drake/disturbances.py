@@ -37,6 +37,8 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from pydrake.common.eigen_geometry import AngleAxis
+from pydrake.math import RotationMatrix
 from pydrake.systems.framework import BasicVector, LeafSystem
 
 from tcbf_drake.quadrotor import state as qs
@@ -136,13 +138,11 @@ class RotorEfficiency(LeafSystem):
 
 
 def _small_rotation(axis_angle) -> np.ndarray:
-    """``exp([θ]×)`` by Rodrigues' formula."""
+    """``exp([θ]×)``: the rotation by ``‖θ‖`` about ``θ/‖θ‖`` (Drake's ``AngleAxis``)."""
     th = float(np.linalg.norm(axis_angle))
     if th < 1e-15:
         return np.eye(3)
-    k = np.asarray(axis_angle) / th
-    K = np.array([[0.0, -k[2], k[1]], [k[2], 0.0, -k[0]], [-k[1], k[0], 0.0]])
-    return np.eye(3) + math.sin(th) * K + (1.0 - math.cos(th)) * (K @ K)
+    return RotationMatrix(AngleAxis(th, np.asarray(axis_angle) / th)).matrix()
 
 
 class SensorNoise(LeafSystem):

@@ -21,6 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
+from tcbf_drake.metrics import clearances
 from tcbf_drake.quadrotor import state as qs
 from tcbf_drake.viz import STATUS_NAMES, tick_status
 
@@ -70,14 +71,6 @@ def shade_status(ax, logs: dict) -> dict[str, int]:
     return counts
 
 
-def _clearances(scenario, params, logs):
-    p = logs["state"][qs.P].T
-    dist = np.linalg.norm(p[:, None, :] - scenario.centers[None], axis=2)
-    true_c = (dist - scenario.radii - params.body_radius).min(axis=1)
-    infl_c = (dist - scenario.inflated_radii(params)).min(axis=1)
-    return true_c, infl_c
-
-
 def figure_barriers(scenario, nav, runs: dict, *, linthresh: float = 0.1):
     """Figure 2: ``min_i b2,i`` [m²/s] (symlog axis, linear within ``±linthresh``) and the
     minimum clearance [m] of each flight, with the filter's status shaded."""
@@ -97,7 +90,9 @@ def figure_barriers(scenario, nav, runs: dict, *, linthresh: float = 0.1):
             lw=1.6,
             label=f"{name} flight: min_i b2,i",
         )
-        true_c, infl_c = _clearances(scenario, params, logs)
+        true_c, infl_c = (
+            c.min(axis=1) for c in clearances(scenario, params, logs["state"][qs.P].T)
+        )
         ax[1].plot(
             logs["state_t"],
             true_c,

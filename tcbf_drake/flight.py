@@ -148,20 +148,14 @@ def provenance(scenario, seed: int | None = None) -> dict:
     """What produced a result: package, Drake, OMPL, numpy and Python versions, the planner
     seed, the formulation and the scenario's YAML text."""
     import platform
-    from importlib import metadata
 
     from tcbf_drake import __version__
-
-    def version(dist):
-        try:
-            return metadata.version(dist)
-        except metadata.PackageNotFoundError:
-            return None
+    from tcbf_drake.cli import installed_version
 
     return {
         "tcbf_drake": __version__,
-        "drake": version("drake"),
-        "ompl": version("ompl"),
+        "drake": installed_version("drake"),
+        "ompl": installed_version("ompl"),
         "numpy": np.__version__,
         "python": platform.python_version(),
         "seed": int(scenario.seed if seed is None else seed),

@@ -20,6 +20,20 @@ GOAL_TOLERANCE = 0.2  # [m] "reached the goal"
 INTERVENTION_EPS = 1e-9  # [input units] "the filter changed the input"
 
 
+def clearances(scenario, params, positions) -> tuple[np.ndarray, np.ndarray]:
+    """``(true, inflated)``, each (K, N): ``‖p_k − c_i‖ − r_i − r_B`` and ``‖p_k − c_i‖ − ρ_i``
+    for positions (K, 3) and the scenario's N obstacles (one column of +inf without any)."""
+    p = np.asarray(positions, dtype=float).reshape(-1, 3)
+    if not len(scenario.centers):
+        inf = np.full((len(p), 1), np.inf)
+        return inf, inf.copy()
+    dist = np.linalg.norm(p[:, None, :] - scenario.centers[None, :, :], axis=2)
+    return (
+        dist - scenario.radii[None, :] - params.body_radius,
+        dist - scenario.inflated_radii(params)[None, :],
+    )
+
+
 @dataclass(frozen=True)
 class FlightMetrics:
     """The metrics of one flight (one RUN record of ``metrics.json``).
@@ -107,14 +121,8 @@ class FlightMetrics:
         X, t = logs.state, logs.t("state")
         p = X[qs.P].T
         params = nav.params
-        centers, radii = scenario.centers, scenario.radii
-        if len(centers):
-            dist = np.linalg.norm(p[:, None, :] - centers[None, :, :], axis=2)
-            clear_true = dist - radii[None, :] - params.body_radius
-            clear_infl = dist - scenario.inflated_radii(params)[None, :]
-            b2 = nav.transfer.values(X.T)
-        else:
-            clear_true = clear_infl = b2 = np.full((len(t), 1), np.inf)
+        clear_true, clear_infl = clearances(scenario, params, p)
+        b2 = nav.transfer.values(X.T) if len(scenario.centers) else np.full((len(t), 1), np.inf)
         interv = np.linalg.norm(logs.u_applied - logs.u_nom, axis=0)
         R = X[qs.R].T.reshape(-1, 3, 3)
         so3 = np.linalg.norm(np.einsum("kji,kjl->kil", R, R) - np.eye(3), axis=(1, 2))

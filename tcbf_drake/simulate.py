@@ -195,7 +195,6 @@ def fly_both(
         flight_progress: ``flight_progress(t, duration)`` during each flight (:func:`simulate`).
     """
     say = progress or (lambda msg: None)
-    tick = flight_progress
     say("planning (RRT* + minimum snap)")
     plan = plan_nominal(scenario)
     say(f"  {len(plan.waypoints)} waypoints, trajectory {plan.trajectory.end_time():.1f} s")
@@ -206,7 +205,7 @@ def fly_both(
         controller=controller,
         plan=plan,
         duration=duration,
-        progress=tick,
+        progress=flight_progress,
     )
     if not nominal.complete:
         return nominal, None, nav
@@ -219,6 +218,6 @@ def fly_both(
         duration=duration,
         meshcat=meshcat,
         record=meshcat is not None,
-        progress=tick,
+        progress=flight_progress,
     )
     return nominal, filtered, nav

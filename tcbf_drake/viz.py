@@ -300,13 +300,10 @@ def tick_status(logs: dict, eps: float = 1e-9) -> tuple[np.ndarray, np.ndarray]:
 def first_collision(scenario, params, logs: dict):
     """``(t, p)`` where the flight in ``logs`` first has negative true clearance to an
     obstacle (body radius included), or ``None``."""
-    if not len(scenario.centers):
-        return None
-    t, X = logs["state_t"], logs["state"]
-    p = X[qs.P].T
-    dist = np.linalg.norm(p[:, None, :] - scenario.centers[None], axis=2)
-    clear = (dist - scenario.radii[None, :] - params.body_radius).min(axis=1)
-    hit = np.flatnonzero(clear < 0.0)
+    from tcbf_drake.metrics import clearances
+
+    t, p = logs["state_t"], logs["state"][qs.P].T
+    hit = np.flatnonzero(clearances(scenario, params, p)[0].min(axis=1) < 0.0)
     return None if not len(hit) else (float(t[hit[0]]), p[hit[0]].copy())
 
 
