@@ -121,7 +121,7 @@ class FilterSection(FilterConfig):
     ``γ`` is ``gains.k_b2``.
     """
 
-    # rate, solver, residual_tol, slack_penalty, prune_rows: inherited from FilterConfig
+    # rate, solver, residual_tol, slack_penalty, prune_rows, fast_paths: from FilterConfig
     margin: float = 0.1
     rotor_floor: float = ROTOR_FLOOR_FRACTION
     formulation: str = DEFAULT_FORMULATION
@@ -430,6 +430,7 @@ def validate_scenario(s: Scenario) -> Scenario:
     _finite_in(s.planner.goal_bias, "planner.goal_bias", 0.0, 1.0, lo_open=False)
     for key, value in (
         ("filter.prune_rows", s.filter.prune_rows),
+        ("filter.fast_paths", s.filter.fast_paths),
         ("planner.simplify", s.planner.simplify),
     ):
         if not isinstance(value, bool):

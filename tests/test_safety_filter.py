@@ -318,6 +318,7 @@ def test_port_names_and_sizes(transfer, polytope):
         "u_nom_sampled": 4,
         "qp_solution": 4,  # the paper's formulation solves for u2 itself
         "realisation_error": 1,
+        "telemetry": 26,  # all but u_safe, in telemetry_layout order
     }
     outputs = {
         filt.get_output_port(i).get_name(): filt.get_output_port(i).size()
@@ -328,6 +329,10 @@ def test_port_names_and_sizes(transfer, polytope):
     assert filt.get_u_nom_input_port().get_name() == "u_nom"
     for name in expected:
         assert getattr(filt, f"get_{name}_output_port")().get_name() == name
+    layout = filt.telemetry_layout
+    assert [sl.stop - sl.start for sl in layout.values()] == [
+        expected[n] for n in layout
+    ] and list(layout)[-1] == "realisation_error"
 
 
 def test_no_direct_feedthrough(transfer, polytope):

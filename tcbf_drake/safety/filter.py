@@ -45,6 +45,7 @@ not change the solution.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -82,6 +83,9 @@ class FilterConfig:
         residual_tol: accepted constraint residual (1e-6).
         slack_penalty: ρ of stage 1.
         prune_rows: relax rows that cannot be active over the input polytope.
+        fast_paths: try the exact one-half-space projection before the full solve of the
+            hard stage (see :meth:`TcbfFilter._one_row`); ``False`` always runs the full
+            solve (the reference path the equivalence tests compare against).
     """
 
     rate: float = 500.0
@@ -89,6 +93,7 @@ class FilterConfig:
     residual_tol: float = 1e-6
     slack_penalty: float = 1e6
     prune_rows: bool = True
+    fast_paths: bool = True
 
 
 def _solver_and_options(name: str):
@@ -117,13 +122,10 @@ def _solver_and_options(name: str):
 
 
 def _finite_norm(v) -> float:
-    """``‖v‖`` without overflow, capped at 1e300 (outputs are always finite)."""
-    scale = float(np.max(np.abs(v))) if len(v) else 0.0
-    if not np.isfinite(scale):
-        return 1e300
-    if scale == 0.0:
-        return 0.0
-    return min(scale * float(np.sqrt(np.sum((v / scale) ** 2))), 1e300)
+    """``‖v‖`` without overflow (``math.hypot`` scales), capped at 1e300 (outputs are always
+    finite; NaN entries give 1e300 too)."""
+    r = math.hypot(*v.tolist())
+    return r if r < 1e300 else 1e300
 
 
 class _Qp:
@@ -201,6 +203,7 @@ class TcbfFilter(LeafSystem):
         - u_nom_sampled
         - qp_solution
         - realisation_error
+        - telemetry
 
     * ``state`` (n2), ``u_nom`` (m2): the concrete state and the nominal input.
     * ``a_nom`` (k): the nominal decision (e.g. the SE(3) controller's desired acceleration),
@@ -216,6 +219,8 @@ class TcbfFilter(LeafSystem):
     * ``u_nom_sampled`` (m2): the nominal input sampled at the tick (for logging).
     * ``qp_solution`` (m): the QP's decision ``w``; ``realisation_error`` (1): the
       formulation's realisation error of ``u_safe`` against it.
+    * ``telemetry``: the outputs above (all but ``u_safe``) in one vector, sliced by
+      :attr:`telemetry_layout` (``{name: slice}``).
 
     Every output is computed at the tick from the state and ``u_nom`` sampled then (no direct
     feedthrough). Also runs at initialization, so ``u_safe`` is valid from t = 0.
@@ -280,8 +285,11 @@ class TcbfFilter(LeafSystem):
         self._soft = _Qp(
             m, self._row_capacity, self.G, self.h, slack_penalty=self.config.slack_penalty
         )
+        # Outputs, from two discrete-state groups: ``u_safe`` (what the mixer reads, and the
+        # dynamic extension's state) and ``telemetry`` (everything else, in TELEMETRY order),
+        # each a state output port (copied by Drake, no Python callback per evaluation). The
+        # named telemetry outputs slice that group; a logger reads ``telemetry`` itself.
         sizes = {
-            "u_safe": m2,
             "status": 1,
             "slack": 1,
             "min_b2": 1,
@@ -292,24 +300,37 @@ class TcbfFilter(LeafSystem):
             "qp_solution": m,
             "realisation_error": 1,
         }
-        # one discrete-state group per output: the outputs are state output ports (copied by
-        # Drake, no Python callback per evaluation)
-        self._uses_prev = bool(getattr(form, "uses_previous_input", False))
-        self._groups = {}
+        self.telemetry_layout = {}
+        start = 0
         for name, size in sizes.items():
-            initial = np.zeros(size)
-            if name == "u_safe" and self._uses_prev:  # the dynamic extension's initial state
-                initial = np.asarray(form.initial_input, dtype=float)
-            self._groups[name] = self.DeclareDiscreteState(initial)
+            self.telemetry_layout[name] = slice(start, start + size)
+            start += size
+        self._telemetry_size = start
+        self._uses_prev = bool(getattr(form, "uses_previous_input", False))
+        u0 = np.asarray(form.initial_input, float) if self._uses_prev else np.zeros(m2)
+        self._u_group = self.DeclareDiscreteState(u0)  # the dynamic extension's initial state
+        self._t_group = self.DeclareDiscreteState(np.zeros(start))
+        self._telemetry = np.zeros(start)  # the update's buffer
+        self._groups = {"u_safe": self._u_group, "telemetry": self._t_group}
         self._state = self.DeclareVectorInputPort("state", n2)
         self._u_nom = self.DeclareVectorInputPort("u_nom", m2)
         k = form.nominal_input_size
         self._a_nom = self.DeclareVectorInputPort("a_nom", k) if k else None
         self.DeclarePeriodicDiscreteUpdateEvent(self.period, 0.0, self._update)
         self.DeclareInitializationDiscreteUpdateEvent(self._update)
-        self._outs = {
-            name: self.DeclareStateOutputPort(name, index) for name, index in self._groups.items()
-        }
+        self._outs = {"u_safe": self.DeclareStateOutputPort("u_safe", self._u_group)}
+        only_state = {self.discrete_state_ticket(self._t_group)}
+        for name, sl in self.telemetry_layout.items():
+            self._outs[name] = self.DeclareVectorOutputPort(
+                name, sl.stop - sl.start, self._slice_of(sl), prerequisites_of_calc=only_state
+            )
+        self._outs["telemetry"] = self.DeclareStateOutputPort("telemetry", self._t_group)
+
+    def _slice_of(self, sl):
+        def calc(context, output):
+            output.SetFromVector(context.get_discrete_state(self._t_group).value()[sl])
+
+        return calc
 
     # -- ports ------------------------------------------------------------------------------
     def get_state_input_port(self):
@@ -352,6 +373,11 @@ class TcbfFilter(LeafSystem):
     def get_realisation_error_output_port(self):
         return self._outs["realisation_error"]
 
+    def get_telemetry_output_port(self):
+        """All outputs but ``u_safe`` in one vector, in :attr:`telemetry_layout` order (a state
+        output port; what the navigation diagram logs)."""
+        return self._outs["telemetry"]
+
     # -- the filter -------------------------------------------------------------------------
     def _residual(self, A, b, u):
         r = float((b - A @ u).max()) if len(b) else -np.inf
@@ -360,11 +386,24 @@ class TcbfFilter(LeafSystem):
         return r
 
     # -- the three stages, for either solver path -----------------------------------------
+    def _pruned(self, A, b):
+        """``b`` with the rows that cannot be active over the input polytope relaxed to −∞
+        (``min_{u ∈ vertices} A_i u ≥ b_i + tol``; module docstring), a copy."""
+        lb = b.copy()
+        if self.config.prune_rows and self._vertices is not None:
+            never_active = np.min(A @ self._vertices.T, axis=1) >= b + self.config.residual_tol
+            lb[never_active] = -np.inf
+        return lb
+
     def _stage_hard(self, u_nom, A, lb, b):
         """Stage 0: ``min ‖u − u_nom‖² s.t. A u ≥ lb, G u ≤ h`` (``lb``: ``b`` with the pruned
         rows relaxed). Returns ``(u, accepted)``: ``accepted`` iff ``u`` passes the residual
         check against the full rows ``b`` (checked once, here)."""
         tol = self.config.residual_tol
+        if self.config.fast_paths:
+            u = self._one_row(u_nom, A, lb, b)
+            if u is not None:
+                return u, True
         if self._active_set:
             keep = np.isfinite(lb)
             C, d = A[keep], lb[keep]
@@ -378,6 +417,34 @@ class TcbfFilter(LeafSystem):
         u, _ = self._hard.solve(self._solver, self._opts, u_nom, A, lb)
         ok = u is not None and bool(np.all(np.isfinite(u))) and self._residual(A, b, u) <= tol
         return u, ok
+
+    def _one_row(self, w, A, lb, b):
+        """The exact one-half-space fast path of the hard stage: the projection of ``w`` onto
+        the row ``i`` it violates most (by distance, among the rows ``lb`` keeps),
+        ``u = w + (lb_i − A_i w)/‖A_i‖² A_iᵀ``, or ``None``.
+
+        Accepted only if ``u`` meets every *other* row (``b_j − A_j u ≤ 0``) and the input
+        set (``G u ≤ h``) without tolerance, and row ``i`` to ``residual_tol``. Then ``u`` is
+        the QP's minimizer: the feasible set ``F`` lies in the half-space ``H_i``, so
+        ``‖u − w‖ = dist(w, H_i) ≤ dist(w, F)``, and ``u ∈ F``. Otherwise the full solve runs.
+        """
+        gap = lb - A @ w
+        norms2 = np.einsum("ij,ij->i", A, A)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            dist = gap / np.sqrt(norms2)
+        i = int(np.argmax(dist))
+        if not (dist[i] > 0.0 and norms2[i] > 0.0):
+            return None
+        u = w + (gap[i] / norms2[i]) * A[i]
+        res = b - A @ u
+        if res[i] > self.config.residual_tol:
+            return None
+        res[i] = 0.0
+        if res.max() > 0.0:
+            return None
+        if self.G is not None and (self.G @ u - self.h).max() > 0.0:
+            return None
+        return u
 
     def _stage_slack(self, u_nom, A, lb):
         """Stage 1: ``min ‖u − u_nom‖² + ρσ² s.t. A u + σ ≥ lb, σ ≥ 0, G u ≤ h``.
@@ -445,16 +512,14 @@ class TcbfFilter(LeafSystem):
             return w
         return u_nom_finite if self.m == self.m2 else np.zeros(self.m)
 
-    def filter(self, x2, u_nom, a_nom=None, u_prev=None) -> dict:
-        """Run one tick of the filter; returns a dict with the output values (all finite).
-
-        ``a_nom``: the nominal abstract input for formulations that take one (else ignored;
-        ``None`` lets the formulation derive it from ``u_nom``). ``u_prev``: the input applied
-        at the previous tick, for formulations with ``uses_previous_input`` (``None``: their
-        ``initial_input``; ignored by the others)."""
+    def _tick(self, x2, u_nom, a_nom, u_prev) -> tuple:
+        """One tick: ``(u_safe, status, slack, min_b2, active_rows, intervention,
+        u_nom_sampled, b2, qp_solution, realisation_error)`` (see :meth:`filter`)."""
         form = self.formulation
-        x2 = np.asarray(x2, dtype=float)
-        u_nom = np.asarray(u_nom, dtype=float)
+        if type(x2) is not np.ndarray or x2.dtype != float:
+            x2 = np.asarray(x2, dtype=float)
+        if type(u_nom) is not np.ndarray or u_nom.dtype != float:
+            u_nom = np.asarray(u_nom, dtype=float)
         u_nom_finite = (
             u_nom if np.isfinite(u_nom.sum()) else np.where(np.isfinite(u_nom), u_nom, 0.0)
         )
@@ -490,7 +555,7 @@ class TcbfFilter(LeafSystem):
             if feasible and correction is not None:
                 A, b, added = self._add_cuts(correction, w_nom, A, b)
                 feasible = not added
-            lb = b.copy()
+            lb = None  # b with the never-active rows relaxed, computed when a solve needs it
             if feasible:  # feasible: the QP's minimizer (u_nom itself, unless it was absurd)
                 w, accepted, passed = w_nom.copy(), True, not absurd
             else:
@@ -500,20 +565,29 @@ class TcbfFilter(LeafSystem):
                         w_target = np.asarray(adjust(x2, w_nom, A, b, a_nom), dtype=float)
                     except (ValueError, RuntimeError, ArithmeticError, np.linalg.LinAlgError):
                         w_target = w_nom  # the adjustment is optional: solve without it
-                    if not np.all(np.isfinite(w_target)):
+                    if not math.isfinite(w_target.sum()):
                         w_target = w_nom
-                if self.config.prune_rows and self._vertices is not None:
-                    never_active = np.min(A @ self._vertices.T, axis=1) >= b + tol
-                    lb[never_active] = -np.inf
-                w, accepted = self._stage_hard(w_target, A, lb, b)
+                w = self._one_row(w_target, A, b, b) if self.config.fast_paths else None
+                accepted = w is not None
+                if not accepted:
+                    lb = self._pruned(A, b)
+                    w, accepted = self._stage_hard(w_target, A, lb, b)
+                n0 = len(b)
                 for _ in range(MAX_CUT_ROUNDS if correction is not None else 0):
                     if not accepted:
                         break
                     A, b, added = self._add_cuts(correction, w, A, b)
                     if not added:
                         break
-                    lb = np.concatenate([lb, b[len(lb) :]])
+                    lb = np.concatenate(
+                        [
+                            self._pruned(A[:n0], b[:n0]) if lb is None else lb,
+                            b[n0 if lb is None else len(lb) :],
+                        ]
+                    )
                     w, accepted = self._stage_hard(w_target, A, lb, b)
+            if lb is None:
+                lb = self._pruned(A, b) if not accepted else b
             if accepted:
                 status = STATUS_HARD
             else:
@@ -543,28 +617,49 @@ class TcbfFilter(LeafSystem):
             status = STATUS_FALLBACK
         if not np.all(np.isfinite(u)):  # last resort (e.g. a state with 1e308 entries): finite
             u, err, status = u_nom_finite.copy(), np.inf, STATUS_FALLBACK
-        margin = A[: self.N] @ w - b[: self.N] if finite else np.full(self.N, np.inf)
+        N = self.N
+        if finite:
+            margin = A[:N] @ w - b[:N] if len(b) > N else A @ w - b
+            active = float(np.count_nonzero(np.abs(margin) <= tol))
+        else:
+            active = 0.0
         b2_safe = b2 if np.isfinite(b2.sum()) else np.where(np.isfinite(b2), b2, -1e300)
-        return {
-            "u_safe": u,
-            "status": float(status),
-            "slack": float(max(sigma, 0.0)),
-            "min_b2": float(b2_safe.min()) if self.N else np.inf,
-            "active_rows": float(np.count_nonzero(np.abs(margin) <= tol)),
-            "intervention": _finite_norm(u - u_nom_finite),
-            "u_nom_sampled": u_nom_finite,
-            "b2": b2_safe,
-            "qp_solution": w,
-            "realisation_error": float(err) if np.isfinite(err) else 1e300,
-        }
+        return (
+            u,
+            float(status),
+            float(max(sigma, 0.0)),
+            float(b2_safe.min()) if N else np.inf,
+            active,
+            _finite_norm(u - u_nom_finite),
+            u_nom_finite,
+            b2_safe,
+            w,
+            float(err) if np.isfinite(err) else 1e300,
+        )
+
+    def filter(self, x2, u_nom, a_nom=None, u_prev=None) -> dict:
+        """Run one tick of the filter; returns a dict with the output values (all finite).
+
+        ``a_nom``: the nominal abstract input for formulations that take one (else ignored;
+        ``None`` lets the formulation derive it from ``u_nom``). ``u_prev``: the input applied
+        at the previous tick, for formulations with ``uses_previous_input`` (``None``: their
+        ``initial_input``; ignored by the others)."""
+        out = self._tick(x2, u_nom, a_nom, u_prev)
+        names = ("u_safe", *self.telemetry_layout)
+        return dict(zip(names, out, strict=True))
 
     def _update(self, context, discrete_state):
         a_nom = None
         if self._a_nom is not None and self._a_nom.HasValue(context):
             a_nom = self._a_nom.Eval(context)
-        u_prev = None
-        if self._uses_prev:
-            u_prev = context.get_discrete_state(self._groups["u_safe"]).value()
-        out = self.filter(self._state.Eval(context), self._u_nom.Eval(context), a_nom, u_prev)
-        for name, index in self._groups.items():
-            discrete_state.get_mutable_vector(index).SetFromVector(np.atleast_1d(out[name]))
+        u_prev = context.get_discrete_state(self._u_group).value() if self._uses_prev else None
+        out = self._tick(self._state.Eval(context), self._u_nom.Eval(context), a_nom, u_prev)
+        discrete_state.get_mutable_vector(self._u_group).SetFromVector(out[0])
+        t = self._telemetry
+        t[0:5] = out[1:6]
+        L = self.telemetry_layout
+        t[L["u_nom_sampled"]] = out[6]
+        t[L["b2"]] = out[7]
+        t[L["qp_solution"]] = out[8]
+        t[-1] = out[9]
+        discrete_state.get_mutable_vector(self._t_group).SetFromVector(t)

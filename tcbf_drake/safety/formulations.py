@@ -168,28 +168,50 @@ def circulation_push(a_nom, v, k_b1, kappa, normals, corrections):
     return push
 
 
-def _e_R(R, w, psi):
-    from tcbf_drake.nominal.se3 import desired_frame
-
-    Rd, _ = desired_frame(w, (0.0, 0.0, 0.0), psi, 0.0)
-    E = Rd.T @ R - R.T @ Rd
-    return 0.5 * np.array([E[2, 1], E[0, 2], E[1, 0]])
+def _e_R(cols, w, cp, sp):
+    """``e_R(R_d(w)) = ½ [R_dᵀR − RᵀR_d]∨`` in scalar math: ``cols`` are the columns
+    ``(r0, r1, r2)`` of ``R``, ``R_d`` has ``b_z = w/‖w‖`` and the heading ``(cp, sp, 0)``
+    (:func:`tcbf_drake.nominal.se3.desired_frame`); with ``d_k`` the columns of ``R_d``,
+    ``e_R = ½ (d2·r1 − r2·d1, d0·r2 − r0·d2, d1·r0 − r1·d0)``."""
+    n = math.sqrt(w[0] * w[0] + w[1] * w[1] + w[2] * w[2])
+    z0, z1, z2 = w[0] / n, w[1] / n, w[2] / n
+    c0, c1, c2 = -z2 * sp, z2 * cp, z0 * sp - z1 * cp  # b_z × (cos ψ, sin ψ, 0)
+    nc = math.sqrt(c0 * c0 + c1 * c1 + c2 * c2)
+    y0, y1, y2 = c0 / nc, c1 / nc, c2 / nc
+    x0, x1, x2 = y1 * z2 - y2 * z1, y2 * z0 - y0 * z2, y0 * z1 - y1 * z0  # b_y × b_z
+    (r00, r10, r20), (r01, r11, r21), (r02, r12, r22) = cols
+    return (
+        0.5 * (z0 * r01 + z1 * r11 + z2 * r21 - (r02 * y0 + r12 * y1 + r22 * y2)),
+        0.5 * (x0 * r02 + x1 * r12 + x2 * r22 - (r00 * z0 + r10 * z1 + r20 * z2)),
+        0.5 * (y0 * r00 + y1 * r10 + y2 * r20 - (r01 * x0 + r11 * x1 + r21 * x2)),
+    )
 
 
 def thrust_vector_correction(x2, u_nom, a_nom, a, mass, gravity, Jk):
     """``u_nom`` corrected from the acceleration ``a_nom`` to ``a`` [m/s²] by the geometric
     attitude map (:class:`AccelerationFormulation`): ``f = f_nom + m (a − a_nom)·R e3``,
-    ``M = M_nom − J k_R (e_R(R_d(a + g e3)) − e_R(R_d(a_nom + g e3)))``, with ``Jk = J k_R``;
-    ``a = a_nom`` gives ``u_nom`` back."""
-    R = x2[6:15].reshape(3, 3)
-    b3 = R[:, 2]
-    f = float(u_nom[0] + mass * ((a - a_nom) @ b3))
-    psi = math.atan2(R[1, 0], R[0, 0])
-    w, w_nom = np.array(a, dtype=float), np.array(a_nom, dtype=float)
-    w[2] += gravity
-    w_nom[2] += gravity
-    dM = Jk @ (_e_R(R, w, psi) - _e_R(R, w_nom, psi))
-    return np.array([f, u_nom[1] - dM[0], u_nom[2] - dM[1], u_nom[3] - dM[2]])
+    ``M = M_nom − J k_R (e_R(R_d(a + g e3)) − e_R(R_d(a_nom + g e3)))``, with ``Jk = J k_R``
+    and ``R_d`` at the vehicle's heading; ``a = a_nom`` gives ``u_nom`` back. Scalar math (it
+    runs at every intervening tick; equal to the matrix form, tests/test_speed_equivalence)."""
+    r00, r01, r02, r10, r11, r12, r20, r21, r22 = x2[6:15].tolist()
+    a0, a1, a2 = a.tolist() if isinstance(a, np.ndarray) else map(float, a)
+    n0, n1, n2 = a_nom.tolist() if isinstance(a_nom, np.ndarray) else map(float, a_nom)
+    f = float(u_nom[0]) + mass * ((a0 - n0) * r02 + (a1 - n1) * r12 + (a2 - n2) * r22)
+    psi = math.atan2(r10, r00)
+    cp, sp = math.cos(psi), math.sin(psi)
+    cols = ((r00, r10, r20), (r01, r11, r21), (r02, r12, r22))
+    e1 = _e_R(cols, (a0, a1, a2 + gravity), cp, sp)
+    e0 = _e_R(cols, (n0, n1, n2 + gravity), cp, sp)
+    d0, d1, d2 = e1[0] - e0[0], e1[1] - e0[1], e1[2] - e0[2]
+    (k00, k01, k02), (k10, k11, k12), (k20, k21, k22) = Jk.tolist()
+    return np.array(
+        [
+            f,
+            u_nom[1] - (k00 * d0 + k01 * d1 + k02 * d2),
+            u_nom[2] - (k10 * d0 + k11 * d1 + k12 * d2),
+            u_nom[3] - (k20 * d0 + k21 * d1 + k22 * d2),
+        ]
+    )
 
 
 class AccelerationFormulation:
