@@ -17,7 +17,7 @@ from __future__ import annotations
 import warnings
 import weakref
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 from pydrake.geometry import MeshcatVisualizer, MeshcatVisualizerParams, Role, SceneGraph
@@ -26,6 +26,7 @@ from pydrake.systems.primitives import (
     ConstantVectorSource,
     DiscreteTimeDelay,
     LogVectorOutput,
+    Multiplexer,
     VectorLogSink,
     ZeroOrderHold,
 )
@@ -170,6 +171,32 @@ EXPORTED_OUTPUTS = {
     "filter_slack": "σ of the slack stage (only with the filter)",
 }
 
+
+@dataclass
+class Telemetry:
+    """The navigation diagram's one logger: every logged signal goes through one C++
+    ``Multiplexer`` into one ``VectorLogSink`` (named ``telemetry``), sampled at the log
+    period; ``layout[name]`` is the rows of signal ``name`` (:data:`~tcbf_drake.metrics.
+    SIGNALS`) in the logged vector."""
+
+    sink: VectorLogSink
+    layout: dict[str, slice]
+
+
+def _add_telemetry(builder, logged, period: float) -> Telemetry:
+    """Multiplex ``logged`` (``[({name: rows within the port}, port), ...]``) into one logger."""
+    mux = builder.AddNamedSystem("telemetry_mux", Multiplexer([port.size() for _, port in logged]))
+    layout, start = {}, 0
+    for i, (names, port) in enumerate(logged):
+        builder.Connect(port, mux.get_input_port(i))
+        for name, rows in names.items():
+            layout[name] = slice(start + rows.start, start + rows.stop)
+        start += port.size()
+    sink = LogVectorOutput(mux.get_output_port(), builder, period)
+    sink.set_name("telemetry")
+    return Telemetry(sink, layout)
+
+
 # controllers already placed in a navigation diagram (a LeafSystem has one owner)
 _PLACED = weakref.WeakSet()
 
@@ -196,7 +223,7 @@ class NavigationDiagram:
     filter: TcbfFilter | None
     mixer: RotorMixer
     monitor: WitnessMapBlock
-    loggers: dict[str, VectorLogSink] = field(default_factory=dict)
+    telemetry: Telemetry | None = None
     visualizer: MeshcatVisualizer | None = None
     scene_graph: SceneGraph | None = None
     root: Diagram | None = None
@@ -317,7 +344,7 @@ def MakeNavigationDiagram(
     inner.Connect(sensed, ctrl.get_state_input_port())
     inner.Connect(source.get_reference_output_port(), ctrl.get_reference_input_port())
     inner.Connect(plant.get_state_output_port(), monitor.get_state_input_port())
-    loggers = {}
+    logged = []  # (names and their rows, port): one Multiplexer and one logger below
     filt = None
     if use_filter:
         formulation = make_formulation(scenario, params, transfer)
@@ -341,21 +368,14 @@ def MakeNavigationDiagram(
             inner.Connect(ctrl.GetOutputPort("a_nom"), a_in)
         u_out = filt.get_u_safe_output_port()
         u_nom_log = filt.get_u_nom_sampled_output_port()
-        for name in (
-            "status",
-            "slack",
-            "min_b2",
-            "active_rows",
-            "intervention",
-            "b2",
-            "qp_solution",
-            "realisation_error",
-        ):
-            loggers[name] = LogVectorOutput(filt.GetOutputPort(name), inner, log_period)
+        layout = dict(filt.telemetry_layout)
+        layout["u_nom"] = layout.pop("u_nom_sampled")  # the nominal input as sampled at ticks
+        logged.append((layout, filt.get_telemetry_output_port()))
     else:
         zoh = inner.AddNamedSystem("control_hold", ZeroOrderHold(period, 4))
         inner.Connect(ctrl.get_u_nom_output_port(), zoh.get_input_port())
         u_out = u_nom_log = zoh.get_output_port()
+        logged.append(({"u_nom": slice(0, 4)}, u_nom_log))
     u_mix = u_out  # what the mixer gets: u_out, delayed by whole ticks with a control delay
     if dist.delay_ticks:
         delay = inner.AddNamedSystem(
@@ -363,6 +383,7 @@ def MakeNavigationDiagram(
         )
         inner.Connect(u_out, delay.get_input_port())
         u_mix = delay.get_output_port()
+        logged.append(({"u_mixer": slice(0, 4)}, u_mix))
     inner.Connect(u_mix, mixer.get_thrust_moment_input_port())
     rotor_out = mixer.get_rotor_speeds_squared_output_port()
     if dist.rotor_efficiency.active():
@@ -387,7 +408,7 @@ def MakeNavigationDiagram(
         )
         inner.Connect(plant.get_state_output_port(), wind.get_input_port(0))
         wrenches.append(wind.GetOutputPort("wrench"))
-        loggers["wind"] = LogVectorOutput(wind.GetOutputPort("wind"), inner, log_period)
+        logged.append(({"wind": slice(0, 3)}, wind.GetOutputPort("wind")))
     if any(dist.external_force) or any(dist.external_torque):
         wrench = np.concatenate([dist.external_force, dist.external_torque]).astype(float)
         const = inner.AddNamedSystem("external_wrench", ConstantVectorSource(wrench))
@@ -410,13 +431,18 @@ def MakeNavigationDiagram(
         inner.Connect(sensed, watch.get_input_port(0))
         inner.Connect(mixer.get_rotor_speeds_squared_output_port(), watch.get_input_port(1))
         for name in ("disturbance_estimate", "certificate_violated"):
-            loggers[name] = LogVectorOutput(watch.GetOutputPort(name), inner, log_period)
-    loggers["state"] = LogVectorOutput(plant.get_state_output_port(), inner, log_period)
-    loggers["u_nom"] = LogVectorOutput(u_nom_log, inner, log_period)  # as sampled at ticks
-    loggers["u_applied"] = LogVectorOutput(u_out, inner, log_period)
-    loggers["saturated"] = LogVectorOutput(mixer.get_saturated_output_port(), inner, log_period)
-    for name, sink in loggers.items():
-        sink.set_name(f"log_{name}")
+            port = watch.GetOutputPort(name)
+            logged.append(({name: slice(0, port.size())}, port))
+    logged.append(({"state": slice(0, 18)}, plant.get_state_output_port()))
+    if filt is not None:  # without the filter, u_applied is the held u_nom, logged above
+        logged.append(({"u_applied": slice(0, 4)}, u_out))
+    N = transfer.num_constraints
+    logged.append(
+        ({"witness_V": slice(0, 1), "witness_b2": slice(1, 1 + N)}, monitor.get_V_b2_output_port())
+    )
+    telemetry = _add_telemetry(inner, logged, log_period)
+    if filt is None:
+        telemetry.layout["u_applied"] = telemetry.layout["u_nom"]
     inner.ExportInput(disturbance_in, "disturbance")
     inner.ExportOutput(plant.get_state_output_port(), "state")
     inner.ExportOutput(u_nom_log, "u_nom")
@@ -457,7 +483,7 @@ def MakeNavigationDiagram(
         filt,
         mixer,
         monitor,
-        loggers,
+        telemetry,
         visualizer,
         scene_graph,
         root,

@@ -122,7 +122,9 @@ class FlightMetrics:
         p = X[qs.P].T
         params = nav.params
         clear_true, clear_infl = clearances(scenario, params, p)
-        b2 = nav.transfer.values(X.T) if len(scenario.centers) else np.full((len(t), 1), np.inf)
+        b2 = logs.signals.get("witness_b2")  # the witness block's b2, logged every tick
+        if b2 is None or not len(scenario.centers):
+            b2 = nav.transfer.values(X.T) if len(scenario.centers) else np.full(len(t), np.inf)
         interv = np.linalg.norm(logs.u_applied - logs.u_nom, axis=0)
         R = X[qs.R].T.reshape(-1, 3, 3)
         so3 = np.linalg.norm(np.einsum("kji,kjl->kil", R, R) - np.eye(3), axis=(1, 2))
@@ -180,6 +182,8 @@ SIGNALS = {
     "b2": ("m²/s", "the barrier the formulation keeps, per obstacle"),
     "qp_solution": ("decision units", "the QP's decision w (a [m/s²] or (κ f, M))"),
     "realisation_error": ("decision units", "the formulation's realisation error"),
+    "witness_V": ("m²/s²", "V(Π(x2), x2), the simulation function at the witness (eq. 4)"),
+    "witness_b2": ("m²/s", "the paper's transferred barrier b2 per obstacle, eq. (8)"),
     "wind": ("m/s", "the wind velocity w = mean + gust, world frame"),
     "disturbance_estimate": ("m/s²", "the disturbance monitor's estimate d̂"),
     "certificate_violated": ("1", "1 where ‖d̂‖ exceeds the certificate's bound"),

@@ -48,12 +48,14 @@ class FlightResult:
 
 
 def _logs(nav, context) -> FlightLogs:
-    signals, times = {}, {}
-    for name, sink in nav.loggers.items():
-        log = sink.FindLog(context)
-        times[name] = log.sample_times().copy()
-        signals[name] = log.data().copy()
-    return FlightLogs(signals, times, filtered=nav.filter is not None)
+    """The flight's signals, split out of the one telemetry logger; ``saturated`` is the
+    mixer's clipping recomputed from its logged input (the same formula, vectorized)."""
+    log = nav.telemetry.sink.FindLog(context)
+    data, t = log.data(), log.sample_times().copy()
+    signals = {name: data[rows].copy() for name, rows in nav.telemetry.layout.items()}
+    u_mixer = signals.pop("u_mixer", signals["u_applied"])
+    signals["saturated"] = nav.mixer.saturation_of(u_mixer)
+    return FlightLogs(signals, {name: t for name in signals}, filtered=nav.filter is not None)
 
 
 def simulate(

@@ -330,9 +330,9 @@ def test_port_names_and_sizes(transfer, polytope):
     for name in expected:
         assert getattr(filt, f"get_{name}_output_port")().get_name() == name
     layout = filt.telemetry_layout
-    assert [sl.stop - sl.start for sl in layout.values()] == [
-        expected[n] for n in layout
-    ] and list(layout)[-1] == "realisation_error"
+    assert [sl.stop - sl.start for sl in layout.values()] == [expected[n] for n in layout] and list(
+        layout
+    )[-1] == "realisation_error"
 
 
 def test_no_direct_feedthrough(transfer, polytope):

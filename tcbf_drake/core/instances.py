@@ -154,6 +154,16 @@ class PaperTransferredBarrier(TransferredBarrier):
         dv = np.einsum("snk,sk->sn", D, X2[:, 3:6])
         return 2.0 * dv + self._k1 * (np.einsum("snk,snk->sn", D, D) - self._rho2) - self._phi0
 
+    def V_and_b2(self, x2) -> tuple[float, np.ndarray]:
+        """``(0, b2)``: the exact witness gives ``V̄ = 0``; ``b2`` in closed form (equal to the
+        generic :meth:`TransferredBarrier.V_and_b2`, tested)."""
+        x2 = np.asarray(x2, dtype=float)
+        if x2.shape != (qs.NUM_STATES,):
+            raise ValueError(f"x2: expected a vector of length 18, got shape {x2.shape}")
+        d = x2[0:3] - self._c
+        b1 = 2.0 * (d @ x2[3:6]) + self._k1 * (np.einsum("ij,ij->i", d, d) - self._rho2)
+        return 0.0, b1 - self._phi0
+
     def fast_qp_rows(self, x2):
         """``(A, b, b2)`` of eq. (19) for the paper's instance (see class docstring)."""
         x2 = np.asarray(x2, dtype=float)

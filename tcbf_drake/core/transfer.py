@@ -131,6 +131,14 @@ class TransferredBarrier:
         x1 = self.witness(x2)
         return self.barrier.value(x1) - float(self.phi(max(float(self.V.value(x1, x2)), 0.0)))
 
+    def V_and_b2(self, x2) -> tuple[float, np.ndarray]:
+        """``(V̄, b2)`` at one state: ``V̄ = V(Π(x2), x2)`` (clamped at 0) and eq. (8), (N,).
+        Instances with a closed form override it (the witness block logs it every tick)."""
+        x2 = as_vector(x2, self.sigma2.num_states, "x2").astype(float)
+        x1 = self.witness(x2)
+        V_bar = max(float(self.V.value(x1, x2)), 0.0)
+        return V_bar, np.asarray(self.barrier.value(x1), dtype=float) - float(self.phi(V_bar))
+
     def values(self, X2) -> np.ndarray:
         """``b2`` at many states: ``X2`` (S, n2) → (S, N). Generic: one :meth:`value` per row;
         instances with a closed form override it with a vectorized one."""

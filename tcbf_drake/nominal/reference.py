@@ -38,7 +38,8 @@ that implements ``compute(x, r)`` (and the optional ``a_nom`` port when it also 
 from __future__ import annotations
 
 import numpy as np
-from pydrake.systems.framework import BasicVector, LeafSystem
+from pydrake.common.value import Value
+from pydrake.systems.framework import BasicVector, LeafSystem, ValueProducer
 
 REFERENCE_SIZE = 17
 P_D, V_D, A_D, J_D, S_D = slice(0, 3), slice(3, 6), slice(6, 9), slice(9, 12), slice(12, 15)
@@ -58,10 +59,30 @@ class NominalController(LeafSystem):
             raise TypeError(f"{type(self).__name__}: a NominalController defines compute(x, r)")
         self._state = self.DeclareVectorInputPort("state", 18)
         self._ref = self.DeclareVectorInputPort("reference", REFERENCE_SIZE)
-        self._out = self.DeclareVectorOutputPort("u_nom", U_NOM_SIZE, self._calc_u_nom)
+        # u_nom and a_nom share one evaluation per (state, reference): a cache entry
+        inputs = {self._state.ticket(), self._ref.ticket()}
+        self._both = self.DeclareCacheEntry(
+            "u_nom_and_a_nom",
+            ValueProducer(allocate=lambda: Value[object](None), calc=self._calc_both),
+            prerequisites_of_calc=inputs,
+        )
+        only_cache = {self._both.ticket()}
+        self._out = self.DeclareVectorOutputPort(
+            "u_nom", U_NOM_SIZE, self._calc_u_nom, prerequisites_of_calc=only_cache
+        )
         self._a_out = None
         if callable(getattr(self, "desired_acceleration", None)):
-            self._a_out = self.DeclareVectorOutputPort("a_nom", A_NOM_SIZE, self._calc_a_nom)
+            self._a_out = self.DeclareVectorOutputPort(
+                "a_nom", A_NOM_SIZE, self._calc_a_nom, prerequisites_of_calc=only_cache
+            )
+
+    def compute_both(self, x, r):
+        """``(u_nom, a_nom or None)`` in one evaluation (what the output ports read).
+
+        Default: :meth:`compute` and, when defined, ``desired_acceleration``; a subclass that
+        shares work between them overrides this."""
+        a = self.desired_acceleration(x, r) if self._a_out is not None else None
+        return self.compute(x, r), a
 
     def get_state_input_port(self):
         return self._state
@@ -76,13 +97,14 @@ class NominalController(LeafSystem):
         """The optional ``a_nom`` output (``None`` when the controller has none)."""
         return self._a_out
 
+    def _calc_both(self, context, value):
+        value.set_value(self.compute_both(self._state.Eval(context), self._ref.Eval(context)))
+
     def _calc_u_nom(self, context, output: BasicVector):
-        output.SetFromVector(self.compute(self._state.Eval(context), self._ref.Eval(context)))
+        output.SetFromVector(self._both.Eval(context)[0])
 
     def _calc_a_nom(self, context, output: BasicVector):
-        output.SetFromVector(
-            self.desired_acceleration(self._state.Eval(context), self._ref.Eval(context))
-        )
+        output.SetFromVector(self._both.Eval(context)[1])
 
 
 def check_controller_contract(system) -> None:

@@ -80,13 +80,17 @@ def desired_frame(F, Fdot, psi, psi_dot):
     return np.array(cols).T, np.array(rates).T
 
 
+def _flat_omega(a, j, psi, psi_dot, g):
+    (bx, by, bz), (bxd, byd, bzd) = _frame((a[0], a[1], a[2] + g), (j[0], j[1], j[2]), psi, psi_dot)
+    return (_dot(bz, byd), _dot(bx, bzd), _dot(by, bxd))
+
+
 def flat_angular_velocity(a, j, psi, psi_dot, g):
     """``Ω_d`` of the reference alone: ``R_dᵀ Ṙ_d = [Ω_d]∧`` with ``F ∝ a + g e3``.
 
     ``(R_dᵀṘ_d)_{ik} = b_i·ḃ_k``, so ``Ω_d = (b_z·ḃ_y, b_x·ḃ_z, b_y·ḃ_x)``.
     """
-    (bx, by, bz), (bxd, byd, bzd) = _frame((a[0], a[1], a[2] + g), (j[0], j[1], j[2]), psi, psi_dot)
-    return np.array([_dot(bz, byd), _dot(bx, bzd), _dot(by, bxd)])
+    return np.array(_flat_omega(a, j, psi, psi_dot, g))
 
 
 class SE3Controller(ref.NominalController):
@@ -126,6 +130,7 @@ class SE3Controller(ref.NominalController):
         self.max_tilt = float(max_tilt)
         self.f_min_fraction = float(f_min_fraction)
         self._J = self.params.J
+        self._Jt = tuple(tuple(row) for row in self._J.tolist())
 
     def thrust_cone(self, F: np.ndarray) -> np.ndarray:
         """Limit the desired force to a cone about ``e3``: ``F_z ≥ f_min_fraction · m g`` and
@@ -153,34 +158,82 @@ class SE3Controller(ref.NominalController):
         F = self.thrust_cone(p.mass * (r[ref.A_D] + g * E3) - k.k_p * e_p - k.k_v * e_v)
         return F / p.mass - g * E3
 
+    def _cone(self, F0, F1, F2):
+        """:meth:`thrust_cone` on three floats (the per-tick path)."""
+        mg = self.params.mass * self.params.gravity
+        if not (math.isfinite(F0) and math.isfinite(F1) and math.isfinite(F2)):
+            return 0.0, 0.0, mg
+        Fz = max(F2, self.f_min_fraction * mg)
+        horizontal = math.hypot(F0, F1)
+        limit = math.tan(self.max_tilt) * Fz
+        scale = 1.0 if horizontal <= limit else limit / horizontal
+        return F0 * scale, F1 * scale, Fz
+
     def compute(self, x, r) -> np.ndarray:
         """``u_nom = (f, M)`` for state ``x`` (18) and reference ``r`` (17)."""
+        return self.compute_both(x, r)[0]
+
+    def compute_both(self, x, r):
+        """``(u_nom, a_nom)`` in one evaluation, in scalar float math (module docstring's
+        formulas; equal to their matrix form, tests/test_speed_equivalence.py)."""
         p, g, k = self.params, self.params.gravity, self.gains
-        J = self._J
-        X = qs.QuadrotorState(x)
-        R, Om = X.R, X.Omega
-        a, j, s = r[ref.A_D], r[ref.J_D], r[ref.S_D]
-        psi, psi_dot = r[ref.YAW], r[ref.YAW_RATE]
-        e_p = X.p - r[ref.P_D]
-        e_v = X.v - r[ref.V_D]
-        F = self.thrust_cone(p.mass * (a + g * E3) - k.k_p * e_p - k.k_v * e_v)
-        f = float(F @ R[:, 2])
-        Rd = np.array(_frame(tuple(F.tolist()), (0.0, 0.0, 0.0), float(psi), 0.0)[0]).T
-        h = self.h
-        a, j, s = a.tolist(), j.tolist(), s.tolist()
-        ap, am = [a[i] + h * j[i] for i in range(3)], [a[i] - h * j[i] for i in range(3)]
-        jp, jm = [j[i] + h * s[i] for i in range(3)], [j[i] - h * s[i] for i in range(3)]
-        Om_d = flat_angular_velocity(a, j, psi, psi_dot, g)
-        Om_d_dot = (
-            flat_angular_velocity(ap, jp, psi + h * psi_dot, psi_dot, g)
-            - flat_angular_velocity(am, jm, psi - h * psi_dot, psi_dot, g)
-        ) / (2 * h)
-        RtRd = R.T @ Rd
-        e_R = 0.5 * qs.vee(Rd.T @ R - R.T @ Rd)
-        e_Om = Om - RtRd @ Om_d
-        M = (
-            J @ (-k.k_R * e_R - k.k_Omega * e_Om)
-            + qs.cross(Om, J @ Om)
-            - J @ (qs.hat(Om) @ RtRd @ Om_d - RtRd @ Om_d_dot)
+        m = p.mass
+        (px, py, pz, vx, vy, vz, r00, r01, r02, r10, r11, r12, r20, r21, r22, wx, wy, wz) = (
+            np.asarray(x, dtype=float).tolist()
         )
-        return np.concatenate([[f], M])
+        rr = np.asarray(r, dtype=float).tolist()
+        a, j, sn = rr[6:9], rr[9:12], rr[12:15]
+        psi, psi_dot = rr[15], rr[16]
+        kp, kv = k.k_p, k.k_v
+        F0, F1, F2 = self._cone(
+            m * a[0] - kp * (px - rr[0]) - kv * (vx - rr[3]),
+            m * a[1] - kp * (py - rr[1]) - kv * (vy - rr[4]),
+            m * (a[2] + g) - kp * (pz - rr[2]) - kv * (vz - rr[5]),
+        )
+        f = F0 * r02 + F1 * r12 + F2 * r22
+        d0, d1, d2 = _frame((F0, F1, F2), (0.0, 0.0, 0.0), psi, 0.0)[0]  # columns of R_d
+        h = self.h
+        Od = _flat_omega(a, j, psi, psi_dot, g)
+        Op = _flat_omega(
+            [a[i] + h * j[i] for i in range(3)],
+            [j[i] + h * sn[i] for i in range(3)],
+            psi + h * psi_dot,
+            psi_dot,
+            g,
+        )
+        Om = _flat_omega(
+            [a[i] - h * j[i] for i in range(3)],
+            [j[i] - h * sn[i] for i in range(3)],
+            psi - h * psi_dot,
+            psi_dot,
+            g,
+        )
+        Odd = tuple((Op[i] - Om[i]) / (2 * h) for i in range(3))
+        c0, c1, c2 = (r00, r10, r20), (r01, r11, r21), (r02, r12, r22)  # columns of R
+        # R^T R_d, entry (i, k) = c_i . d_k
+        T = [[_dot(ci, dk) for dk in (d0, d1, d2)] for ci in (c0, c1, c2)]
+        q = [T[i][0] * Od[0] + T[i][1] * Od[1] + T[i][2] * Od[2] for i in range(3)]
+        qd = [T[i][0] * Odd[0] + T[i][1] * Odd[1] + T[i][2] * Odd[2] for i in range(3)]
+        # e_R = 1/2 [R_d^T R - R^T R_d]^vee
+        eR = (
+            0.5 * (_dot(d2, c1) - _dot(c2, d1)),
+            0.5 * (_dot(d0, c2) - _dot(c0, d2)),
+            0.5 * (_dot(d1, c0) - _dot(c1, d0)),
+        )
+        w = (wx, wy, wz)
+        eW = (wx - q[0], wy - q[1], wz - q[2])
+        wq = _cross(w, q)
+        kR, kW = k.k_R, k.k_Omega
+        t = [-kR * eR[i] - kW * eW[i] - wq[i] + qd[i] for i in range(3)]
+        J = self._Jt
+        Jw = [J[i][0] * wx + J[i][1] * wy + J[i][2] * wz for i in range(3)]
+        gyro = _cross(w, Jw)
+        u = np.array(
+            [
+                f,
+                J[0][0] * t[0] + J[0][1] * t[1] + J[0][2] * t[2] + gyro[0],
+                J[1][0] * t[0] + J[1][1] * t[1] + J[1][2] * t[2] + gyro[1],
+                J[2][0] * t[0] + J[2][1] * t[1] + J[2][2] * t[2] + gyro[2],
+            ]
+        )
+        return u, np.array([F0 / m, F1 / m, F2 / m - g])

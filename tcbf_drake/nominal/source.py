@@ -3,7 +3,8 @@
 from __future__ import annotations
 
 import numpy as np
-from pydrake.systems.framework import BasicVector, LeafSystem
+from pydrake.systems.framework import Diagram, DiagramBuilder
+from pydrake.systems.primitives import Multiplexer, TrajectorySource
 from pydrake.trajectories import PiecewisePolynomial
 
 from tcbf_drake.nominal import reference as ref
@@ -57,7 +58,7 @@ def yaw_profile(
     return PiecewisePolynomial.CubicHermite(ts, psi.reshape(1, -1), rate.reshape(1, -1))
 
 
-class MinimumSnapSource(LeafSystem):
+class MinimumSnapSource(Diagram):
     """Outputs the flat outputs ``p_d, v_d, a_d, j_d, s_d`` of a position trajectory and the
     velocity-aligned yaw ``ψ_d`` and its rate (layout in :mod:`tcbf_drake.nominal.reference`).
 
@@ -70,6 +71,12 @@ class MinimumSnapSource(LeafSystem):
     The yaw follows the velocity direction through a rate-limited filter, see
     :func:`yaw_profile`. Before the trajectory's start and after its end the reference holds
     the end points (zero velocity and higher derivatives).
+
+    A small Diagram of Drake's C++ systems (no Python callback per tick): a
+    ``TrajectorySource`` of the position with ``output_derivative_order=4`` (its output is
+    ``p, ṗ, p̈, p⃛, p⁗`` stacked, exactly the reference's first 15 entries), one of the yaw
+    spline with order 1, both with ``zero_derivatives_beyond_limits``, and a ``Multiplexer``.
+    :meth:`evaluate` is the same signal written out in Python (equal bit for bit, tested).
 
     Args:
         trajectory: (3×1) ``PiecewisePolynomial`` position [m], at least C⁴.
@@ -87,7 +94,19 @@ class MinimumSnapSource(LeafSystem):
         self._derivs = [trajectory] + [trajectory.derivative(n) for n in range(1, 5)]
         self.yaw = yaw_profile(trajectory, speed_threshold)
         self._yaw_rate = self.yaw.derivative(1)
-        self._port = self.DeclareVectorOutputPort("reference", ref.REFERENCE_SIZE, self._calc)
+        builder = DiagramBuilder()
+        flat = builder.AddNamedSystem(
+            "flat_outputs", TrajectorySource(trajectory, 4, zero_derivatives_beyond_limits=True)
+        )
+        yaw = builder.AddNamedSystem(
+            "yaw", TrajectorySource(self.yaw, 1, zero_derivatives_beyond_limits=True)
+        )
+        mux = builder.AddNamedSystem("reference_mux", Multiplexer([15, 2]))
+        builder.Connect(flat.get_output_port(), mux.get_input_port(0))
+        builder.Connect(yaw.get_output_port(), mux.get_input_port(1))
+        builder.ExportOutput(mux.get_output_port(), "reference")
+        builder.BuildInto(self)
+        self._port = self.GetOutputPort("reference")
 
     def get_reference_output_port(self):
         return self._port
@@ -104,6 +123,3 @@ class MinimumSnapSource(LeafSystem):
             out[ref.YAW_RATE] = self._yaw_rate.value(tc)[0, 0]
         out[ref.YAW] = self.yaw.value(tc)[0, 0]
         return out
-
-    def _calc(self, context, output: BasicVector):
-        output.SetFromVector(self.evaluate(context.get_time()))

@@ -319,13 +319,18 @@ class RotorMixer(LeafSystem):
         """ω² = mixer⁻¹ (f, M) before clipping."""
         return self.inverse @ np.asarray(fM, dtype=float)
 
+    def saturation_of(self, fM) -> np.ndarray:
+        """The ``saturated`` output for inputs ``fM`` (4,) or (4, K): 1.0 where ``ω²`` leaves
+        ``[0, ω²_max]``."""
+        w2 = self.inverse @ np.asarray(fM, dtype=float)
+        return ((w2 < 0.0) | (w2 > self.params.omega2_max)).astype(float)
+
     def _calc_w2(self, context, output: BasicVector):
         w2 = self.inverse @ self._in.Eval(context)
         output.SetFromVector(np.clip(w2, 0.0, self.params.omega2_max))
 
     def _calc_sat(self, context, output: BasicVector):
-        w2 = self.inverse @ self._in.Eval(context)
-        output.SetFromVector(((w2 < 0.0) | (w2 > self.params.omega2_max)).astype(float))
+        output.SetFromVector(self.saturation_of(self._in.Eval(context)))
 
 
 #: Default rotor floor of the filter's input set, as a fraction of the hover command ω²_hover.

@@ -18,6 +18,7 @@ index   symbol     meaning
 from __future__ import annotations
 
 import numpy as np
+from pydrake.math import RotationMatrix
 
 NUM_STATES = 18
 P = slice(0, 3)
@@ -100,8 +101,15 @@ def so3_error(x) -> float:
 
 
 def project_to_so3(Rm) -> np.ndarray:
-    """Nearest rotation (Frobenius norm) to ``Rm`` via SVD, with det = +1."""
-    U, _, Vt = np.linalg.svd(np.asarray(Rm, dtype=float))
+    """Nearest rotation (Frobenius norm) to ``Rm``, with det = +1: Drake's C++
+    ``RotationMatrix.ProjectToRotationMatrix`` (equal to the SVD form to 1e-15, tested), or
+    the SVD form where Drake refuses the matrix (``det ≤ 0`` or non-finite)."""
+    Rm = np.asarray(Rm, dtype=float)
+    try:
+        return RotationMatrix.ProjectToRotationMatrix(Rm).matrix()
+    except (RuntimeError, ValueError):
+        pass
+    U, _, Vt = np.linalg.svd(Rm)
     D = np.diag([1.0, 1.0, np.sign(np.linalg.det(U @ Vt))])
     return U @ D @ Vt
 

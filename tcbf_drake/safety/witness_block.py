@@ -28,13 +28,17 @@ class WitnessMapBlock(LeafSystem):
         - D_pi
         - b2
         - evaluation
+        - V_b2
 
     * ``x1_bar`` (n1): ``Π(x2)``.  ``V`` (1): ``V(Π(x2), x2)``.
     * ``grad_x2_V`` (n2): ``∇x2 V(Π(x2), x2)``.  ``D_pi`` (n1·n2): ``DΠ(x2)`` row-major.
     * ``b2`` (N): the transferred barrier per obstacle (eq. 8).
     * ``evaluation`` (abstract): the full :class:`TransferEvaluation`.
+    * ``V_b2`` (1 + N): ``(V̄, b2)`` from :meth:`TransferredBarrier.V_and_b2` (a closed form
+      for the paper's instance), without the derivatives: what the navigation diagram logs at
+      every tick.
 
-    All outputs share one cached evaluation per state.
+    The other outputs share one cached evaluation per state.
     """
 
     def __init__(self, transfer: TransferredBarrier):
@@ -58,12 +62,24 @@ class WitnessMapBlock(LeafSystem):
             self._ports[name] = self.DeclareVectorOutputPort(
                 name, size, self._make_calc(fn), prerequisites_of_calc={self._cache.ticket()}
             )
+        self._ports["V_b2"] = self.DeclareVectorOutputPort(
+            "V_b2",
+            1 + transfer.num_constraints,
+            self._calc_V_b2,
+            prerequisites_of_calc={self._state.ticket()},
+        )
         self._ports["evaluation"] = self.DeclareAbstractOutputPort(
             "evaluation",
             lambda: Value[object](None),
             lambda ctx, out: out.set_value(self._evaluation(ctx)),
             prerequisites_of_calc={self._cache.ticket()},
         )
+
+    def _calc_V_b2(self, context, output):
+        V_bar, b2 = self.transfer.V_and_b2(self._state.Eval(context))
+        out = output.get_mutable_value()
+        out[0] = V_bar
+        out[1:] = b2
 
     def _calc_eval(self, context, value):
         value.set_value(self.transfer.evaluate(self._state.Eval(context)))
@@ -97,3 +113,6 @@ class WitnessMapBlock(LeafSystem):
 
     def get_evaluation_output_port(self):
         return self._ports["evaluation"]
+
+    def get_V_b2_output_port(self):
+        return self._ports["V_b2"]
