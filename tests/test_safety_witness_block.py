@@ -11,7 +11,7 @@ from tcbf_drake.quadrotor.state import QuadrotorState
 from tcbf_drake.safety.witness_block import WitnessMapBlock
 from tcbf_drake.scenario import load_scenario
 
-VECTOR_PORTS = ("x1_bar", "V", "grad_x2_V", "D_pi", "b2")
+VECTOR_PORTS = ("x1_bar", "V", "grad_x2_V", "D_pi", "b2", "V_b2")
 
 
 @pytest.fixture(scope="module")
@@ -52,13 +52,13 @@ def test_ports(transfer):
     assert block.num_input_ports() == 1
     assert block.get_input_port(0).get_name() == "state"
     assert block.get_state_input_port().size() == 18
-    sizes = {"x1_bar": 6, "V": 1, "grad_x2_V": 18, "D_pi": 6 * 18, "b2": 12}
+    sizes = {"x1_bar": 6, "V": 1, "grad_x2_V": 18, "D_pi": 6 * 18, "b2": 12, "V_b2": 13}
     for name, size in sizes.items():
         port = getattr(block, f"get_{name}_output_port")()
         assert port.get_name() == name
         assert port.size() == size
     assert block.get_evaluation_output_port().get_name() == "evaluation"
-    assert block.num_output_ports() == 6
+    assert block.num_output_ports() == 7
 
 
 def test_outputs_equal_transfer_evaluate(transfer):
@@ -73,6 +73,7 @@ def test_outputs_equal_transfer_evaluate(transfer):
         np.testing.assert_allclose(out["D_pi"].reshape(6, 18), ev.D_pi, rtol=0, atol=1e-14)
         np.testing.assert_allclose(out["b2"], ev.b2, rtol=1e-14, atol=1e-12)
         np.testing.assert_allclose(out["b2"], transfer.value(x), rtol=1e-12, atol=1e-12)
+        np.testing.assert_allclose(out["V_b2"], [ev.V_bar, *ev.b2], rtol=1e-12, atol=1e-12)
         full = out["evaluation"]
         for field in ("x1_bar", "D_pi", "grad_x1_V", "grad_x2_V", "b1", "grad_b1", "grad_b2"):
             np.testing.assert_allclose(getattr(full, field), getattr(ev, field), atol=1e-14)

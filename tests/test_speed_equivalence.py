@@ -123,3 +123,243 @@ def test_fixed_step_flight_equals_the_error_controlled_one():
     assert fixed.metrics.min_clearance_true == pytest.approx(
         ec.metrics.min_clearance_true, abs=1e-9
     )
+
+
+# -- the lean hot paths against their reference forms (issue: "same results, tested") ---------
+def _random_state(rng):
+    x = rng.normal(size=18) * 2
+    x[6:15] = project_to_so3(rng.normal(size=(3, 3))).ravel()
+    return x
+
+
+def _se3_matrix_form(ctrl, x, r):
+    """The SE(3) law of tcbf_drake.nominal.se3's docstring, in numpy matrix form (the reference
+    the scalar-math ``compute_both`` must equal)."""
+    from tcbf_drake.nominal import reference as ref
+    from tcbf_drake.nominal.se3 import desired_frame, flat_angular_velocity
+    from tcbf_drake.quadrotor.state import cross, hat, vee
+
+    p, k, J = ctrl.params, ctrl.gains, ctrl.params.J
+    R, Om = x[6:15].reshape(3, 3), x[15:18]
+    e3 = np.array([0.0, 0.0, 1.0])
+    F = ctrl.thrust_cone(
+        p.mass * (r[ref.A_D] + p.gravity * e3)
+        - k.k_p * (x[0:3] - r[ref.P_D])
+        - k.k_v * (x[3:6] - r[ref.V_D])
+    )
+    Rd, _ = desired_frame(F, np.zeros(3), r[ref.YAW], 0.0)
+    a, j, s, psi, psid, h = r[ref.A_D], r[ref.J_D], r[ref.S_D], r[ref.YAW], r[ref.YAW_RATE], ctrl.h
+    Od = flat_angular_velocity(a, j, psi, psid, p.gravity)
+    Odd = (
+        flat_angular_velocity(a + h * j, j + h * s, psi + h * psid, psid, p.gravity)
+        - flat_angular_velocity(a - h * j, j - h * s, psi - h * psid, psid, p.gravity)
+    ) / (2 * h)
+    RtRd = R.T @ Rd
+    e_R = 0.5 * vee(Rd.T @ R - R.T @ Rd)
+    e_W = Om - RtRd @ Od
+    M = (
+        J @ (-k.k_R * e_R - k.k_Omega * e_W)
+        + cross(Om, J @ Om)
+        - J @ (hat(Om) @ RtRd @ Od - RtRd @ Odd)
+    )
+    return np.concatenate([[F @ R[:, 2]], M]), F / p.mass - p.gravity * e3
+
+
+def test_se3_scalar_math_equals_matrix_form():
+    from tcbf_drake.nominal.se3 import SE3Controller
+
+    ctrl = SE3Controller()
+    rng = np.random.default_rng(5)
+    for _ in range(500):
+        x, r = _random_state(rng), rng.normal(size=17) * 2
+        u, a = ctrl.compute_both(x, r)
+        u_ref, a_ref = _se3_matrix_form(ctrl, x, r)
+        np.testing.assert_allclose(u, u_ref, rtol=1e-12, atol=1e-11)
+        np.testing.assert_allclose(a, a_ref, rtol=1e-12, atol=1e-12)
+        np.testing.assert_array_equal(ctrl.compute(x, r), u)
+        np.testing.assert_allclose(ctrl.desired_acceleration(x, r), a, rtol=0, atol=1e-14)
+
+
+def test_controller_ports_share_one_evaluation():
+    """u_nom and a_nom come from one cached compute_both per (state, reference)."""
+    from tcbf_drake.nominal.se3 import SE3Controller
+
+    calls = []
+
+    class Counting(SE3Controller):
+        def compute_both(self, x, r):
+            calls.append(1)
+            return super().compute_both(x, r)
+
+    ctrl = Counting()
+    ctx = ctrl.CreateDefaultContext()
+    rng = np.random.default_rng(2)
+    x, r = _random_state(rng), rng.normal(size=17)
+    ctrl.get_state_input_port().FixValue(ctx, x)
+    ctrl.get_reference_input_port().FixValue(ctx, r)
+    u = ctrl.get_u_nom_output_port().Eval(ctx)
+    a = ctrl.get_a_nom_output_port().Eval(ctx)
+    assert len(calls) == 1
+    u_ref, a_ref = _se3_matrix_form(ctrl, x, r)
+    np.testing.assert_allclose(u, u_ref, rtol=1e-12, atol=1e-11)
+    np.testing.assert_allclose(a, a_ref, rtol=1e-12, atol=1e-12)
+    ctrl.get_state_input_port().FixValue(ctx, _random_state(rng))  # new input: recomputed
+    ctrl.get_u_nom_output_port().Eval(ctx)
+    assert len(calls) == 2
+
+
+def test_reference_source_from_cpp_trajectory_systems_equals_python_evaluation():
+    """The C++ TrajectorySource diagram gives MinimumSnapSource.evaluate bit for bit, also
+    before the start and after the end (held end points, zero derivatives)."""
+    from tcbf_drake.builder import plan_nominal
+
+    s = load_scenario("forest_demo")
+    src = __import__("tcbf_drake.nominal.source", fromlist=["x"]).MinimumSnapSource(
+        plan_nominal(s).trajectory
+    )
+    ctx = src.CreateDefaultContext()
+    t1 = src.trajectory.end_time()
+    for t in np.concatenate([np.linspace(-1.0, t1 + 2.0, 1500), [0.0, t1]]):
+        ctx.SetTime(t)
+        np.testing.assert_array_equal(src.get_reference_output_port().Eval(ctx), src.evaluate(t))
+
+
+def _thrust_vector_matrix_form(x2, u_nom, a_nom, a, m, g, Jk):
+    from tcbf_drake.nominal.se3 import desired_frame
+
+    R = x2[6:15].reshape(3, 3)
+    psi = np.arctan2(R[1, 0], R[0, 0])
+
+    def e_R(w):
+        Rd, _ = desired_frame(w, np.zeros(3), psi, 0.0)
+        E = Rd.T @ R - R.T @ Rd
+        return 0.5 * np.array([E[2, 1], E[0, 2], E[1, 0]])
+
+    g3 = np.array([0.0, 0.0, g])
+    dM = Jk @ (e_R(a + g3) - e_R(a_nom + g3))
+    return np.concatenate([[u_nom[0] + m * (a - a_nom) @ R[:, 2]], u_nom[1:] - dM])
+
+
+def test_thrust_vector_correction_scalar_math_equals_matrix_form():
+    from tcbf_drake.safety.formulations import thrust_vector_correction
+
+    rng = np.random.default_rng(7)
+    Jk = np.diag([2.3e-3, 2.3e-3, 4e-3]) * 300.0
+    for _ in range(500):
+        x = _random_state(rng)
+        u, an, a = rng.normal(size=4), rng.normal(size=3) * 3, rng.normal(size=3) * 3
+        np.testing.assert_allclose(
+            thrust_vector_correction(x, u, an, a, 0.5, 9.81, Jk),
+            _thrust_vector_matrix_form(x, u, an, a, 0.5, 9.81, Jk),
+            rtol=1e-12,
+            atol=1e-12,
+        )
+    x = _random_state(rng)  # a = a_nom gives u_nom back exactly
+    u, an = rng.normal(size=4), rng.normal(size=3)
+    np.testing.assert_array_equal(thrust_vector_correction(x, u, an, an, 0.5, 9.81, Jk), u)
+
+
+def test_drake_rotation_projection_equals_svd_form():
+    rng = np.random.default_rng(11)
+    for _ in range(300):
+        M = project_to_so3(rng.normal(size=(3, 3))) + rng.normal(size=(3, 3)) * 1e-3
+        U, _, Vt = np.linalg.svd(M)
+        ref = U @ np.diag([1.0, 1.0, np.sign(np.linalg.det(U @ Vt))]) @ Vt
+        np.testing.assert_allclose(project_to_so3(M), ref, atol=1e-13)
+    # a matrix Drake refuses (det < 0) still projects, through the SVD form
+    R = project_to_so3(np.diag([1.0, 1.0, -1.0]) + 1e-3)
+    np.testing.assert_allclose(R.T @ R, np.eye(3), atol=1e-12)
+    assert np.linalg.det(R) == pytest.approx(1.0)
+
+
+def test_closed_form_V_and_b2_equals_the_generic_evaluation():
+    s = load_scenario("forest_demo")
+    tr = make_transfer(s, s.vehicle_params())
+    rng = np.random.default_rng(4)
+    for _ in range(100):
+        x = _random_state(rng)
+        V, b2 = tr.V_and_b2(x)
+        V_ref, b2_ref = TransferredBarrier.V_and_b2(tr, x)
+        assert V == V_ref == 0.0
+        np.testing.assert_allclose(b2, b2_ref, rtol=1e-12, atol=1e-10)
+        np.testing.assert_allclose(b2, TransferredBarrier.value(tr, x), rtol=1e-12, atol=1e-10)
+
+
+@pytest.fixture(scope="module")
+def intervening_ticks():
+    """States and nominal inputs of a short default flight at ticks the filter intervened."""
+    s = load_scenario("forest_demo")
+    r, _ = fly(s, duration=7.0)
+    active = np.flatnonzero(r.logs["intervention"][0] > 0)
+    active = active[active + 1 < r.logs["state"].shape[1]]
+    idx = active[:: max(1, len(active) // 50)]
+    return s, r.logs["state"][:, idx].T, r.logs["u_nom"][:, idx + 1].T
+
+
+@pytest.mark.parametrize("formulation", ["paper", "acceleration", "backstep"])
+def test_one_half_space_fast_path_equals_the_full_solve(intervening_ticks, formulation):
+    """With and without the fast path the filter returns the same input (1e-9) and stage,
+    on recorded intervening ticks, for every formulation; and the fast path is taken."""
+    import dataclasses
+
+    from tcbf_drake.builder import make_formulation
+
+    s, X, U = intervening_ticks
+    s = dataclasses.replace(s)
+    s.filter = dataclasses.replace(s.filter, formulation=formulation)
+    params = s.vehicle_params()
+    tr = make_transfer(s, params)
+    fast = TcbfFilter(make_formulation(s, params, tr), config=s.filter.config())
+    ref_cfg = dataclasses.replace(s.filter.config(), fast_paths=False)
+    ref = TcbfFilter(make_formulation(s, params, tr), config=ref_cfg)
+    taken = [0]
+    one_row = fast._one_row
+
+    def counting(*args):
+        u = one_row(*args)
+        taken[0] += u is not None
+        return u
+
+    fast._one_row = counting
+    u_prev = None
+    for x, u in zip(X, U, strict=True):
+        a, b = fast.filter(x, u, None, u_prev), ref.filter(x, u, None, u_prev)
+        assert a["status"] == b["status"]
+        np.testing.assert_allclose(a["u_safe"], b["u_safe"], rtol=1e-9, atol=1e-9)
+        np.testing.assert_allclose(a["qp_solution"], b["qp_solution"], rtol=1e-9, atol=1e-9)
+        u_prev = b["u_safe"]
+    assert taken[0] >= 5
+
+
+def test_default_flight_with_and_without_the_fast_path_is_the_same_flight():
+    """The default (acceleration) flight, fast path on and off: positions within 1e-9 m."""
+    import dataclasses
+
+    s = load_scenario("forest_demo")
+    ref = dataclasses.replace(s)
+    ref.filter = dataclasses.replace(s.filter, fast_paths=False)
+    a, _ = fly(s, duration=8.0)
+    b, _ = fly(ref, duration=8.0)
+    assert a.metrics.intervention_fraction > 0.05  # the filter works in this window
+    assert np.abs(a.logs["state"][0:3] - b.logs["state"][0:3]).max() <= 1e-9
+
+
+def test_telemetry_logger_signals_equal_their_sources():
+    """The one logger's signals: b2 of the witness block equals the transfer's b2 at the logged
+    states; saturated equals the mixer's port; u_applied is the filter's u_safe after u_nom."""
+    s = load_scenario("forest_demo")
+    r, nav = fly(s, duration=3.0)
+    X = r.logs["state"].T
+    np.testing.assert_allclose(
+        r.logs["witness_b2"].T, nav.transfer.values(X), rtol=1e-12, atol=1e-10
+    )
+    assert np.all(r.logs["witness_V"] == 0.0)
+    mixer = nav.mixer
+    ctx = mixer.CreateDefaultContext()
+    for k in range(0, X.shape[0], 97):
+        mixer.get_thrust_moment_input_port().FixValue(ctx, r.logs["u_applied"][:, k])
+        np.testing.assert_array_equal(
+            mixer.get_saturated_output_port().Eval(ctx), r.logs["saturated"][:, k]
+        )
+    assert set(r.logs.times) == set(r.logs.signals)
+    assert r.metrics.min_b2 == pytest.approx(float(nav.transfer.values(X).min()), abs=1e-10)

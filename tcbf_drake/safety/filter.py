@@ -276,6 +276,8 @@ class TcbfFilter(LeafSystem):
         if self._vertices is not None and len(self._vertices):
             lo, hi = self._vertices.min(axis=0), self._vertices.max(axis=0)
             self._box = (lo, hi, ABSURD_FACTOR * np.maximum(hi - lo, 1e-12))
+            # |w − center| > half width + reach  ⇔  w < lo − reach or w > hi + reach
+            self._box_reach = (((lo + hi) / 2).tolist(), ((hi - lo) / 2 + self._box[2]).tolist())
         self._solver, self._opts = _solver_and_options(self.config.solver)
         self._active_set = self.config.solver == "active_set"
         self._with_correction = hasattr(form, "rows_and_correction")
@@ -520,9 +522,8 @@ class TcbfFilter(LeafSystem):
             x2 = np.asarray(x2, dtype=float)
         if type(u_nom) is not np.ndarray or u_nom.dtype != float:
             u_nom = np.asarray(u_nom, dtype=float)
-        u_nom_finite = (
-            u_nom if np.isfinite(u_nom.sum()) else np.where(np.isfinite(u_nom), u_nom, 0.0)
-        )
+        u_sum = float(u_nom.sum())
+        u_nom_finite = u_nom if math.isfinite(u_sum) else np.where(np.isfinite(u_nom), u_nom, 0.0)
         tol = self.config.residual_tol
         correction = None
         try:
@@ -535,7 +536,7 @@ class TcbfFilter(LeafSystem):
             else:
                 A, b, b2 = form.rows(*args)
             # one reduction: a sum is finite iff every term is (or overflows, → fallback)
-            finite = bool(np.isfinite(A.sum() + b.sum() + x2.sum() + u_nom.sum() + w_nom.sum()))
+            finite = math.isfinite(A.sum() + b.sum() + x2.sum() + u_sum + w_nom.sum())
         except (ValueError, RuntimeError, ArithmeticError, np.linalg.LinAlgError):
             A, b, b2, finite = None, None, np.full(self.N, -np.inf), False
             w_nom = self._fallback_nominal(x2, u_nom_finite)
@@ -544,14 +545,21 @@ class TcbfFilter(LeafSystem):
         absurd, u_base = False, u_nom_finite  # u_base: what realise() corrects
         if finite and self._box is not None:
             lo, hi, reach = self._box
-            absurd = bool(np.any(w_nom < lo - reach) or np.any(w_nom > hi + reach))
+            center, reach_half = self._box_reach
+            absurd = any(
+                abs(w - c) > r for w, c, r in zip(w_nom.tolist(), center, reach_half, strict=True)
+            )
             if absurd:  # no QP solver resolves a target 1e6× outside the set: aim at its box
                 w_nom = np.clip(w_nom, lo, hi)
                 w_target = w_nom
                 neutral = getattr(form, "neutral_nominal", None)
                 u_base = neutral(x2, w_nom) if neutral is not None else u_nom_finite
+        Aw = None  # A @ w_nom, kept for the margins when w_nom passes
         if finite:
-            feasible = self._residual(A, b, w_nom) <= 0.0
+            Aw = A @ w_nom
+            feasible = (float((b - Aw).max()) if len(b) else -np.inf) <= 0.0
+            if feasible and self.G is not None:
+                feasible = float((self.G @ w_nom - self.h).max()) <= 0.0
             if feasible and correction is not None:
                 A, b, added = self._add_cuts(correction, w_nom, A, b)
                 feasible = not added
@@ -603,8 +611,25 @@ class TcbfFilter(LeafSystem):
             if not np.all(np.isfinite(w_nom)):
                 w_nom = self._fallback_nominal(x2, u_nom_finite)
             w = self._stage_project(w_nom)
-        if passed:  # u_nom itself, bit for bit
+        if passed:  # u_nom itself, bit for bit (so the intervention is 0)
             u, err = u_nom.copy(), form.error_of(x2, u_nom, w)
+            if len(b) == self.N:
+                active = float(np.count_nonzero(np.abs(Aw - b) <= tol))
+            else:
+                active = float(np.count_nonzero(np.abs(A[: self.N] @ w - b[: self.N]) <= tol))
+            b2_safe = b2 if math.isfinite(b2.sum()) else np.where(np.isfinite(b2), b2, -1e300)
+            return (
+                u,
+                float(STATUS_HARD),
+                0.0,
+                float(b2_safe.min()) if self.N else np.inf,
+                active,
+                0.0,
+                u_nom_finite,
+                b2_safe,
+                w,
+                float(err) if math.isfinite(err) else 1e300,
+            )
         else:
             try:
                 u, err = form.realise(x2, u_base, w_nom, w)

@@ -350,9 +350,11 @@ class AccelerationFormulation:
 
     def error_of(self, x2, u2, a) -> float:
         """``‖e_a‖ = ‖(f/m) R e3 − g e3 − a‖`` [m/s²] of the input ``u2 = (f, M)``."""
-        e = (u2[0] / self._m) * x2[[8, 11, 14]] - a
-        e[2] -= self._g
-        return float(math.sqrt(e @ e))
+        fm = float(u2[0]) / self._m
+        a0, a1, a2 = a.tolist() if isinstance(a, np.ndarray) else map(float, a)
+        return math.sqrt(
+            (fm * x2[8] - a0) ** 2 + (fm * x2[11] - a1) ** 2 + (fm * x2[14] - self._g - a2) ** 2
+        )
 
 
 class BackstepFormulation:
