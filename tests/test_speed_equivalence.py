@@ -310,6 +310,8 @@ def test_one_half_space_fast_path_equals_the_full_solve(intervening_ticks, formu
     params = s.vehicle_params()
     tr = make_transfer(s, params)
     fast = TcbfFilter(make_formulation(s, params, tr), config=s.filter.config())
+    fast._fused = None  # this test is about _one_row inside the general path (the compiled
+    # whole tick is compared with the general path below)
     ref_cfg = dataclasses.replace(s.filter.config(), fast_paths=False)
     ref = TcbfFilter(make_formulation(s, params, tr), config=ref_cfg)
     taken = [0]
@@ -363,3 +365,188 @@ def test_telemetry_logger_signals_equal_their_sources():
         )
     assert set(r.logs.times) == set(r.logs.signals)
     assert r.metrics.min_b2 == pytest.approx(float(nav.transfer.values(X).min()), abs=1e-10)
+
+
+# -- the compiled kernels against their reference forms (tcbf_drake.kernels) ------------------
+def test_kernels_are_compiled_here():
+    """The suite runs the compiled paths (Numba is a dependency); TCBF_DRAKE_JIT=0 is the
+    reference run, tested below in a subprocess."""
+    from tcbf_drake import kernels
+
+    assert kernels.ENABLED
+    assert hasattr(kernels.se3_control, "py_func")  # a Numba dispatcher, not the Python def
+
+
+def test_se3_kernel_equals_scalar_python_form():
+    from tcbf_drake.nominal.se3 import SE3Controller
+
+    ctrl = SE3Controller()
+    rng = np.random.default_rng(21)
+    for _ in range(300):
+        x, r = _random_state(rng), rng.normal(size=17) * 3
+        u, a = ctrl.compute_both(x, r)
+        u_py, a_py = ctrl.compute_both_python(x, r)
+        np.testing.assert_allclose(u, u_py, rtol=1e-13, atol=1e-12)
+        np.testing.assert_allclose(a, a_py, rtol=1e-13, atol=1e-13)
+    x, r = _random_state(rng), rng.normal(size=17)  # a non-finite force: hover thrust in both
+    r[0] = np.inf
+    a, a_py = ctrl.compute_both(x, r)[1], ctrl.compute_both_python(x, r)[1]
+    np.testing.assert_array_equal(a, a_py)
+    np.testing.assert_allclose(a, [0.0, 0.0, 0.0], atol=1e-15)
+
+
+def test_plant_kernel_equals_scalar_python_form():
+    from tcbf_drake import kernels
+    from tcbf_drake.quadrotor.params import load_vehicle, mixer_matrix
+    from tcbf_drake.quadrotor.plant import _quadrotor_dynamics_float
+
+    p = load_vehicle()
+    mix, J = mixer_matrix(p), p.J
+    Jinv = np.linalg.inv(J)
+    rng = np.random.default_rng(22)
+    for _ in range(300):
+        x, w2, d = _random_state(rng), rng.uniform(0, p.omega2_max, 4), rng.normal(size=6)
+        fM = mix @ w2
+        ref = _quadrotor_dynamics_float(
+            x.tolist(), fM[0], fM[1:], p.mass, p.gravity, Jinv.tolist(), J.tolist(), *d
+        )
+        out = kernels.quadrotor_xdot(x, w2, mix, p.mass, p.gravity, J, Jinv, d, np.empty(18))
+        np.testing.assert_allclose(out, ref, rtol=1e-12, atol=1e-9)
+
+
+def test_row_kernels_equal_the_generic_rows():
+    """The compiled sphere rows equal AbstractInputRows' generic evaluation (gradients of b1
+    through Σ1's f0, f1), and the paper rows equal TransferredBarrier.qp_rows."""
+    from tcbf_drake import kernels
+    from tcbf_drake.core.reduced_order import AbstractInputRows, SphereAccelerationRows
+
+    s = load_scenario("forest_demo")
+    tr = make_transfer(s, s.vehicle_params())
+    fast = SphereAccelerationRows(tr.sigma1, tr.barrier, tr.witness, epsilon=0.1)
+    rng = np.random.default_rng(23)
+    for _ in range(100):
+        x = _random_state(rng)
+        A, b, b1 = fast.rows(x)
+        A_ref, b_ref, b1_ref = AbstractInputRows.rows(fast, x)
+        np.testing.assert_allclose(A, A_ref, rtol=1e-12, atol=1e-12)
+        np.testing.assert_allclose(b, b_ref, rtol=1e-12, atol=1e-9)
+        np.testing.assert_allclose(b1, b1_ref, rtol=1e-12, atol=1e-9)
+        N = tr.num_constraints
+        A2, b2, bb = np.empty((N, 4)), np.empty(N), np.empty(N)
+        kernels.paper_rows(
+            x, tr._c, tr._rho2, tr._k1, tr._k2, tr._r0, tr._phi0, tr._m, tr._g, A2, b2, bb
+        )
+        A_ref, b_ref, ev = TransferredBarrier.qp_rows(tr, x)
+        np.testing.assert_allclose(A2, A_ref, rtol=1e-12, atol=1e-12)
+        np.testing.assert_allclose(b2, b_ref, rtol=1e-12, atol=1e-9)
+        np.testing.assert_allclose(bb, ev.b2, rtol=1e-12, atol=1e-9)
+
+
+def test_one_row_kernel_equals_numpy_form():
+    s = load_scenario("forest_demo")
+    params = s.vehicle_params()
+    G, h, vertices = rotor_polytope(params)
+    filt = TcbfFilter(make_transfer(s, params), G, h, FilterConfig(), vertices)
+    rng = np.random.default_rng(24)
+    accepted = 0
+    for _ in range(400):  # w near hover, meeting five rows by random margins, violating one
+        A, w = rng.normal(size=(6, 4)), rng.normal(size=4) * 0.02
+        w[0] += params.mass * params.gravity
+        b = A @ w - rng.uniform(0.0, 0.5, 6)
+        b[rng.integers(6)] += rng.uniform(0.05, 1.0)
+        u, u_ref = filt._one_row(w, A, b, b), filt._one_row_python(w, A, b, b)
+        assert (u is None) == (u_ref is None)
+        if u is not None:
+            accepted += 1
+            np.testing.assert_allclose(u, u_ref, rtol=1e-12, atol=1e-12)
+    assert 20 <= accepted <= 380  # both outcomes are exercised
+
+
+def test_push_and_realisation_kernels_equal_python_forms():
+    from tcbf_drake.builder import make_formulation
+    from tcbf_drake.safety.formulations import _thrust_vector_correction_python
+
+    s = load_scenario("forest_demo")
+    params = s.vehicle_params()
+    form = make_formulation(s, params, make_transfer(s, params))
+    assert form.name == "acceleration" and form.circulation > 0
+    rng = np.random.default_rng(25)
+    pushed = 0
+    for _ in range(300):
+        x = _random_state(rng)
+        x[0:3] = s.centers[rng.integers(len(s.centers))] + rng.normal(size=3) * 0.6
+        a_nom = rng.normal(size=3) * 3
+        A, b, _ = form.rows(x)
+        adj, adj_ref = form.adjust_nominal(x, a_nom, A, b), form._adjust_python(x, a_nom, A, b)
+        np.testing.assert_allclose(adj, adj_ref, rtol=1e-12, atol=1e-12)
+        pushed += bool(np.any(adj != a_nom))
+        u = rng.normal(size=4)
+        np.testing.assert_allclose(
+            form.realise(x, u, a_nom, adj)[0],
+            _thrust_vector_correction_python(x, u, a_nom, adj, form._m, form._g, form._Jk),
+            rtol=1e-12,
+            atol=1e-12,
+        )
+    assert pushed >= 10
+
+
+@pytest.mark.parametrize("formulation", ["paper", "acceleration"])
+def test_compiled_whole_tick_equals_the_general_path(intervening_ticks, formulation):
+    """The compiled tick (kernels.paper_tick / acceleration_tick) gives every output of the
+    general Python path (1e-9), on recorded intervening ticks, on ticks where the nominal
+    passes, and hands the rest (non-finite, absurd, the one-half-space path rejected) back."""
+    import dataclasses
+
+    from tcbf_drake.builder import make_formulation
+
+    s, X, U = intervening_ticks
+    s = dataclasses.replace(s)
+    s.filter = dataclasses.replace(s.filter, formulation=formulation)
+    params = s.vehicle_params()
+    tr = make_transfer(s, params)
+    fused = TcbfFilter(make_formulation(s, params, tr), config=s.filter.config())
+    general = TcbfFilter(make_formulation(s, params, tr), config=s.filter.config())
+    assert fused._fused is not None and fused._fused[0] == formulation
+    general._fused = None
+    rng = np.random.default_rng(26)
+    done = handed = 0
+    cases = [(x, u) for x, u in zip(X, U, strict=True)]
+    cases += [(x, u + rng.normal(size=4) * 0.01) for x, u in cases]  # near the recorded ones
+    cases += [(X[0], np.full(4, np.nan)), (X[0], np.array([1e7, 0, 0, 0.0]))]
+    for x, u in cases:
+        handed += fused._run_fused(x, u, None) is None
+        done += fused._run_fused(x, u, None) is not None
+        a, b = fused.filter(x, u), general.filter(x, u)
+        for key in a:
+            np.testing.assert_allclose(a[key], b[key], rtol=1e-9, atol=1e-9, err_msg=key)
+    assert done >= 20 and handed >= 2
+
+
+def test_flight_without_the_compiled_kernels_is_the_same_flight(tmp_path):
+    """TCBF_DRAKE_JIT=0 (every reference form) against the compiled default: the default
+    filtered flight's positions within 1e-9 m."""
+    import os
+    import subprocess
+    import sys
+
+    code = (
+        "import numpy as np, sys\n"
+        "from tcbf_drake import kernels\n"
+        "from tcbf_drake.scenario import load_scenario\n"
+        "from tcbf_drake.flight import fly\n"
+        "r, _ = fly(load_scenario('forest_demo'), duration=6.0)\n"
+        "np.save(sys.argv[1], r.logs['state'])\n"
+        "print(kernels.ENABLED)\n"
+    )
+    out = {}
+    for jit in ("0", "1"):
+        path = tmp_path / f"jit{jit}.npy"
+        env = dict(os.environ, TCBF_DRAKE_JIT=jit)
+        run = subprocess.run(
+            [sys.executable, "-c", code, str(path)], env=env, capture_output=True, text=True
+        )
+        assert run.returncode == 0, run.stderr
+        assert run.stdout.strip().splitlines()[-1] == ("True" if jit == "1" else "False")
+        out[jit] = np.load(path)
+    assert out["0"].shape == out["1"].shape
+    assert np.abs(out["0"][0:3] - out["1"][0:3]).max() <= 1e-9

@@ -16,6 +16,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from tcbf_drake import kernels
 from tcbf_drake.core.barriers import SphereDistanceCBF, SphereExponentialCBF
 from tcbf_drake.core.margins import Margin, Prop1Margin
 from tcbf_drake.core.simulation import LyapunovSimulationFunction, UserSimulationFunction
@@ -160,6 +161,10 @@ class PaperTransferredBarrier(TransferredBarrier):
         x2 = np.asarray(x2, dtype=float)
         if x2.shape != (qs.NUM_STATES,):
             raise ValueError(f"x2: expected a vector of length 18, got shape {x2.shape}")
+        if kernels.ENABLED:
+            return 0.0, kernels.sphere_b2(
+                x2, self._c, self._rho2, self._k1, self._phi0, np.empty(len(self._rho2))
+            )
         d = x2[0:3] - self._c
         b1 = 2.0 * (d @ x2[3:6]) + self._k1 * (np.einsum("ij,ij->i", d, d) - self._rho2)
         return 0.0, b1 - self._phi0

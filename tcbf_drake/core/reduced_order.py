@@ -37,6 +37,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from tcbf_drake import kernels
 from tcbf_drake.core.autodiff import as_vector
 from tcbf_drake.core.barriers import SphereExponentialCBF
 from tcbf_drake.core.systems import ControlAffineSystem
@@ -131,6 +132,13 @@ class SphereAccelerationRows(AbstractInputRows):
         x2 = np.asarray(x2, dtype=float)
         if x2.ndim != 1 or x2.shape[0] != self.num_x2:
             raise ValueError(f"x2: expected a vector of length {self.num_x2}, got {x2.shape}")
+        if kernels.ENABLED:
+            N = len(self._rho2)
+            A, b, b1 = np.empty((N, 3)), np.empty(N), np.empty(N)
+            kernels.sphere_acceleration_rows(
+                x2, self._c, self._rho2, self._k1, self._k2, self.epsilon, A, b, b1
+            )
+            return A, b, b1
         p, v = x2[0:3], x2[3:6]
         d = p - self._c
         dv = d @ v

@@ -25,6 +25,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from tcbf_drake import kernels
 from tcbf_drake.nominal import reference as ref
 from tcbf_drake.quadrotor import state as qs
 from tcbf_drake.quadrotor.params import QuadrotorParams, load_vehicle
@@ -174,8 +175,35 @@ class SE3Controller(ref.NominalController):
         return self.compute_both(x, r)[0]
 
     def compute_both(self, x, r):
-        """``(u_nom, a_nom)`` in one evaluation, in scalar float math (module docstring's
-        formulas; equal to their matrix form, tests/test_speed_equivalence.py)."""
+        """``(u_nom, a_nom)`` in one evaluation: the compiled kernel
+        (:func:`tcbf_drake.kernels.se3_control`) when enabled, else :meth:`compute_both_python`
+        (both equal to the module docstring's matrix form, tests/test_speed_equivalence.py)."""
+        if not kernels.ENABLED:
+            return self.compute_both_python(x, r)
+        p, k = self.params, self.gains
+        out = kernels.se3_control(
+            np.asarray(x, dtype=float),
+            np.asarray(r, dtype=float),
+            np.array(
+                (
+                    p.mass,
+                    p.gravity,
+                    k.k_p,
+                    k.k_v,
+                    k.k_R,
+                    k.k_Omega,
+                    self.h,
+                    math.tan(self.max_tilt),
+                    self.f_min_fraction,
+                )
+            ),  # fmt: skip
+            self._J,
+            np.empty(7),
+        )
+        return out[:4], out[4:]
+
+    def compute_both_python(self, x, r):
+        """:meth:`compute_both` in scalar Python float math (the reference form)."""
         p, g, k = self.params, self.params.gravity, self.gains
         m = p.mass
         (px, py, pz, vx, vy, vz, r00, r01, r02, r10, r11, r12, r20, r21, r22, wx, wy, wz) = (

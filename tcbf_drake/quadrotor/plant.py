@@ -13,6 +13,7 @@ from pydrake.multibody.plant import MultibodyPlant
 from pydrake.systems.framework import BasicVector, BasicVector_, LeafSystem, LeafSystem_
 from pydrake.systems.scalar_conversion import TemplateSystem
 
+from tcbf_drake import kernels
 from tcbf_drake.quadrotor import state as qs
 from tcbf_drake.quadrotor.params import QuadrotorParams, load_vehicle, mixer_matrix
 from tcbf_drake.resources import ConfigureParser
@@ -130,6 +131,7 @@ def QuadrotorPlant_(T):
             self._Jinv = np.linalg.inv(self._J)
             self._Jt = tuple(tuple(r) for r in self._J.tolist())
             self._Jinvt = tuple(tuple(r) for r in self._Jinv.tolist())
+            self._zero_wrench, self._xdot = np.zeros(6), np.empty(qs.NUM_STATES)
             self._u_port = self.DeclareVectorInputPort("rotor_speeds_squared", 4)
             self._d_port = self.DeclareVectorInputPort("disturbance", 6)
             # default state: hover at the origin (R = I), so default contexts are on SO(3)
@@ -193,6 +195,13 @@ def QuadrotorPlant_(T):
             dist = self._d_port.Eval(context) if self._d_port.HasValue(context) else None
             if T is float:
                 p = self.params
+                if kernels.ENABLED:  # the compiled form of _quadrotor_dynamics_float
+                    xd = kernels.quadrotor_xdot(
+                        x, w2, self._mix, p.mass, p.gravity, self._J, self._Jinv,
+                        self._zero_wrench if dist is None else dist, self._xdot,
+                    )  # fmt: skip
+                    derivatives.get_mutable_vector().SetFromVector(xd)
+                    return
                 fM = self._mix @ w2
                 d = (0.0,) * 6 if dist is None else tuple(dist)
                 xd = _quadrotor_dynamics_float(

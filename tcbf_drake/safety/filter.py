@@ -52,6 +52,7 @@ import numpy as np
 from pydrake.solvers import ClarabelSolver, MathematicalProgram, OsqpSolver, SolverOptions
 from pydrake.systems.framework import LeafSystem
 
+from tcbf_drake import kernels
 from tcbf_drake.core.transfer import TransferredBarrier
 from tcbf_drake.quadrotor.plant import ROTOR_FLOOR_FRACTION, rotor_polytope  # noqa: F401
 from tcbf_drake.safety import ldp
@@ -271,6 +272,7 @@ class TcbfFilter(LeafSystem):
             self.G = G / scale[:, None]
             self.h = np.asarray(h, dtype=float).reshape(-1) / scale
             self._negG, self._negh = -self.G, -self.h
+        self._no_G, self._no_h = np.zeros((0, m)), np.zeros(0)  # the kernels' "no input set"
         self._vertices = None if vertices is None else np.asarray(vertices, float).reshape(-1, m)
         self._box = None  # the input set's bounding box, for absurd nominal inputs
         if self._vertices is not None and len(self._vertices):
@@ -314,6 +316,21 @@ class TcbfFilter(LeafSystem):
         self._t_group = self.DeclareDiscreteState(np.zeros(start))
         self._telemetry = np.zeros(start)  # the update's buffer
         self._groups = {"u_safe": self._u_group, "telemetry": self._t_group}
+        self._fused = None  # the compiled whole-tick path (kernels.*_tick), if any
+        data = getattr(form, "kernel_tick_data", lambda: None)()
+        usable = self.G is not None and self._box is not None and m2 == 4 and N > 0
+        if kernels.ENABLED and self.config.fast_paths and data is not None and usable:
+            kind, args = data
+            center, reach = (np.array(v) for v in self._box_reach)
+            tol = float(self.config.residual_tol)
+            if kind == "acceleration" and m == 3:
+                c, rho2, k1, k2, eps, kappa, mass, g, Jk = args
+                self._fused = (kind, (c, rho2, k1, k2, eps, self.G, self.h, center, reach,
+                                      kappa, mass, g, Jk, tol))  # fmt: skip
+            elif kind == "paper" and m == 4:
+                self._fused = (kind, (*args, self.G, self.h, center, reach, tol))
+            self._work = (np.empty((N, m)), np.empty(N), np.empty(N))
+            self._no_a = np.zeros(3)
         self._state = self.DeclareVectorInputPort("state", n2)
         self._u_nom = self.DeclareVectorInputPort("u_nom", m2)
         k = form.nominal_input_size
@@ -420,6 +437,22 @@ class TcbfFilter(LeafSystem):
         ok = u is not None and bool(np.all(np.isfinite(u))) and self._residual(A, b, u) <= tol
         return u, ok
 
+    def _run_fused(self, x2, u_nom, a_nom):
+        """The compiled whole tick (:func:`tcbf_drake.kernels.acceleration_tick` or
+        :func:`~tcbf_drake.kernels.paper_tick`): ``(u_safe,
+        telemetry)`` for the common cases (the nominal passes, or the one-half-space path
+        solves the QP), ``None`` for the general path (the same results, tested)."""
+        u, tel = np.empty(4), np.empty(self._telemetry_size)
+        kind, args = self._fused
+        x2, u_nom = np.ascontiguousarray(x2), np.ascontiguousarray(u_nom)
+        if kind == "paper":
+            code = kernels.paper_tick(x2, u_nom, *args, *self._work, u, tel)
+        else:
+            has_a = a_nom is not None and len(a_nom) == 3
+            a = np.ascontiguousarray(a_nom, dtype=float) if has_a else self._no_a
+            code = kernels.acceleration_tick(x2, u_nom, a, has_a, *args, *self._work, u, tel)
+        return (u, tel) if code == kernels.TICK_DONE else None
+
     def _one_row(self, w, A, lb, b):
         """The exact one-half-space fast path of the hard stage: the projection of ``w`` onto
         the row ``i`` it violates most (by distance, among the rows ``lb`` keeps),
@@ -429,7 +462,26 @@ class TcbfFilter(LeafSystem):
         set (``G u ≤ h``) without tolerance, and row ``i`` to ``residual_tol``. Then ``u`` is
         the QP's minimizer: the feasible set ``F`` lies in the half-space ``H_i``, so
         ``‖u − w‖ = dist(w, H_i) ≤ dist(w, F)``, and ``u ∈ F``. Otherwise the full solve runs.
+        The compiled kernel when enabled (:func:`tcbf_drake.kernels.one_row`).
         """
+        if kernels.ENABLED:
+            u = np.empty(self.m)
+            G, h = (self.G, self.h) if self.G is not None else (self._no_G, self._no_h)
+            ok = kernels.one_row(
+                np.ascontiguousarray(w, dtype=float),
+                np.ascontiguousarray(A, dtype=float),
+                np.ascontiguousarray(lb, dtype=float),
+                np.ascontiguousarray(b, dtype=float),
+                G,
+                h,
+                self.config.residual_tol,
+                u,
+            )
+            return u if ok else None
+        return self._one_row_python(w, A, lb, b)
+
+    def _one_row_python(self, w, A, lb, b):
+        """:meth:`_one_row` with numpy (the reference form)."""
         gap = lb - A @ w
         norms2 = np.einsum("ij,ij->i", A, A)
         with np.errstate(divide="ignore", invalid="ignore"):
@@ -522,6 +574,13 @@ class TcbfFilter(LeafSystem):
             x2 = np.asarray(x2, dtype=float)
         if type(u_nom) is not np.ndarray or u_nom.dtype != float:
             u_nom = np.asarray(u_nom, dtype=float)
+        if self._fused is not None and x2.shape == (self.formulation.num_x2,):
+            done = self._run_fused(x2, u_nom, a_nom)
+            if done is not None:
+                u, t = done
+                L = self.telemetry_layout
+                return (u, *t[0:5].tolist(), t[L["u_nom_sampled"]], t[L["b2"]],
+                        t[L["qp_solution"]], float(t[-1]))  # fmt: skip
         u_sum = float(u_nom.sum())
         u_nom_finite = u_nom if math.isfinite(u_sum) else np.where(np.isfinite(u_nom), u_nom, 0.0)
         tol = self.config.residual_tol
@@ -678,7 +737,14 @@ class TcbfFilter(LeafSystem):
         if self._a_nom is not None and self._a_nom.HasValue(context):
             a_nom = self._a_nom.Eval(context)
         u_prev = context.get_discrete_state(self._u_group).value() if self._uses_prev else None
-        out = self._tick(self._state.Eval(context), self._u_nom.Eval(context), a_nom, u_prev)
+        x2, u_nom = self._state.Eval(context), self._u_nom.Eval(context)
+        if self._fused is not None:
+            done = self._run_fused(x2, u_nom, a_nom)
+            if done is not None:
+                discrete_state.get_mutable_vector(self._u_group).SetFromVector(done[0])
+                discrete_state.get_mutable_vector(self._t_group).SetFromVector(done[1])
+                return
+        out = self._tick(x2, u_nom, a_nom, u_prev)
         discrete_state.get_mutable_vector(self._u_group).SetFromVector(out[0])
         t = self._telemetry
         t[0:5] = out[1:6]

@@ -51,8 +51,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from tcbf_drake import kernels
 from tcbf_drake.core.backstep import BackstepBarrier
-from tcbf_drake.core.reduced_order import AbstractInputRows
+from tcbf_drake.core.reduced_order import AbstractInputRows, SphereAccelerationRows
 from tcbf_drake.core.transfer import TransferredBarrier
 
 #: Names of the formulations the builder, the scenario and the CLI accept.
@@ -93,6 +94,26 @@ class PaperFormulation:
             return fast(x2)
         A, b, ev = self.transfer.qp_rows(x2)
         return A, b, np.asarray(ev.b2, dtype=float)
+
+    def kernel_tick_data(self):
+        """``("paper", (centers, ρ², k_b1, k_b2, r(0), φ(0), m, g))`` for
+        :func:`tcbf_drake.kernels.paper_tick` (the paper's instance with a linear ``α_e``), or
+        ``None`` (then the filter runs its general path)."""
+        from tcbf_drake.core.instances import PaperTransferredBarrier
+
+        t = self.transfer
+        if not (isinstance(t, PaperTransferredBarrier) and t._linear_alpha):
+            return None
+        return "paper", (
+            np.ascontiguousarray(t._c, dtype=float),
+            np.ascontiguousarray(t._rho2, dtype=float),
+            float(t._k1),
+            float(t._k2),
+            t._r0,
+            t._phi0,
+            float(t._m),
+            float(t._g),
+        )
 
     def nominal(self, x2, u_nom, w_nom=None):
         return u_nom
@@ -192,7 +213,24 @@ def thrust_vector_correction(x2, u_nom, a_nom, a, mass, gravity, Jk):
     attitude map (:class:`AccelerationFormulation`): ``f = f_nom + m (a − a_nom)·R e3``,
     ``M = M_nom − J k_R (e_R(R_d(a + g e3)) − e_R(R_d(a_nom + g e3)))``, with ``Jk = J k_R``
     and ``R_d`` at the vehicle's heading; ``a = a_nom`` gives ``u_nom`` back. Scalar math (it
-    runs at every intervening tick; equal to the matrix form, tests/test_speed_equivalence)."""
+    runs at every intervening tick; equal to the matrix form, tests/test_speed_equivalence).
+    The compiled kernel when enabled (:func:`tcbf_drake.kernels.thrust_vector_correction`)."""
+    if kernels.ENABLED:
+        return kernels.thrust_vector_correction(
+            x2,
+            np.asarray(u_nom, dtype=float),
+            np.asarray(a_nom, dtype=float),
+            np.asarray(a, dtype=float),
+            mass,
+            gravity,
+            Jk,
+            np.empty(4),
+        )
+    return _thrust_vector_correction_python(x2, u_nom, a_nom, a, mass, gravity, Jk)
+
+
+def _thrust_vector_correction_python(x2, u_nom, a_nom, a, mass, gravity, Jk):
+    """:func:`thrust_vector_correction` in scalar Python (the reference form)."""
     r00, r01, r02, r10, r11, r12, r20, r21, r22 = x2[6:15].tolist()
     a0, a1, a2 = a.tolist() if isinstance(a, np.ndarray) else map(float, a)
     n0, n1, n2 = a_nom.tolist() if isinstance(a_nom, np.ndarray) else map(float, a_nom)
@@ -311,6 +349,26 @@ class AccelerationFormulation:
     def rows(self, x2):
         return self.rows_of.rows(x2)
 
+    def kernel_tick_data(self):
+        """``("acceleration", data)``: what :func:`tcbf_drake.kernels.acceleration_tick` needs
+        to run the filter's whole tick compiled, ``data = (centers, ρ², k_b1, k_b2, ε, κ, m,
+        g, J k_R)``; or ``None`` when the rows are not the closed-form sphere rows (then the
+        filter runs its general path)."""
+        rows = self.rows_of
+        if not isinstance(rows, SphereAccelerationRows):
+            return None
+        return "acceleration", (
+            np.ascontiguousarray(rows._c, dtype=float),
+            np.ascontiguousarray(rows._rho2, dtype=float),
+            float(rows._k1),
+            float(rows._k2),
+            float(rows.epsilon),
+            self.circulation,
+            float(self._m),
+            float(self._g),
+            np.ascontiguousarray(self._Jk, dtype=float),
+        )
+
     def nominal(self, x2, u_nom, a_nom=None):
         """``a_nom`` if given (finite), else ``(f_nom/m) R e3 − g e3``."""
         if a_nom is not None and np.isfinite(a_nom.sum()):
@@ -326,6 +384,14 @@ class AccelerationFormulation:
         the decision is the acceleration itself)."""
         if not self.circulation:
             return a_nom
+        if kernels.ENABLED and A.shape[1] == 3:
+            return kernels.acceleration_push(
+                a_nom, x2[3:6], A, b, self._k1, self.circulation, np.empty(3)
+            )
+        return self._adjust_python(x2, a_nom, A, b)
+
+    def _adjust_python(self, x2, a_nom, A, b):
+        """:meth:`adjust_nominal` in Python with numpy (the reference form)."""
         bad = np.flatnonzero(A @ a_nom < b)
         norms = np.sqrt(np.einsum("ij,ij->i", A[bad], A[bad]))
         keep = norms > 0.0
