@@ -248,7 +248,9 @@ def bench_minsnap_under_load(K: int = 20, repeats: int = 30) -> dict:
 
 def bench_campaign(worlds: int = 4, duration: float = 6.0) -> dict:
     """Campaign throughput: ``tcbf-drake campaign`` on ``worlds`` straight-line worlds (two
-    flights each, ``duration`` s), with 1 and 2 local workers; flights per wall minute."""
+    flights each, ``duration`` s), with 1 and 2 local workers; flights per wall minute, the
+    whole command (Dask cluster start, planning, flying, report) timed. Needs the
+    ``campaign`` extra."""
     import subprocess
     import tempfile
 
@@ -261,8 +263,10 @@ def bench_campaign(worlds: int = 4, duration: float = 6.0) -> dict:
                 "--out", tmp,
             ]  # fmt: skip
             t0 = time.perf_counter()
-            subprocess.run(cmd, check=True, capture_output=True, text=True)
+            run = subprocess.run(cmd, capture_output=True, text=True)
             wall = time.perf_counter() - t0
+            if run.returncode != 0:
+                raise RuntimeError(f"benchmarks: the campaign failed: {run.stderr.strip()[-400:]}")
         flights = 2 * worlds
         out[f"workers={workers}"] = {
             "workers": workers,

@@ -34,7 +34,12 @@ CALLBACKS = (
     ("SO(3) projection (100 Hz)", "tcbf_drake.quadrotor.plant", "QuadrotorPlant", "_project"),
     ("SE(3) controller", "tcbf_drake.nominal.reference", "NominalController", "_calc_both"),
     ("tCBF filter update", "tcbf_drake.safety.filter", "TcbfFilter", "_update"),
-    ("rotor mixer", "tcbf_drake.quadrotor.plant", "RotorMixer", "_calc_w2"),
+    (
+        "rotor mixer: saturation flags (only when read)",
+        "tcbf_drake.quadrotor.plant",
+        "_SaturationFlags",
+        "_calc",
+    ),
     ("witness block (V, b2)", "tcbf_drake.safety.witness_block", "WitnessMapBlock", "_calc_V_b2"),
 )
 
@@ -115,10 +120,11 @@ def profile_flight(use_filter: bool) -> dict:
 def callback_floor(T: float = 14.0) -> dict:
     """CPU time of the flight's *shape* with trivial Python systems: a continuous 18-state
     plant whose derivative is a constant, a 500 Hz discrete filter and a controller that copy
-    a slice, a mixer, a witness block and the one multiplexed logger, fixed-step RK3 at 2 ms.
-    What no Python implementation of these systems can go below on this machine."""
+    a slice, a witness block, Drake's C++ mixer gain and the one multiplexed logger,
+    fixed-step RK3 at 2 ms. What no Python implementation of these systems can go below on
+    this machine."""
     from pydrake.systems.framework import DiagramBuilder, LeafSystem
-    from pydrake.systems.primitives import LogVectorOutput, Multiplexer
+    from pydrake.systems.primitives import LogVectorOutput, MatrixGain, Multiplexer
 
     from tcbf_drake.simconfig import FLIGHT_SIMULATOR_CONFIG, make_simulator
 
@@ -140,7 +146,7 @@ def callback_floor(T: float = 14.0) -> dict:
             self.u.Eval(c)
             d.get_mutable_vector().SetFromVector(zeros)
 
-    class Through(LeafSystem):  # controller, mixer, witness: an output computed from an input
+    class Through(LeafSystem):  # controller, witness: an output computed from an input
         def __init__(self, n_in, n_out):
             super().__init__()
             self.i = self.DeclareVectorInputPort("i", n_in)
@@ -171,7 +177,7 @@ def callback_floor(T: float = 14.0) -> dict:
     plant, ctrl = b.AddSystem(Plant()), b.AddSystem(Through(18, 4))
     filt, mixer, witness = (
         b.AddSystem(Filter()),
-        b.AddSystem(Through(4, 4)),
+        b.AddSystem(MatrixGain(np.eye(4))),
         b.AddSystem(Through(18, 13)),
     )
     b.Connect(plant.get_output_port(), ctrl.get_input_port())

@@ -20,11 +20,27 @@ from __future__ import annotations
 
 import math
 import os
+import tempfile
 from pathlib import Path
 
 import numpy as np
 
-os.environ.setdefault("NUMBA_CACHE_DIR", str(Path.home() / ".cache" / "tcbf_drake" / "numba"))
+
+def _cache_dir() -> str:
+    """``~/.cache/tcbf_drake/numba``, or a temporary folder when that is not writable."""
+    for base in (Path.home() / ".cache", Path(tempfile.gettempdir())):
+        path = base / "tcbf_drake" / "numba"
+        try:
+            path.mkdir(parents=True, exist_ok=True)
+            if os.access(path, os.W_OK):
+                return str(path)
+        except OSError:
+            continue
+    return tempfile.mkdtemp(prefix="tcbf_drake_numba_")
+
+
+if "NUMBA_CACHE_DIR" not in os.environ:
+    os.environ["NUMBA_CACHE_DIR"] = _cache_dir()
 
 ENABLED = os.environ.get("TCBF_DRAKE_JIT", "1") != "0"
 try:
@@ -412,8 +428,153 @@ def _warm_up() -> None:
     tel = np.zeros(12 + 2 + 1)
     acceleration_tick(
         x, np.ones(4), np.zeros(3), True, c, r2, 1.0, 1.0, 0.1, A, b, np.zeros(3), np.ones(3),
-        0.5, 0.5, 9.81, J, 1e-6, np.zeros((2, 3)), np.zeros(2), np.zeros(2), np.zeros(4), tel,
+        0.5, 0.5, 9.81, J, 1e-6, np.ones((3, 3)), True, True, np.zeros((2, 3)), np.zeros(2),
+        np.zeros(2), np.zeros(4), tel,
     )  # fmt: skip
+
+
+# -- the exact hard stage (reference: tcbf_drake.safety.ldp with SciPy's NNLS, and
+#    TcbfFilter._pruned / _stage_hard) ------------------------------------------------------------
+@_jit
+def nnls(A, b, maxiter, x):
+    """Lawson–Hanson active-set NNLS (Lawson & Hanson 1974, ch. 23, as SciPy's ``nnls``):
+    ``x = argmin_{x ≥ 0} ‖A x − b‖``, written to ``x``; returns 0, or 1 at the iteration
+    limit. The passive set's least squares by LAPACK's ``gelsd`` (``np.linalg.lstsq``)."""
+    M, n = A.shape
+    for j in range(n):
+        x[j] = 0.0
+    passive = np.zeros(n, dtype=np.bool_)
+    scale = 1.0
+    for i in range(M):
+        for j in range(n):
+            scale = max(scale, abs(A[i, j]))
+    tol = 10.0 * max(M, n) * 2.220446049250313e-16 * scale
+    w = A.T @ b
+    it = 0
+    while True:
+        t, wmax = -1, tol
+        for j in range(n):
+            if not passive[j] and w[j] > wmax:
+                t, wmax = j, w[j]
+        if t < 0:
+            return 0
+        passive[t] = True
+        while True:
+            it += 1
+            if it > maxiter:
+                return 1
+            idx = np.flatnonzero(passive)
+            z = np.linalg.lstsq(np.ascontiguousarray(A[:, idx]), b)[0]
+            if z.min() > 0.0:
+                for k in range(idx.shape[0]):
+                    x[idx[k]] = z[k]
+                break
+            alpha = np.inf
+            for k in range(idx.shape[0]):
+                if z[k] <= 0.0:
+                    j = idx[k]
+                    alpha = min(alpha, x[j] / (x[j] - z[k]))
+            for k in range(idx.shape[0]):
+                j = idx[k]
+                x[j] += alpha * (z[k] - x[j])
+                if x[j] <= tol:
+                    x[j] = 0.0
+                    passive[j] = False
+        w = A.T @ (b - A @ x)
+
+
+@_jit
+def ldp_project(u0, C, d, out):
+    """``out = argmin ‖u − u0‖ s.t. C u ≥ d`` by least-distance programming (ldp.project):
+    returns 0 (ok), 1 (infeasible) or 2 (NNLS failed)."""
+    n, m = C.shape
+    E = np.empty((m + 1, n))
+    for i in range(n):
+        s = 0.0
+        for j in range(m):
+            E[j, i] = C[i, j]
+            s += C[i, j] * u0[j]
+        E[m, i] = d[i] - s
+    f = np.zeros(m + 1)
+    f[m] = 1.0
+    y = np.empty(n)
+    if nnls(E, f, 3 * n, y):
+        return 2
+    r = E @ y - f
+    if abs(r[m]) < 1e-12:
+        return 1
+    for j in range(m):
+        out[j] = u0[j] - r[j] / r[m]
+    return 0
+
+
+@_jit
+def hard_stage(target, A, b, G, h, V, prune, tol, out):
+    """The hard stage solved exactly: rows that cannot be active over the input polytope's
+    vertices ``V`` relaxed (if ``prune``), the projection of ``target`` onto ``{A u ≥ b,
+    G u ≤ h}`` by :func:`ldp_project`, accepted if its residual against *all* rows is ≤
+    ``tol``. Returns whether ``out`` holds the accepted solution."""
+    N, m = A.shape
+    keep = np.ones(N, dtype=np.bool_)
+    if prune:
+        for i in range(N):
+            mn = np.inf
+            for k in range(V.shape[0]):
+                s = 0.0
+                for j in range(m):
+                    s += A[i, j] * V[k, j]
+                mn = min(mn, s)
+            keep[i] = not (mn >= b[i] + tol)
+    n_keep = 0
+    for i in range(N):
+        n_keep += keep[i]
+    K = G.shape[0]
+    C = np.empty((n_keep + K, m))
+    d = np.empty(n_keep + K)
+    r = 0
+    for i in range(N):
+        if keep[i]:
+            for j in range(m):
+                C[r, j] = A[i, j]
+            d[r] = b[i]
+            r += 1
+    for k in range(K):
+        for j in range(m):
+            C[r, j] = -G[k, j]
+        d[r] = -h[k]
+        r += 1
+    if ldp_project(target, C, d, out) != 0:
+        return False
+    for i in range(N):
+        s = 0.0
+        for j in range(m):
+            s += A[i, j] * out[j]
+        if b[i] - s > tol:
+            return False
+    for k in range(K):
+        s = 0.0
+        for j in range(m):
+            s += G[k, j] * out[j]
+        if s - h[k] > tol:
+            return False
+    return True
+
+
+@_jit
+def _finite_norm_diff(u, v):
+    """``‖u − v‖`` scaled against overflow, capped at 1e300 (filter._finite_norm)."""
+    scale = 0.0
+    for j in range(u.shape[0]):
+        scale = max(scale, abs(u[j] - v[j]))
+    if not math.isfinite(scale):
+        return 1e300
+    if scale == 0.0:
+        return 0.0
+    t = 0.0
+    for j in range(u.shape[0]):
+        t += ((u[j] - v[j]) / scale) ** 2
+    r = scale * math.sqrt(t)
+    return r if r < 1e300 else 1e300
 
 
 # -- a whole filter tick of the acceleration formulation on sphere barriers (reference:
@@ -428,10 +589,12 @@ TICK_GENERAL = 1
 @_jit
 def acceleration_tick(
     x2, u_nom, a_in, has_a, c, rho2, k1, k2, eps, G, h, center, reach, kappa, m, g, Jk, tol,
-    A, b, b1, u_out, tel,
+    V, prune, full, A, b, b1, u_out, tel,
 ):  # fmt: skip
     """One tick of the acceleration formulation's filter for the common cases: the nominal
-    passes (``u = u_nom``), or the one-half-space projection solves the QP. Writes ``u_out``
+    passes (``u = u_nom``), or the one-half-space projection solves the QP, or (``full``:
+    the filter's exact solver) :func:`hard_stage` does, with the vertices ``V`` for pruning
+    (``prune``). Writes ``u_out``
     (4) and the telemetry ``tel`` (status, slack, min_b2, active_rows, intervention,
     u_nom (4), b2 (N), qp_solution (3), realisation_error) and returns :data:`TICK_DONE`, or
     returns :data:`TICK_GENERAL`. ``A``, ``b``, ``b1`` are work arrays (N×3, N, N)."""
@@ -483,7 +646,8 @@ def acceleration_tick(
             target[:] = wn
         w = np.empty(3)
         if not one_row(target, A, b, b, G, h, tol, w):
-            return TICK_GENERAL
+            if not (full and hard_stage(target, A, b, G, h, V, prune, tol, w)):
+                return TICK_GENERAL
         thrust_vector_correction(x2, u_nom, wn, w, m, g, Jk, u_out)
         if not math.isfinite(u_out[0] + u_out[1] + u_out[2] + u_out[3]):
             return TICK_GENERAL
@@ -497,11 +661,10 @@ def acceleration_tick(
             active += 1
         min_b2 = min(min_b2, b1[i])
         tel[9 + i] = b1[i]
-    d = 0.0
     for j in range(4):
-        d += (u_out[j] - u_nom[j]) ** 2
         tel[5 + j] = u_nom[j]
-    tel[0], tel[1], tel[2], tel[3], tel[4] = 0.0, 0.0, min_b2, float(active), math.sqrt(d)
+    tel[0], tel[1], tel[2], tel[3] = 0.0, 0.0, min_b2, float(active)
+    tel[4] = _finite_norm_diff(u_out, u_nom)
     tel[9 + N], tel[10 + N], tel[11 + N] = w[0], w[1], w[2]
     tel[12 + N] = err if math.isfinite(err) else 1e300
     return TICK_DONE
@@ -525,7 +688,7 @@ def paper_rows(x2, c, rho2, k1, k2, r0, phi0, m, g, A, b, b2):
 
 @_jit
 def paper_tick(x2, u_nom, c, rho2, k1, k2, r0, phi0, m, g, G, h, center, reach, tol,
-               A, b, b2, u_out, tel):  # fmt: skip
+               V, prune, full, A, b, b2, u_out, tel):  # fmt: skip
     """One tick of the paper formulation's filter (Algorithm 1, eq. 19) for the common cases
     (see :func:`acceleration_tick`); the decision is ``u2`` itself (realisation error 0)."""
     N = c.shape[0]
@@ -560,7 +723,8 @@ def paper_tick(x2, u_nom, c, rho2, k1, k2, r0, phi0, m, g, G, h, center, reach, 
         for j in range(4):
             u_out[j] = u_nom[j]
     elif not one_row(u_nom, A, b, b, G, h, tol, u_out):
-        return TICK_GENERAL
+        if not (full and hard_stage(u_nom, A, b, G, h, V, prune, tol, u_out)):
+            return TICK_GENERAL
     active = 0
     min_b2 = np.inf
     for i in range(N):
@@ -568,12 +732,11 @@ def paper_tick(x2, u_nom, c, rho2, k1, k2, r0, phi0, m, g, G, h, center, reach, 
             active += 1
         min_b2 = min(min_b2, b2[i])
         tel[9 + i] = b2[i]
-    d = 0.0
     for j in range(4):
-        d += (u_out[j] - u_nom[j]) ** 2
         tel[5 + j] = u_nom[j]
         tel[9 + N + j] = u_out[j]
-    tel[0], tel[1], tel[2], tel[3], tel[4] = 0.0, 0.0, min_b2, float(active), math.sqrt(d)
+    tel[0], tel[1], tel[2], tel[3] = 0.0, 0.0, min_b2, float(active)
+    tel[4] = _finite_norm_diff(u_out, u_nom)
     tel[13 + N] = 0.0
     return TICK_DONE
 
@@ -585,5 +748,7 @@ def _warm_up_ticks() -> None:
     G, h = np.ones((2, 4)), np.ones(2)
     paper_tick(
         x, np.ones(4), c, r2, 1.0, 1.0, 0.0, 0.0, 0.5, 9.81, G, h, np.zeros(4), np.ones(4), 1e-6,
-        np.zeros((2, 4)), np.zeros(2), np.zeros(2), np.zeros(4), np.zeros(16),
+        np.ones((3, 4)), True, True, np.zeros((2, 4)), np.zeros(2), np.zeros(2), np.zeros(4),
+        np.zeros(16),
     )  # fmt: skip
+    ldp_project(np.zeros(3), np.eye(3), np.ones(3), np.zeros(3))

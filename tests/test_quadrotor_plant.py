@@ -355,26 +355,33 @@ def test_mixer_saturation(mixer, params):
     assert np.all((w2 >= 0) & (w2 <= w2max))
 
 
-def test_mixer_output_is_recomputed_only_when_its_input_changes(mixer):
-    """The mixer's outputs depend on the input alone (their cache survives time and state
-    changes, so an integrator stage does not recompute them); a new input recomputes them."""
-    calls = []
-    original = RotorMixer._calc_w2
+def test_mixer_control_path_is_cpp_and_equals_the_clip_formula(mixer):
+    """ω² comes from Drake's C++ MatrixGain and Saturation (no Python system between the
+    filter and the plant; only the on-demand ``saturated`` flags are Python), and equals
+    ``clip(mixer⁻¹ (f, M), 0, ω²_max)`` for random inputs, in and out of the limits."""
+    from pydrake.systems.primitives import MatrixGain, Saturation
 
-    class Counting(RotorMixer):
-        def _calc_w2(self, context, output):
-            calls.append(context.get_time())
-            original(self, context, output)
-
-    m = Counting(mixer.params)
-    ctx = m.CreateDefaultContext()
-    port = m.get_thrust_moment_input_port()
-    port.FixValue(ctx, np.array([5.0, 0.01, 0.0, 0.0]))
-    out = m.get_rotor_speeds_squared_output_port()
-    first = out.Eval(ctx).copy()
-    for t in (0.001, 0.002, 0.0035):
-        ctx.SetTime(t)
-        np.testing.assert_array_equal(out.Eval(ctx), first)
-    assert len(calls) == 1
-    port.FixValue(ctx, np.array([5.5, 0.0, 0.0, 0.0]))
-    assert not np.array_equal(out.Eval(ctx), first) and len(calls) == 2
+    kinds = {type(mixer.GetSubsystemByName(n)) for n in ("inverse_mixer", "rotor_limits")}
+    assert kinds == {MatrixGain, Saturation}
+    ctx = mixer.CreateDefaultContext()
+    rng = np.random.default_rng(3)
+    w2max = mixer.params.omega2_max
+    clipped = 0
+    for _ in range(300):
+        p = mixer.params
+        fM = np.concatenate(
+            [
+                [rng.uniform(-0.1, 1.2) * p.max_thrust],
+                rng.normal(size=2) * 0.3 * p.max_thrust * p.arm_length,
+                rng.normal(size=1) * 0.02,
+            ]
+        )
+        mixer.get_thrust_moment_input_port().FixValue(ctx, fM)
+        w2 = mixer.get_rotor_speeds_squared_output_port().Eval(ctx)
+        raw = mixer.inverse @ fM
+        np.testing.assert_allclose(w2, np.clip(raw, 0.0, w2max), rtol=1e-14, atol=1e-9)
+        np.testing.assert_array_equal(
+            mixer.get_saturated_output_port().Eval(ctx), mixer.saturation_of(fM)
+        )
+        clipped += bool(np.any((raw < 0) | (raw > w2max)))
+    assert 10 < clipped < 290

@@ -10,7 +10,7 @@ from pydrake.geometry import FramePoseVector, SceneGraph
 from pydrake.math import RigidTransform, RotationMatrix
 from pydrake.multibody.parsing import Parser
 from pydrake.multibody.plant import MultibodyPlant
-from pydrake.systems.framework import BasicVector, BasicVector_, LeafSystem, LeafSystem_
+from pydrake.systems.framework import BasicVector, BasicVector_, Diagram, LeafSystem, LeafSystem_
 from pydrake.systems.scalar_conversion import TemplateSystem
 
 from tcbf_drake import kernels
@@ -281,7 +281,23 @@ class QuadrotorGeometry(LeafSystem):
         return geom
 
 
-class RotorMixer(LeafSystem):
+class _SaturationFlags(LeafSystem):
+    """1.0 where the unclipped ω² leaves ``[0, ω²_max]`` (the mixer's ``saturated`` output)."""
+
+    def __init__(self, omega2_max: float):
+        super().__init__()
+        self._max = float(omega2_max)
+        self._in = self.DeclareVectorInputPort("unclipped", 4)
+        self.DeclareVectorOutputPort(
+            "saturated", 4, self._calc, prerequisites_of_calc={self._in.ticket()}
+        )
+
+    def _calc(self, context, output: BasicVector):
+        w2 = self._in.Eval(context)
+        output.SetFromVector(((w2 < 0.0) | (w2 > self._max)).astype(float))
+
+
+class RotorMixer(Diagram):
     """``(f, M) ↦ ω²`` by the inverse of the mixer matrix (Sec. 4.3), clipped to the rotor
     limits ``[0, ω²_max]``.
 
@@ -297,32 +313,42 @@ class RotorMixer(LeafSystem):
     * ``thrust_moment`` (4): ``(f [N], M [N m])``.
     * ``rotor_speeds_squared`` (4): clipped ω² [(rad/s)²].
     * ``saturated`` (4): 1.0 where rotor i was clipped, else 0.0.
+
+    Drake's C++ ``MatrixGain`` (the inverse mixer matrix) and ``Saturation``: no Python
+    callback in the control loop (the same values as ``clip(mixer⁻¹ (f, M), 0, ω²_max)``,
+    tested). Only ``saturated`` is a Python system, evaluated when something reads it (the
+    flights recompute it from the logged input, :meth:`saturation_of`).
     """
 
     def __init__(self, params: QuadrotorParams | None = None):
         super().__init__()
+        from pydrake.systems.framework import DiagramBuilder
+        from pydrake.systems.primitives import MatrixGain, Saturation
+
         self.params = params if params is not None else load_vehicle()
         self.matrix = mixer_matrix(self.params)
         self.inverse = np.linalg.inv(self.matrix)
-        self._in = self.DeclareVectorInputPort("thrust_moment", 4)
-        # the outputs depend on the input alone: Drake's cache then recomputes them only when
-        # the input changes (at the control ticks), not at every integrator stage
-        only_input = {self._in.ticket()}
-        self._out = self.DeclareVectorOutputPort(
-            "rotor_speeds_squared", 4, self._calc_w2, prerequisites_of_calc=only_input
+        b = DiagramBuilder()
+        gain = b.AddNamedSystem("inverse_mixer", MatrixGain(self.inverse))
+        clip = b.AddNamedSystem(
+            "rotor_limits", Saturation(np.zeros(4), np.full(4, self.params.omega2_max))
         )
-        self._sat = self.DeclareVectorOutputPort(
-            "saturated", 4, self._calc_sat, prerequisites_of_calc=only_input
-        )
+        flags = b.AddNamedSystem("saturation_flags", _SaturationFlags(self.params.omega2_max))
+        b.Connect(gain.get_output_port(), clip.get_input_port())
+        b.Connect(gain.get_output_port(), flags.get_input_port())
+        b.ExportInput(gain.get_input_port(), "thrust_moment")
+        b.ExportOutput(clip.get_output_port(), "rotor_speeds_squared")
+        b.ExportOutput(flags.get_output_port(), "saturated")
+        b.BuildInto(self)
 
     def get_thrust_moment_input_port(self):
-        return self._in
+        return self.GetInputPort("thrust_moment")
 
     def get_rotor_speeds_squared_output_port(self):
-        return self._out
+        return self.GetOutputPort("rotor_speeds_squared")
 
     def get_saturated_output_port(self):
-        return self._sat
+        return self.GetOutputPort("saturated")
 
     def unclipped(self, fM) -> np.ndarray:
         """ω² = mixer⁻¹ (f, M) before clipping."""
@@ -333,13 +359,6 @@ class RotorMixer(LeafSystem):
         ``[0, ω²_max]``."""
         w2 = self.inverse @ np.asarray(fM, dtype=float)
         return ((w2 < 0.0) | (w2 > self.params.omega2_max)).astype(float)
-
-    def _calc_w2(self, context, output: BasicVector):
-        w2 = self.inverse @ self._in.Eval(context)
-        output.SetFromVector(np.clip(w2, 0.0, self.params.omega2_max))
-
-    def _calc_sat(self, context, output: BasicVector):
-        output.SetFromVector(self.saturation_of(self._in.Eval(context)))
 
 
 #: Default rotor floor of the filter's input set, as a fraction of the hover command ω²_hover.

@@ -323,12 +323,16 @@ class TcbfFilter(LeafSystem):
             kind, args = data
             center, reach = (np.array(v) for v in self._box_reach)
             tol = float(self.config.residual_tol)
+            V = self._vertices if self._vertices is not None else np.zeros((0, m))
+            # the exact hard stage inside the kernel only for the exact solver (else Drake's)
+            solve = (np.ascontiguousarray(V), bool(self.config.prune_rows and len(V)),
+                     self._active_set)  # fmt: skip
             if kind == "acceleration" and m == 3:
                 c, rho2, k1, k2, eps, kappa, mass, g, Jk = args
                 self._fused = (kind, (c, rho2, k1, k2, eps, self.G, self.h, center, reach,
-                                      kappa, mass, g, Jk, tol))  # fmt: skip
+                                      kappa, mass, g, Jk, tol, *solve))  # fmt: skip
             elif kind == "paper" and m == 4:
-                self._fused = (kind, (*args, self.G, self.h, center, reach, tol))
+                self._fused = (kind, (*args, self.G, self.h, center, reach, tol, *solve))
             self._work = (np.empty((N, m)), np.empty(N), np.empty(N))
             self._no_a = np.zeros(3)
         self._state = self.DeclareVectorInputPort("state", n2)
