@@ -402,12 +402,19 @@ def acceleration_push(a_nom, v, A, b, k_b1, kappa, out):
     return out
 
 
+_WARM = False
+
+
 def warm_up() -> None:
-    """Compile (or load from the cache) every kernel now, on representative arguments."""
-    if not ENABLED:
+    """Compile (or load from the cache) every kernel now, on representative arguments; once
+    per process (:func:`tcbf_drake.simulate.simulate` calls it before its clock starts, so a
+    flight's real-time factor does not include compilation)."""
+    global _WARM
+    if not ENABLED or _WARM:
         return
     _warm_up()
     _warm_up_ticks()
+    _WARM = True
 
 
 def _warm_up() -> None:

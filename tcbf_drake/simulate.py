@@ -20,6 +20,7 @@ from dataclasses import dataclass
 import numpy as np
 from pydrake.systems.framework import EventStatus
 
+from tcbf_drake import kernels
 from tcbf_drake.builder import MakeNavigationDiagram, NominalPlan, plan_nominal
 from tcbf_drake.metrics import FlightLogs, FlightMetrics
 from tcbf_drake.scenario import Scenario
@@ -115,6 +116,7 @@ def simulate(
     if record:
         nav.visualizer.StartRecording(set_transforms_while_recording=False)
     complete = True
+    kernels.warm_up()  # compiled (or loaded from Numba's cache) once per process, off the clock
     t0 = time.perf_counter()
     try:
         with single_threaded_blas():  # the per-tick solves are tiny (tcbf_drake.threads)
