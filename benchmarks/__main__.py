@@ -197,7 +197,7 @@ def bench_flight(quick) -> dict:
     for sc, use in runs.values():  # warm-up (kernels compiled or loaded)
         fly(sc, use_filter=use, plan=plan, duration=0.5)
     rtf = {label: [] for label in runs}
-    for _ in range(1 if quick else 3):
+    for _ in range(1 if quick else 5):
         for label, (sc, use) in runs.items():
             t0 = time.process_time()
             r, _ = fly(sc, use_filter=use, plan=plan)

@@ -78,10 +78,14 @@ def register_controller(name: str, factory: Callable) -> None:
 
 @dataclass
 class NominalPlan:
-    """RRT* waypoints (K, 3) and the minimum-snap trajectory through them."""
+    """RRT* waypoints (K, 3) and the minimum-snap trajectory through them; ``yaw`` is the
+    reference's yaw spline (:func:`~tcbf_drake.nominal.source.yaw_profile`), computed by the
+    first diagram built on the plan and reused by the next (the nominal and filtered flights
+    of one plan share it)."""
 
     waypoints: np.ndarray
     trajectory: PiecewisePolynomial
+    yaw: PiecewisePolynomial | None = None
 
 
 def plan_nominal(
@@ -327,7 +331,10 @@ def MakeNavigationDiagram(
 
     inner = DiagramBuilder()
     plant = inner.AddNamedSystem("quadrotor", QuadrotorPlant(params))
-    source = inner.AddNamedSystem("minimum_snap_source", MinimumSnapSource(plan.trajectory))
+    source = inner.AddNamedSystem(
+        "minimum_snap_source", MinimumSnapSource(plan.trajectory, yaw=plan.yaw)
+    )
+    plan.yaw = source.yaw
     inner.AddNamedSystem("nominal_controller", ctrl)
     mixer = inner.AddNamedSystem("rotor_mixer", RotorMixer(params))
     monitor = inner.AddNamedSystem("witness_map", WitnessMapBlock(transfer))

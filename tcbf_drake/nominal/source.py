@@ -81,9 +81,16 @@ class MinimumSnapSource(Diagram):
     Args:
         trajectory: (3×1) ``PiecewisePolynomial`` position [m], at least C⁴.
         speed_threshold: below this horizontal speed [m/s] the yaw is held.
+        yaw: the yaw spline, if already computed by :func:`yaw_profile` for this trajectory
+            and threshold (default: computed here).
     """
 
-    def __init__(self, trajectory: PiecewisePolynomial, speed_threshold: float = 0.3):
+    def __init__(
+        self,
+        trajectory: PiecewisePolynomial,
+        speed_threshold: float = 0.3,
+        yaw: PiecewisePolynomial | None = None,
+    ):
         super().__init__()
         if trajectory.rows() != 3 or trajectory.cols() != 1:
             raise ValueError(
@@ -92,7 +99,7 @@ class MinimumSnapSource(Diagram):
             )
         self.trajectory = trajectory
         self._derivs = [trajectory] + [trajectory.derivative(n) for n in range(1, 5)]
-        self.yaw = yaw_profile(trajectory, speed_threshold)
+        self.yaw = yaw if yaw is not None else yaw_profile(trajectory, speed_threshold)
         self._yaw_rate = self.yaw.derivative(1)
         builder = DiagramBuilder()
         flat = builder.AddNamedSystem(
