@@ -3,9 +3,9 @@
 ``python -m benchmarks.formulations [--out benchmarks/results] [--scenarios A,B,...]`` flies the
 nominal and the filtered flight of each shipped scenario in each formulation and writes
 ``formulations.json`` and ``formulations.md``. The filter tick time is the CPU time
-(``time.process_time``) of ``TcbfFilter.filter`` per call, median over the flight. "min b1∘Π"
-is the paper's ``b2`` along the flight (the same for every formulation); "min filter barrier"
-is the minimum of the filter's own ``min_b2`` output: ``b2`` (paper), ``b1`` at ``Π(x2)``
+(``time.thread_time``) of ``TcbfFilter.step`` (one tick) per call, median over the flight.
+"min b1∘Π" is the paper's ``b2`` along the flight (the same for every formulation); "min filter
+barrier" is the minimum of the filter's own ``min_b2`` output: ``b2`` (paper), ``b1`` at ``Π(x2)``
 (acceleration), ``b3`` (backstep).
 """
 
@@ -42,14 +42,15 @@ COLUMNS = (
 
 
 def _timed_filter():
-    """Wrap ``TcbfFilter.filter`` to record the CPU time of every call."""
+    """Wrap ``TcbfFilter.step`` (one tick, what the discrete update runs) to record the CPU
+    time (``time.thread_time``) of every call."""
     times: list[float] = []
-    original = TcbfFilter.filter
+    original = TcbfFilter.step
 
     def timed(self, *args, **kwargs):
-        t0 = time.process_time()
+        t0 = time.thread_time()
         out = original(self, *args, **kwargs)
-        times.append(time.process_time() - t0)
+        times.append(time.thread_time() - t0)
         return out
 
     return original, timed, times
@@ -62,11 +63,11 @@ def run(names, formulations=FORMULATIONS) -> list[dict]:
             scenario = load_scenario(name)
             scenario.filter.formulation = form
             original, timed, times = _timed_filter()
-            TcbfFilter.filter = timed
+            TcbfFilter.step = timed
             try:
                 _, filtered, _ = fly_both(scenario)
             finally:
-                TcbfFilter.filter = original
+                TcbfFilter.step = original
             m = filtered.metrics
             row = {"scenario": name, "formulation": form, "planner": scenario.planner.algorithm}
             row.update({k: getattr(m, k) for k, _ in COLUMNS if hasattr(m, k)})

@@ -314,7 +314,6 @@ class TcbfFilter(LeafSystem):
         u0 = np.asarray(form.initial_input, float) if self._uses_prev else np.zeros(m2)
         self._u_group = self.DeclareDiscreteState(u0)  # the dynamic extension's initial state
         self._t_group = self.DeclareDiscreteState(np.zeros(start))
-        self._telemetry = np.zeros(start)  # the update's buffer
         self._groups = {"u_safe": self._u_group, "telemetry": self._t_group}
         self._fused = None  # the compiled whole-tick path (kernels.*_tick), if any
         data = getattr(form, "kernel_tick_data", lambda: None)()
@@ -578,13 +577,6 @@ class TcbfFilter(LeafSystem):
             x2 = np.asarray(x2, dtype=float)
         if type(u_nom) is not np.ndarray or u_nom.dtype != float:
             u_nom = np.asarray(u_nom, dtype=float)
-        if self._fused is not None and x2.shape == (self.formulation.num_x2,):
-            done = self._run_fused(x2, u_nom, a_nom)
-            if done is not None:
-                u, t = done
-                L = self.telemetry_layout
-                return (u, *t[0:5].tolist(), t[L["u_nom_sampled"]], t[L["b2"]],
-                        t[L["qp_solution"]], float(t[-1]))  # fmt: skip
         u_sum = float(u_nom.sum())
         u_nom_finite = u_nom if math.isfinite(u_sum) else np.where(np.isfinite(u_nom), u_nom, 0.0)
         tol = self.config.residual_tol
@@ -725,36 +717,51 @@ class TcbfFilter(LeafSystem):
             float(err) if np.isfinite(err) else 1e300,
         )
 
-    def filter(self, x2, u_nom, a_nom=None, u_prev=None) -> dict:
-        """Run one tick of the filter; returns a dict with the output values (all finite).
-
-        ``a_nom``: the nominal abstract input for formulations that take one (else ignored;
-        ``None`` lets the formulation derive it from ``u_nom``). ``u_prev``: the input applied
-        at the previous tick, for formulations with ``uses_previous_input`` (``None``: their
-        ``initial_input``; ignored by the others)."""
-        out = self._tick(x2, u_nom, a_nom, u_prev)
-        names = ("u_safe", *self.telemetry_layout)
-        return dict(zip(names, out, strict=True))
-
-    def _update(self, context, discrete_state):
-        a_nom = None
-        if self._a_nom is not None and self._a_nom.HasValue(context):
-            a_nom = self._a_nom.Eval(context)
-        u_prev = context.get_discrete_state(self._u_group).value() if self._uses_prev else None
-        x2, u_nom = self._state.Eval(context), self._u_nom.Eval(context)
-        if self._fused is not None:
+    def step(self, x2, u_nom, a_nom=None, u_prev=None) -> tuple[np.ndarray, np.ndarray]:
+        """One tick: ``(u_safe, telemetry)``, the latter in :attr:`telemetry_layout` order (what
+        the discrete update writes). The compiled whole tick when it applies (the nominal
+        passes, or the hard stage solves the QP), else the general path :meth:`_tick`."""
+        if type(x2) is not np.ndarray or x2.dtype != float:
+            x2 = np.asarray(x2, dtype=float)
+        if type(u_nom) is not np.ndarray or u_nom.dtype != float:
+            u_nom = np.asarray(u_nom, dtype=float)
+        if self._fused is not None and x2.shape == (self.formulation.num_x2,):
             done = self._run_fused(x2, u_nom, a_nom)
             if done is not None:
-                discrete_state.get_mutable_vector(self._u_group).SetFromVector(done[0])
-                discrete_state.get_mutable_vector(self._t_group).SetFromVector(done[1])
-                return
+                return done
         out = self._tick(x2, u_nom, a_nom, u_prev)
-        discrete_state.get_mutable_vector(self._u_group).SetFromVector(out[0])
-        t = self._telemetry
+        t = np.empty(self._telemetry_size)
         t[0:5] = out[1:6]
         L = self.telemetry_layout
         t[L["u_nom_sampled"]] = out[6]
         t[L["b2"]] = out[7]
         t[L["qp_solution"]] = out[8]
         t[-1] = out[9]
+        return out[0], t
+
+    def filter(self, x2, u_nom, a_nom=None, u_prev=None) -> dict:
+        """Run one tick of the filter (:meth:`step`); returns a dict with the output values
+        (all finite): ``u_safe`` and the :attr:`telemetry_layout` entries (scalars as floats).
+
+        ``a_nom``: the nominal abstract input for formulations that take one (else ignored;
+        ``None`` lets the formulation derive it from ``u_nom``). ``u_prev``: the input applied
+        at the previous tick, for formulations with ``uses_previous_input`` (``None``: their
+        ``initial_input``; ignored by the others)."""
+        u, t = self.step(x2, u_nom, a_nom, u_prev)
+        out = {"u_safe": u}
+        for name, sl in self.telemetry_layout.items():
+            out[name] = (
+                float(t[sl][0])
+                if sl.stop - sl.start == 1 and name not in ("b2", "u_nom_sampled", "qp_solution")
+                else t[sl]
+            )
+        return out
+
+    def _update(self, context, discrete_state):
+        a_nom = None
+        if self._a_nom is not None and self._a_nom.HasValue(context):
+            a_nom = self._a_nom.Eval(context)
+        u_prev = context.get_discrete_state(self._u_group).value() if self._uses_prev else None
+        u, t = self.step(self._state.Eval(context), self._u_nom.Eval(context), a_nom, u_prev)
+        discrete_state.get_mutable_vector(self._u_group).SetFromVector(u)
         discrete_state.get_mutable_vector(self._t_group).SetFromVector(t)
