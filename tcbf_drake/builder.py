@@ -4,9 +4,10 @@ planner output → ``MinimumSnapSource`` → nominal controller (swappable) → 
 the scenario's formulation (``filter.formulation``: ``acceleration``, ``paper`` or
 ``backstep``; the controller's optional ``a_nom`` output feeds the acceleration formulation)
 (or a ``ZeroOrderHold`` at the same rate when the filter is off) → ``RotorMixer`` →
-``QuadrotorPlant``; a ``WitnessMapBlock`` monitors ``b2`` in both cases; ``SceneGraph`` and
-``MeshcatVisualizer`` are optional; every subsystem is named and signals are logged with
-Drake's ``VectorLogSink``. The whole is one Diagram named ``navigation`` that exports the
+``QuadrotorPlant``; a ``WitnessMapBlock`` evaluates ``V`` and ``b2`` in both cases (logged, and
+read by the metrics); ``SceneGraph`` and ``MeshcatVisualizer`` are optional; every subsystem
+is named and every signal goes through one C++ ``Multiplexer`` into one ``VectorLogSink``
+(:class:`Telemetry`). The whole is one Diagram named ``navigation`` that exports the
 plant's ``disturbance`` input and the outputs of :data:`EXPORTED_OUTPUTS`; it can be its own
 root or be added into a user's ``DiagramBuilder`` (``builder=``) and wired to a wind source,
 an estimator or a logger there.

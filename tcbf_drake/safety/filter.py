@@ -41,6 +41,16 @@ requires ``g(u_nom) ≥ −residual_tol``).
 Rows that cannot be active anywhere in the input polytope (``min_{u ∈ vertices} A_i u ≥ b_i``,
 exact for a polytope given by its vertices) are relaxed to ``−∞`` before the solve; this does
 not change the solution.
+
+**Fast paths** (``FilterConfig.fast_paths``, on by default; each tested to give the reference
+result, tests/test_speed_equivalence.py): before the full hard-stage solve, the projection onto
+the single most violated row, accepted only if every other row and the input set then hold
+exactly (then it is the QP's minimizer); and, for the ``paper`` and ``acceleration``
+formulations on the closed-form sphere rows, the whole tick compiled
+(:func:`tcbf_drake.kernels.paper_tick`, :func:`~tcbf_drake.kernels.acceleration_tick`: rows,
+pass-through, the one-row path, the exact hard stage by NNLS, realisation, outputs), which
+hands every other case (non-finite data, an absurd nominal, the slack stage) to the general
+path below unchanged.
 """
 
 from __future__ import annotations
@@ -314,7 +324,6 @@ class TcbfFilter(LeafSystem):
         u0 = np.asarray(form.initial_input, float) if self._uses_prev else np.zeros(m2)
         self._u_group = self.DeclareDiscreteState(u0)  # the dynamic extension's initial state
         self._t_group = self.DeclareDiscreteState(np.zeros(start))
-        self._groups = {"u_safe": self._u_group, "telemetry": self._t_group}
         self._fused = None  # the compiled whole-tick path (kernels.*_tick), if any
         data = getattr(form, "kernel_tick_data", lambda: None)()
         usable = self.G is not None and self._box is not None and m2 == 4 and N > 0
