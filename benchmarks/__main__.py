@@ -324,16 +324,29 @@ def bench_rrt(repeats) -> dict:
 
 
 def bench_memory() -> dict:
+    """Peak RSS of one child process flying the nominal and the filtered default flight, with
+    the compiled kernels and without (``TCBF_DRAKE_JIT=0``), in the environment the user would
+    have (the peers' settings, e.g. ``XLA_FLAGS``, removed)."""
+    # VmHWM of the child's own address space: ru_maxrss would carry the parent's high-water
+    # mark across fork + exec (the benchmark process itself, with the peers loaded, is larger)
     code = (
-        "import resource; from tcbf_drake.flight import fly_both; "
+        "from tcbf_drake.flight import fly_both; "
         "from tcbf_drake.scenario import load_scenario; fly_both(load_scenario('forest_demo'));"
-        "print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)"
+        "print([l.split()[1] for l in open('/proc/self/status') if l.startswith('VmHWM')][0])"
     )
-    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
-    return {
-        "peak_rss_mb": int(r.stdout.strip().splitlines()[-1]) / 1024.0,
-        "what": "nominal + filtered default flight in one process (ru_maxrss)",
-    }
+    peers_env = ("JAX_ENABLE_X64", "XLA_FLAGS", "OPENBLAS_NUM_THREADS", "TF_CPP_MIN_LOG_LEVEL")
+    base = {k: v for k, v in os.environ.items() if k not in peers_env and not k.startswith("TPU_")}
+    out = {"what": "nominal + filtered default flight in one process (VmHWM)"}
+    for label, jit in (("peak_rss_mb", "1"), ("peak_rss_mb_without_kernels", "0")):
+        r = subprocess.run(
+            [sys.executable, "-c", code],
+            capture_output=True,
+            text=True,
+            check=True,
+            env=dict(base, TCBF_DRAKE_JIT=jit),
+        )
+        out[label] = int(r.stdout.strip().splitlines()[-1]) / 1024.0
+    return out
 
 
 def plots(results, out: Path):
@@ -438,9 +451,10 @@ def markdown(results) -> str:
             f"| campaign throughput, {key} ({v['flights']} flights, wall) | "
             f"{v['flights_per_minute']:.1f} flights/min | | | | |"
         )
+    mem = results["memory"]
     lines.append(
-        f"| peak memory, default flight (nominal + filtered) | "
-        f"{results['memory']['peak_rss_mb']:.0f} MB | | | | |"
+        f"| peak memory, default flight (nominal + filtered; without the kernels) | "
+        f"{mem['peak_rss_mb']:.0f} MB ({mem['peak_rss_mb_without_kernels']:.0f} MB) | | | | |"
     )
     peers = results.get("peers")
     if peers:
