@@ -215,8 +215,10 @@ def bench_flight(quick) -> dict:
 
 
 def bench_minsnap_under_load(K: int = 20, repeats: int = 30) -> dict:
-    """Minimum snap at ``K`` waypoints while two busy processes keep both cores at 100%:
-    CPU and wall time per solve (median and max)."""
+    """Minimum snap at ``K`` waypoints while two busy processes keep both cores at 100%: the
+    solving thread's CPU time (``time.thread_time``; process CPU time would also count
+    OpenBLAS's idle worker threads, which spin for a while after use) and the wall time per
+    solve (median and max)."""
     import subprocess
 
     rng = np.random.default_rng(1)
@@ -230,9 +232,9 @@ def bench_minsnap_under_load(K: int = 20, repeats: int = 30) -> dict:
         time.sleep(0.5)
         cpu, wall = [], []
         for _ in range(repeats):
-            c0, w0 = time.process_time(), time.perf_counter()
+            c0, w0 = time.thread_time(), time.perf_counter()
             minimum_snap(w)
-            cpu.append((time.process_time() - c0) * 1e3)
+            cpu.append((time.thread_time() - c0) * 1e3)
             wall.append((time.perf_counter() - w0) * 1e3)
     finally:
         for h in hogs:

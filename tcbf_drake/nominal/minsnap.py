@@ -39,11 +39,16 @@ NC = DEGREE + 1
 
 
 def _deriv_row(n: int, tau: float) -> np.ndarray:
-    """Row r with ``r @ c = dⁿ/dτⁿ Σ c_j τ^j`` at τ."""
+    """Row r with ``r @ c = dⁿ/dτⁿ Σ c_j τ^j`` at τ (a fresh array; the rows at τ = 0, 1 that
+    the constraints use are tabulated once in :data:`_ROWS`)."""
     row = np.zeros(NC)
     for j in range(n, NC):
         row[j] = factorial(j) / factorial(j - n) * tau ** (j - n)
     return row
+
+
+#: ``_ROWS[tau][n]``: :func:`_deriv_row` ``(n, tau)`` for τ ∈ {0, 1}, n = 0..4.
+_ROWS = {tau: [_deriv_row(n, float(tau)) for n in range(5)] for tau in (0, 1)}
 
 
 def _snap_gram() -> np.ndarray:
@@ -89,7 +94,7 @@ def _qp_matrices(w: np.ndarray, T: np.ndarray):
 
     def row(k, n, tau):
         r = np.zeros(M * NC)
-        r[k * NC : (k + 1) * NC] = _deriv_row(n, tau) / T[k] ** n
+        r[k * NC : (k + 1) * NC] = _ROWS[int(tau)][n] / T[k] ** n
         return r
 
     zero = np.zeros(d)
@@ -122,8 +127,13 @@ def _solve(w: np.ndarray, T: np.ndarray, method: str) -> list[np.ndarray]:
     H, A, B = _qp_matrices(w, T)
     M, n, m = len(T), H.shape[0], A.shape[0]
     if method == "kkt":
-        K = np.block([[2.0 * H, A.T], [A, np.zeros((m, m))]])
-        sol = np.linalg.solve(K, np.vstack([np.zeros((n, B.shape[1])), B]))
+        K = np.zeros((n + m, n + m))
+        K[:n, :n] = 2.0 * H
+        K[:n, n:] = A.T
+        K[n:, :n] = A
+        rhs = np.zeros((n + m, B.shape[1]))
+        rhs[n:] = B
+        sol = np.linalg.solve(K, rhs)  # (LAPACK's LDLᵀ, scipy assume_a="sym", measured slower)
         return [sol[:n, j].reshape(M, NC) for j in range(B.shape[1])]
     if method != "mathematical_program":
         raise ValueError(
@@ -141,6 +151,21 @@ def _solve(w: np.ndarray, T: np.ndarray, method: str) -> list[np.ndarray]:
             raise RuntimeError(f"minimum snap QP failed: {result.get_solution_result()}")
         out.append(result.GetSolution(c).reshape(M, NC))
     return out
+
+
+def _peaks(coeffs: list[np.ndarray], T: np.ndarray, per_segment: int = 40):
+    """Peak speed and acceleration norms sampled at ``per_segment`` points per segment (both
+    ends included; the same samples as the whole trajectory's ``linspace`` at 40·M + 1 points
+    when the durations are equal), from the normalized coefficients:
+    ``ṗ = Σ j c_j τ^{j−1} / T``, ``p̈ = Σ j (j−1) c_j τ^{j−2} / T²``."""
+    C = np.stack(coeffs, axis=-1)  # (M, NC, d)
+    tau = np.linspace(0.0, 1.0, per_segment + 1)
+    j = np.arange(NC)
+    V1 = (j[1:, None] * tau[None, :] ** (j[1:, None] - 1)).T  # (S, NC-1)
+    V2 = (j[2:, None] * (j[2:, None] - 1) * tau[None, :] ** (j[2:, None] - 2)).T
+    vel = np.einsum("sj,mjd->msd", V1, C[:, 1:, :]) / T[:, None, None]
+    acc = np.einsum("sj,mjd->msd", V2, C[:, 2:, :]) / T[:, None, None] ** 2
+    return float(np.linalg.norm(vel, axis=-1).max()), float(np.linalg.norm(acc, axis=-1).max())
 
 
 def _to_piecewise(coeffs: list[np.ndarray], T: np.ndarray, t0: float) -> PiecewisePolynomial:
@@ -205,13 +230,8 @@ def minimum_snap(
         raise ValueError("minimum_snap: consecutive waypoints must differ")
     with single_threaded_blas():  # a tiny dense solve: threads only cost (tcbf_drake.threads)
         coeffs = _solve(w, T, method)
-    traj = _to_piecewise(coeffs, T, t0)
     if fixed:
-        return traj
-    ts = np.linspace(traj.start_time(), traj.end_time(), 40 * len(T) + 1)
-    v = np.linalg.norm(traj.derivative(1).vector_values(ts), axis=0).max()
-    a = np.linalg.norm(traj.derivative(2).vector_values(ts), axis=0).max()
+        return _to_piecewise(coeffs, T, t0)
+    v, a = _peaks(coeffs, T)
     alpha = max(v / config.v_max, np.sqrt(a / config.a_max))
-    if alpha > 1.0:
-        traj = _to_piecewise(coeffs, T * alpha * (1.0 + 1e-9), t0)
-    return traj
+    return _to_piecewise(coeffs, T * alpha * (1.0 + 1e-9) if alpha > 1.0 else T, t0)
