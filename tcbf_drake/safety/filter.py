@@ -300,9 +300,10 @@ class TcbfFilter(LeafSystem):
             m, self._row_capacity, self.G, self.h, slack_penalty=self.config.slack_penalty
         )
         # Outputs, from two discrete-state groups: ``u_safe`` (what the mixer reads, and the
-        # dynamic extension's state) and ``telemetry`` (everything else, in TELEMETRY order),
-        # each a state output port (copied by Drake, no Python callback per evaluation). The
-        # named telemetry outputs slice that group; a logger reads ``telemetry`` itself.
+        # dynamic extension's state) and ``telemetry`` (everything else, in the order of
+        # ``telemetry_layout``), each a state output port (copied by Drake, no Python callback
+        # per evaluation). The named telemetry outputs slice that group; a logger reads
+        # ``telemetry`` itself.
         sizes = {
             "status": 1,
             "slack": 1,
@@ -426,12 +427,12 @@ class TcbfFilter(LeafSystem):
             lb[never_active] = -np.inf
         return lb
 
-    def _stage_hard(self, u_nom, A, lb, b):
+    def _stage_hard(self, u_nom, A, lb, b, fast: bool = True):
         """Stage 0: ``min ‖u − u_nom‖² s.t. A u ≥ lb, G u ≤ h`` (``lb``: ``b`` with the pruned
         rows relaxed). Returns ``(u, accepted)``: ``accepted`` iff ``u`` passes the residual
         check against the full rows ``b`` (checked once, here)."""
         tol = self.config.residual_tol
-        if self.config.fast_paths:
+        if fast and self.config.fast_paths:  # (the tick tried it already on the first call)
             u = self._one_row(u_nom, A, lb, b)
             if u is not None:
                 return u, True
@@ -452,8 +453,9 @@ class TcbfFilter(LeafSystem):
     def _run_fused(self, x2, u_nom, a_nom):
         """The compiled whole tick (:func:`tcbf_drake.kernels.acceleration_tick` or
         :func:`~tcbf_drake.kernels.paper_tick`): ``(u_safe,
-        telemetry)`` for the common cases (the nominal passes, or the one-half-space path
-        solves the QP), ``None`` for the general path (the same results, tested)."""
+        telemetry)`` for the common cases (the nominal passes, or the one-half-space path or the
+        exact hard stage solves the QP), ``None`` for the general path (the same results,
+        tested)."""
         u, tel = np.empty(4), np.empty(self._telemetry_size)
         kind, args = self._fused
         x2, u_nom = np.ascontiguousarray(x2), np.ascontiguousarray(u_nom)
@@ -643,7 +645,7 @@ class TcbfFilter(LeafSystem):
                 accepted = w is not None
                 if not accepted:
                     lb = self._pruned(A, b)
-                    w, accepted = self._stage_hard(w_target, A, lb, b)
+                    w, accepted = self._stage_hard(w_target, A, lb, b, fast=False)
                 n0 = len(b)
                 for _ in range(MAX_CUT_ROUNDS if correction is not None else 0):
                     if not accepted:
