@@ -122,9 +122,11 @@ class FlightMetrics:
         p = X[qs.P].T
         params = nav.params
         clear_true, clear_infl = clearances(scenario, params, p)
-        b2 = logs.signals.get("witness_b2")  # the witness block's b2, logged every tick
-        if b2 is None or not len(scenario.centers):
-            b2 = nav.transfer.values(X.T) if len(scenario.centers) else np.full(len(t), np.inf)
+        if not len(scenario.centers):
+            b2 = np.full(len(t), np.inf)
+        else:  # the witness block's b2, logged every tick (else computed from the states)
+            b2 = logs.signals.get("witness_b2")
+            b2 = nav.transfer.values(X.T) if b2 is None else b2
         interv = np.linalg.norm(logs.u_applied - logs.u_nom, axis=0)
         R = X[qs.R].T.reshape(-1, 3, 3)
         so3 = np.linalg.norm(np.einsum("kji,kjl->kil", R, R) - np.eye(3), axis=(1, 2))

@@ -212,11 +212,10 @@ def test_reference_source_from_cpp_trajectory_systems_equals_python_evaluation()
     """The C++ TrajectorySource diagram gives MinimumSnapSource.evaluate bit for bit, also
     before the start and after the end (held end points, zero derivatives)."""
     from tcbf_drake.builder import plan_nominal
+    from tcbf_drake.nominal.source import MinimumSnapSource
 
     s = load_scenario("forest_demo")
-    src = __import__("tcbf_drake.nominal.source", fromlist=["x"]).MinimumSnapSource(
-        plan_nominal(s).trajectory
-    )
+    src = MinimumSnapSource(plan_nominal(s).trajectory)
     ctx = src.CreateDefaultContext()
     t1 = src.trajectory.end_time()
     for t in np.concatenate([np.linspace(-1.0, t1 + 2.0, 1500), [0.0, t1]]):

@@ -165,9 +165,7 @@ class PaperTransferredBarrier(TransferredBarrier):
             return 0.0, kernels.sphere_b2(
                 x2, self._c, self._rho2, self._k1, self._phi0, np.empty(len(self._rho2))
             )
-        d = x2[0:3] - self._c
-        b1 = 2.0 * (d @ x2[3:6]) + self._k1 * (np.einsum("ij,ij->i", d, d) - self._rho2)
-        return 0.0, b1 - self._phi0
+        return 0.0, self.values(x2[None])[0]
 
     def fast_qp_rows(self, x2):
         """``(A, b, b2)`` of eq. (19) for the paper's instance (see class docstring)."""

@@ -140,14 +140,7 @@ class SE3Controller(ref.NominalController):
         Large tracking errors (e.g. after a safety filter held the vehicle back) would
         otherwise ask for a horizontal or downward body axis, and the vehicle flips.
         """
-        p = self.params
-        if not np.all(np.isfinite(F)):
-            return np.array([0.0, 0.0, p.mass * p.gravity])
-        Fz = max(float(F[2]), self.f_min_fraction * p.mass * p.gravity)
-        horizontal = math.hypot(F[0], F[1])
-        limit = math.tan(self.max_tilt) * Fz
-        scale = 1.0 if horizontal <= limit else limit / horizontal
-        return np.array([F[0] * scale, F[1] * scale, Fz])
+        return np.array(self._cone(*(float(v) for v in F)))
 
     def desired_acceleration(self, x, r) -> np.ndarray:
         """``a_nom = F_d/m − g e3`` [m/s²] (``F_d`` after the thrust cone): the acceleration

@@ -17,6 +17,8 @@ index   symbol     meaning
 
 from __future__ import annotations
 
+import contextlib
+
 import numpy as np
 from pydrake.math import RotationMatrix
 
@@ -105,10 +107,8 @@ def project_to_so3(Rm) -> np.ndarray:
     ``RotationMatrix.ProjectToRotationMatrix`` (equal to the SVD form to 1e-15, tested), or
     the SVD form where Drake refuses the matrix (``det ≤ 0`` or non-finite)."""
     Rm = np.asarray(Rm, dtype=float)
-    try:
+    with contextlib.suppress(RuntimeError, ValueError):  # refused: the SVD form below
         return RotationMatrix.ProjectToRotationMatrix(Rm).matrix()
-    except (RuntimeError, ValueError):
-        pass
     U, _, Vt = np.linalg.svd(Rm)
     D = np.diag([1.0, 1.0, np.sign(np.linalg.det(U @ Vt))])
     return U @ D @ Vt
