@@ -34,6 +34,7 @@ from pydrake.systems.primitives import (
 from pydrake.trajectories import PiecewisePolynomial
 
 from tcbf_drake.core.backstep import BackstepBarrier, BackstepGains
+from tcbf_drake.core.braking import BrakingBarrier, bounds_half_spaces
 from tcbf_drake.core.instances import paper_instance
 from tcbf_drake.core.reduced_order import SphereAccelerationRows
 from tcbf_drake.core.transfer import TransferredBarrier
@@ -53,6 +54,7 @@ from tcbf_drake.nominal.se3 import SE3Controller
 from tcbf_drake.nominal.source import MinimumSnapSource
 from tcbf_drake.quadrotor.params import QuadrotorParams
 from tcbf_drake.quadrotor.plant import QuadrotorGeometry, QuadrotorPlant, RotorMixer, rotor_polytope
+from tcbf_drake.safety.braking import BrakingFormulation
 from tcbf_drake.safety.filter import TcbfFilter
 from tcbf_drake.safety.formulations import (
     FORMULATIONS,
@@ -118,6 +120,31 @@ def make_transfer(scenario: Scenario, params: QuadrotorParams) -> TransferredBar
     )
 
 
+def make_braking(scenario: Scenario, params: QuadrotorParams):
+    """The ``braking`` formulation (:mod:`tcbf_drake.safety.braking`) on the scenario's
+    inflated spheres, the floor and (with ``bounds.keep_inside``) the other faces of the box,
+    each inflated by the body radius and ``filter.margin``; its ``ε`` is
+    ``filter.braking.epsilon + disturbances.bound``."""
+    sec, g = scenario.filter, scenario.filter.braking
+    inflation = params.body_radius + sec.margin
+    normals, offsets = bounds_half_spaces(
+        scenario.bounds.lower, scenario.bounds.upper, inflation, scenario.bounds.keep_inside
+    )
+    barrier = BrakingBarrier(
+        scenario.centers.reshape(-1, 3),
+        scenario.inflated_radii(params),
+        normals,
+        offsets,
+        a_brake=g.a_brake,
+        k=g.k_brake,
+        epsilon=g.epsilon + scenario.disturbances.bound,
+    )
+    thrust_set = ThrustVectorSet(floor_fraction=sec.rotor_floor, max_tilt_deg=sec.max_tilt_deg)
+    return BrakingFormulation(
+        barrier, params, period=1.0 / sec.rate, gains=g, thrust_set=thrust_set
+    )
+
+
 def make_formulation(scenario: Scenario, params: QuadrotorParams, transfer: TransferredBarrier):
     """The filter's formulation named by ``scenario.filter.formulation`` (see
     :mod:`tcbf_drake.safety.formulations`), on the obstacles of ``transfer``."""
@@ -159,6 +186,8 @@ def make_formulation(scenario: Scenario, params: QuadrotorParams, transfer: Tran
             circulation=sec.circulation,
             k_R=scenario.gains.k_R,
         )
+    if sec.formulation == "braking":
+        return make_braking(scenario, params)
     raise ValueError(
         f"unknown formulation {sec.formulation!r}; valid names are {list(FORMULATIONS)}"
     )
@@ -356,7 +385,11 @@ def MakeNavigationDiagram(
     filt = None
     if use_filter:
         formulation = make_formulation(scenario, params, transfer)
-        if formulation.nominal_input_size and not ctrl.HasOutputPort("a_nom"):
+        if (
+            formulation.nominal_input_size
+            and formulation.name == "acceleration"
+            and not ctrl.HasOutputPort("a_nom")
+        ):
             warnings.warn(
                 f"nominal controller {ctrl.get_name() or type(ctrl).__name__!r} has no 'a_nom' "
                 f"output: the {formulation.name} formulation reads a_nom off u_nom, and its "

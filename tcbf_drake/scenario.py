@@ -46,6 +46,7 @@ from tcbf_drake.quadrotor.params import (
     params_from_dict,
 )
 from tcbf_drake.resources import resolve_uri, scenarios_dir
+from tcbf_drake.safety.braking import BrakingGains
 from tcbf_drake.safety.filter import ROTOR_FLOOR_FRACTION, SOLVERS, FilterConfig
 from tcbf_drake.safety.formulations import (
     DEFAULT_CIRCULATION,
@@ -62,8 +63,13 @@ class ScenarioError(ValueError):
 
 @dataclass
 class Bounds:
+    """``lower``, ``upper`` [m]: the world box (``lower[2]`` is the ground, an obstacle of the
+    ``braking`` and ``acceleration`` formulations); ``keep_inside``: the other five faces are
+    obstacles too (the vehicle is kept inside the box)."""
+
     lower: list[float] = field(default_factory=list)
     upper: list[float] = field(default_factory=list)
+    keep_inside: bool = False
 
 
 @dataclass
@@ -119,6 +125,9 @@ class FilterSection(FilterConfig):
     (the moments enter the rows); ``mu`` [1/s³] and ``nu`` [1/(m² s)] are its linear margins
     (``b2 = b1 − (n·(ξ − k))²/(2μ)``, ``b3 = b2 − ‖Ω⊥ − Ω_s‖²/(2ν)``; larger is thinner), and its
     ``γ`` is ``gains.k_b2``.
+    ``braking`` holds the gains of the ``braking`` formulation (the default;
+    :class:`~tcbf_drake.safety.braking.BrakingGains`: ``a_brake``, ``k_brake``, ``epsilon``,
+    the owned attitude loop, the hand-back times, the attitude envelope, ``circulation``).
     """
 
     # rate, solver, residual_tol, slack_penalty, prune_rows, fast_paths: from FilterConfig
@@ -130,6 +139,7 @@ class FilterSection(FilterConfig):
     circulation: float = DEFAULT_CIRCULATION
     mu: float = BackstepGains.mu
     nu: float = BackstepGains.nu
+    braking: BrakingGains = field(default_factory=BrakingGains)
 
     def config(self) -> FilterConfig:
         return _subset(self, FilterConfig)
@@ -166,7 +176,7 @@ def _resolve_field_types(*classes) -> None:
                 f.type = hints[f.name]
 
 
-_resolve_field_types(GainsSection, FilterSection, PlannerSection)
+_resolve_field_types(GainsSection, FilterSection, PlannerSection, BrakingGains, Bounds)
 
 
 @dataclass
@@ -473,13 +483,19 @@ def validate_scenario(s: Scenario) -> Scenario:
     _finite_in(s.planner.margin, "planner.margin", 0.0, 1e3, lo_open=False, unit=" m")
     _validate_disturbances(s)
     params = s.vehicle_params()
-    if s.filter.formulation == "acceleration":  # its thrust-vector set must exist
+    if not isinstance(s.bounds.keep_inside, bool):
+        raise ScenarioError(
+            f"bounds.keep_inside: expected true or false, got {show(s.bounds.keep_inside)}"
+        )
+    if s.filter.formulation in ("acceleration", "braking"):  # its thrust-vector set must exist
         try:
-            ThrustVectorSet(
+            _, h_set, _ = ThrustVectorSet(
                 floor_fraction=s.filter.rotor_floor, max_tilt_deg=s.filter.max_tilt_deg
             ).polytope(params.mass, params.gravity, params.max_thrust)
         except ValueError as e:
             raise ScenarioError(f"filter.rotor_floor / filter.max_tilt_deg: {e}") from None
+        if s.filter.formulation == "braking":
+            _validate_braking(s, float(np.min(h_set)))
     rho = np.maximum(s.inflated_radii(params), s.planner_radii(params))
     for label, p in (("start", start), ("goal", goal)):
         if np.any(p < lo) or np.any(p > hi):
@@ -495,6 +511,33 @@ def validate_scenario(s: Scenario) -> Scenario:
                     f"(center {s.obstacles[i].center}, inflated radius {rho[i]:.3f} m)"
                 )
     return s
+
+
+def _validate_braking(s: Scenario, radius: float) -> None:
+    """The ``filter.braking`` gains, and ``a_brake + epsilon + disturbances.bound`` inside the
+    ball (radius [m/s²]) the thrust-vector set contains (every row feasible on its own)."""
+    g = s.filter.braking
+    for f in dataclasses.fields(BrakingGains):
+        value = getattr(g, f.name)
+        if isinstance(value, bool) or not isinstance(value, int | float):
+            raise ScenarioError(f"filter.braking.{f.name}: expected a number, got {show(value)}")
+    try:
+        g.validate()
+    except ValueError as e:
+        raise ScenarioError(f"filter.braking: {e}") from None
+    # fmt: off
+    for name, hi in (("a_brake", 100.0), ("k_brake", 1e3), ("epsilon", 100.0), ("k_R", 1e6),
+                     ("k_Omega", 1e4), ("t_in", 10.0), ("t_out", 10.0), ("intent_horizon", 1.0),
+                     ("rate_envelope", 1e3), ("k_envelope", 1e4), ("circulation", 1e3)):
+        # fmt: on
+        _finite_in(getattr(g, name), f"filter.braking.{name}", 0.0, hi, lo_open=False)
+    need = g.a_brake + g.epsilon + s.disturbances.bound
+    if need > radius:
+        raise ScenarioError(
+            f"filter.braking: a_brake + epsilon + disturbances.bound = {need:.3g} m/s² must fit "
+            f"in the ball of radius {radius:.3g} m/s² that the thrust-vector set contains "
+            "(filter.max_tilt_deg, filter.rotor_floor); lower them"
+        )
 
 
 def _validate_disturbances(s: Scenario) -> None:
@@ -537,10 +580,11 @@ def _validate_disturbances(s: Scenario) -> None:
         raise ScenarioError(f"{name}.delay_ticks: must be an integer in [0, 100], got {show(k)}")
     _finite_in(d.bound, f"{name}.bound", 0.0, 100.0, lo_open=False, unit=" m/s²")
     _finite_in(d.monitor_floor, f"{name}.monitor_floor", 0.0, 100.0, lo_open=False, unit=" m/s²")
-    if d.bound > 0 and s.filter.formulation != "acceleration":
+    if d.bound > 0 and s.filter.formulation not in ("acceleration", "braking"):
         raise ScenarioError(
-            f"{name}.bound: only the acceleration formulation takes a disturbance bound (it "
-            f"tightens its rows by ε + bound); got formulation {s.filter.formulation!r}"
+            f"{name}.bound: only the acceleration and braking formulations take a disturbance "
+            f"bound (they tighten their rows by ε + bound); got formulation "
+            f"{s.filter.formulation!r}"
         )
 
 

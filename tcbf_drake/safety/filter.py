@@ -315,6 +315,11 @@ class TcbfFilter(LeafSystem):
             "qp_solution": m,
             "realisation_error": 1,
         }
+        # formulations that keep a memory between ticks (the braking formulation's engagement
+        # weight): it is the last telemetry entry, read back at the next tick
+        self._memory_size = int(getattr(form, "memory_size", 0))
+        if self._memory_size:
+            sizes["memory"] = self._memory_size
         self.telemetry_layout = {}
         start = 0
         for name, size in sizes.items():
@@ -324,7 +329,10 @@ class TcbfFilter(LeafSystem):
         self._uses_prev = bool(getattr(form, "uses_previous_input", False))
         u0 = np.asarray(form.initial_input, float) if self._uses_prev else np.zeros(m2)
         self._u_group = self.DeclareDiscreteState(u0)  # the dynamic extension's initial state
-        self._t_group = self.DeclareDiscreteState(np.zeros(start))
+        t0 = np.zeros(start)
+        if self._memory_size:
+            t0[self.telemetry_layout["memory"]] = np.asarray(form.initial_memory, dtype=float)
+        self._t_group = self.DeclareDiscreteState(t0)
         self._fused = None  # the compiled whole-tick path (kernels.*_tick), if any
         data = getattr(form, "kernel_tick_data", lambda: None)()
         usable = self.G is not None and self._box is not None and m2 == 4 and N > 0
@@ -580,10 +588,13 @@ class TcbfFilter(LeafSystem):
             return w
         return u_nom_finite if self.m == self.m2 else np.zeros(self.m)
 
-    def _tick(self, x2, u_nom, a_nom, u_prev) -> tuple:
+    def _tick(self, x2, u_nom, a_nom, u_prev, memory=None) -> tuple:
         """One tick: ``(u_safe, status, slack, min_b2, active_rows, intervention,
-        u_nom_sampled, b2, qp_solution, realisation_error)`` (see :meth:`filter`)."""
+        u_nom_sampled, b2, qp_solution, realisation_error, memory)`` (see :meth:`filter`;
+        ``memory`` is ``None`` for formulations without one)."""
         form = self.formulation
+        if self._memory_size and memory is None:
+            memory = np.asarray(form.initial_memory, dtype=float)
         if type(x2) is not np.ndarray or x2.dtype != float:
             x2 = np.asarray(x2, dtype=float)
         if type(u_nom) is not np.ndarray or u_nom.dtype != float:
@@ -677,6 +688,18 @@ class TcbfFilter(LeafSystem):
             if not np.all(np.isfinite(w_nom)):
                 w_nom = self._fallback_nominal(x2, u_nom_finite)
             w = self._stage_project(w_nom)
+        owned = None  # (u, err) of a formulation that owns its realisation (finish())
+        if self._memory_size and finite:
+            try:
+                u_o, err_o, memory, passed = form.finish(
+                    x2, u_base, w_nom, w, passed, memory, A[: self.N], b[: self.N]
+                )
+                u_o = np.asarray(u_o, dtype=float)
+                if not np.all(np.isfinite(u_o)):
+                    raise ValueError("non-finite realisation")
+                owned = (u_o, err_o)
+            except (ValueError, RuntimeError, ArithmeticError, np.linalg.LinAlgError):
+                passed, owned = False, None
         if passed:  # u_nom itself, bit for bit (so the intervention is 0)
             u, err = u_nom.copy(), form.error_of(x2, u_nom, w)
             if len(b) == self.N:
@@ -695,7 +718,10 @@ class TcbfFilter(LeafSystem):
                 b2_safe,
                 w,
                 float(err) if math.isfinite(err) else 1e300,
+                memory,
             )
+        elif owned is not None:
+            u, err = owned
         else:
             try:
                 u, err = form.realise(x2, u_base, w_nom, w)
@@ -726,12 +752,17 @@ class TcbfFilter(LeafSystem):
             b2_safe,
             w,
             float(err) if np.isfinite(err) else 1e300,
+            memory,
         )
 
-    def step(self, x2, u_nom, a_nom=None, u_prev=None) -> tuple[np.ndarray, np.ndarray]:
+    def step(
+        self, x2, u_nom, a_nom=None, u_prev=None, memory=None
+    ) -> tuple[np.ndarray, np.ndarray]:
         """One tick: ``(u_safe, telemetry)``, the latter in :attr:`telemetry_layout` order (what
         the discrete update writes). The compiled whole tick when it applies (the nominal
-        passes, or the hard stage solves the QP), else the general path :meth:`_tick`."""
+        passes, or the hard stage solves the QP), else the general path :meth:`_tick`.
+        ``memory``: the formulation's memory from the previous tick (the ``memory`` entry of
+        the previous telemetry; ``None``: its ``initial_memory``)."""
         if type(x2) is not np.ndarray or x2.dtype != float:
             x2 = np.asarray(x2, dtype=float)
         if type(u_nom) is not np.ndarray or u_nom.dtype != float:
@@ -740,17 +771,19 @@ class TcbfFilter(LeafSystem):
             done = self._run_fused(x2, u_nom, a_nom)
             if done is not None:
                 return done
-        out = self._tick(x2, u_nom, a_nom, u_prev)
+        out = self._tick(x2, u_nom, a_nom, u_prev, memory)
         t = np.empty(self._telemetry_size)
         t[0:5] = out[1:6]
         L = self.telemetry_layout
         t[L["u_nom_sampled"]] = out[6]
         t[L["b2"]] = out[7]
         t[L["qp_solution"]] = out[8]
-        t[-1] = out[9]
+        t[L["realisation_error"]] = out[9]
+        if self._memory_size:
+            t[L["memory"]] = out[10]
         return out[0], t
 
-    def filter(self, x2, u_nom, a_nom=None, u_prev=None) -> dict:
+    def filter(self, x2, u_nom, a_nom=None, u_prev=None, memory=None) -> dict:
         """Run one tick of the filter (:meth:`step`); returns a dict with the output values
         (all finite): ``u_safe`` and the :attr:`telemetry_layout` entries (scalars as floats).
 
@@ -758,13 +791,12 @@ class TcbfFilter(LeafSystem):
         ``None`` lets the formulation derive it from ``u_nom``). ``u_prev``: the input applied
         at the previous tick, for formulations with ``uses_previous_input`` (``None``: their
         ``initial_input``; ignored by the others)."""
-        u, t = self.step(x2, u_nom, a_nom, u_prev)
+        u, t = self.step(x2, u_nom, a_nom, u_prev, memory)
         out = {"u_safe": u}
+        vectors = ("b2", "u_nom_sampled", "qp_solution", "memory")
         for name, sl in self.telemetry_layout.items():
             out[name] = (
-                float(t[sl][0])
-                if sl.stop - sl.start == 1 and name not in ("b2", "u_nom_sampled", "qp_solution")
-                else t[sl]
+                float(t[sl][0]) if sl.stop - sl.start == 1 and name not in vectors else t[sl]
             )
         return out
 
@@ -773,6 +805,13 @@ class TcbfFilter(LeafSystem):
         if self._a_nom is not None and self._a_nom.HasValue(context):
             a_nom = self._a_nom.Eval(context)
         u_prev = context.get_discrete_state(self._u_group).value() if self._uses_prev else None
-        u, t = self.step(self._state.Eval(context), self._u_nom.Eval(context), a_nom, u_prev)
+        memory = None
+        if self._memory_size:
+            memory = context.get_discrete_state(self._t_group).value()[
+                self.telemetry_layout["memory"]
+            ]
+        u, t = self.step(
+            self._state.Eval(context), self._u_nom.Eval(context), a_nom, u_prev, memory
+        )
         discrete_state.get_mutable_vector(self._u_group).SetFromVector(u)
         discrete_state.get_mutable_vector(self._t_group).SetFromVector(t)

@@ -20,6 +20,10 @@ name           decision ``w``                  rows
                                                thrust and attitude dynamics, valid by
                                                construction (:mod:`tcbf_drake.core.backstep`;
                                                :class:`BackstepFormulation`)
+``braking``    ``u1 = a`` [m/s²]               the braking-distance barrier, valid under the
+  (default)                                    bounded thrust vector, with the floor; the
+                                               filter owns the realisation
+                                               (:mod:`tcbf_drake.safety.braking`)
 =============  ==============================  ==========================================
 
 The protocol (duck-typed; see :class:`PaperFormulation` for the reference implementation):
@@ -57,9 +61,9 @@ from tcbf_drake.core.reduced_order import AbstractInputRows, SphereAccelerationR
 from tcbf_drake.core.transfer import TransferredBarrier
 
 #: Names of the formulations the builder, the scenario and the CLI accept.
-FORMULATIONS = ("paper", "acceleration", "backstep")
-#: The default formulation (the one measured safest on the shipped scenarios; see README).
-DEFAULT_FORMULATION = "acceleration"
+FORMULATIONS = ("paper", "acceleration", "backstep", "braking")
+#: The default formulation: safe with any nominal controller (:mod:`tcbf_drake.safety.braking`).
+DEFAULT_FORMULATION = "braking"
 #: Default ε [m/s²] of the acceleration formulation (see :class:`AccelerationFormulation`).
 DEFAULT_EPSILON = 0.1
 #: Default thrust weight κ [m] of the backstep formulation's cost (see BackstepFormulation).

@@ -1,0 +1,331 @@
+"""The ``braking`` formulation (the default): safe with any nominal controller because the filter
+owns the realisation, with a Σ1 barrier that is valid under the bounded thrust vector, an
+attitude envelope on the moments, the floor as an obstacle, and a continuous hand-back.
+
+The QP (solved by :class:`~tcbf_drake.safety.filter.TcbfFilter`) is on the abstract input
+``a`` [m/s²] with the braking-distance rows (B3) of :mod:`tcbf_drake.core.braking`, one per
+inflated sphere and per kept half-space (the floor always; the other faces of the bounds box
+with ``keep_inside``), over the :class:`~tcbf_drake.safety.formulations.ThrustVectorSet`. The
+builder checks that the set contains the ball ``‖a‖ ≤ a_b + ε`` (every row feasible alone).
+
+**The nominal acceleration** ``a_nom`` is a *hint*: the controller's ``a_nom`` output when it
+has one, else the acceleration its command intends, read off ``u_nom`` by predicting the body
+axis a horizon ``τ`` ahead under the commanded moments:
+``θ = τ Ω + ½ τ² J⁻¹(M_nom − Ω × JΩ)`` (body), ``b̂3 = R (e3 + θ × e3)/‖·‖`` (tilt clamped to the
+thrust set's), ``a_nom = (f_nom/m) b̂3 − g e3``. Safety never depends on it: it only sets the
+QP's target (and so how smooth the flight is).
+
+**When the filter engages.** A tick is *engaged* when (i) ``a_nom`` violates a row, or (ii) the
+acceleration ``u_nom`` realises *now*, ``(f_nom/m) R e3 − g e3``, violates a row, or (iii) the
+nominal moments leave the attitude envelope (below). Otherwise, and when no hand-back is under
+way, ``u_nom`` passes bit for bit.
+
+**The filter's own realisation** of the QP's ``a*`` (``w = a* + g e3``), never a correction of
+``u_nom``:
+
+* moments: the geometric attitude law toward ``R_d(w)`` (body z along ``w``, the vehicle's own
+  heading): ``M_own = J(−k_R e_R(R_d) − k_Ω Ω) + Ω × JΩ`` (Lee et al.'s law with ``Ω_d = 0``);
+* thrust: ``f_own = m w·R e3``, then moved to the nearest value in the rotor range for which
+  the *realised* acceleration ``(f/m) R e3 − g e3`` meets every row whose coefficient
+  ``A_i·R e3`` lets the thrust act on it (so along those normals the realisation error is not
+  against the row at this tick); the range is ``[rotor_floor · m g, thrust_fraction · f_max]``.
+
+**Attitude envelope** (a CBF on the moments; catches a nominal whose moment command has drifted
+from the state, e.g. an LQR that was overridden for a while): the tilt barrier
+``h_θ = e3ᵀR e3 − cos θ_env`` of relative degree 2,
+``ḧ_θ + 2 k_e ḣ_θ + k_e² h_θ ≥ 0`` with ``ḣ_θ = (−R₂₁, R₂₀, 0)·Ω`` and
+``ḧ_θ = e3ᵀR(Ω × (Ω × e3)) + (−R₂₁, R₂₀, 0)·Ω̇``, and the rate barrier
+``h_Ω = Ω_env² − ‖Ω‖²``, ``ḣ_Ω = −2 Ω·Ω̇ ≥ −k_e h_Ω``, with ``Ω̇ = J⁻¹(M − Ω × JΩ)``: two rows
+linear in ``M``. The applied moments are projected onto them (exact least-distance projection)
+whenever the filter is engaged or handing back.
+
+**Entering and leaving** (the jump in ``M``). The filter keeps an engagement weight ``λ ∈ [0, 1]``
+in its discrete state. The applied input is ``u = (1 − λ) u_nom + λ u_own`` (then the envelope
+projection); ``λ`` rises by ``Δt/T_in`` per engaged tick and falls by ``Δt/T_out`` per tick that is
+not engaged, and ``u_nom`` passes bit for bit once ``λ = 0``. So between consecutive ticks the
+blend moves ``M`` by at most ``(Δt/T)‖M_nom − M_own‖`` plus the change of ``M_nom`` and ``M_own``
+themselves: with the defaults (500 Hz, ``T_in = 0.01 s``, ``T_out = 0.3 s``) a fifth of the gap
+per tick on entry and 1/150 of it on the way out.
+
+**Deadlock breaking**: the acceleration formulation's push (:func:`~tcbf_drake.safety.
+formulations.circulation_push`) on the rows ``a_nom`` violates, around the obstacle (zero for
+the floor and for obstacles straight above or below); only the QP's target changes.
+
+What the guarantee is, and what it is not: the rows are a valid CBF condition for Σ1 under the
+bounded input (:mod:`tcbf_drake.core.braking`), tightened by ``ε``; the realisation error of the
+owned attitude loop is reported on ``realisation_error`` and is not bounded by a proof here (the
+attitude loop's transient after the nominal hands over an arbitrary attitude is the remaining
+assumption; README reports it in flight and the states where the tick cannot meet a row).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from tcbf_drake.core.braking import BrakingBarrier
+from tcbf_drake.safety import ldp
+from tcbf_drake.safety.formulations import ThrustVectorSet, _e_R, circulation_push
+
+
+@dataclass
+class BrakingGains:
+    """Gains of the ``braking`` formulation (module docstring; scenario ``filter`` fields of the
+    same names).
+
+    Attributes:
+        a_brake: braking budget ``a_b`` [m/s²] of the barrier (B1).
+        k_brake: ``k`` [1/s] of ``α(s) = k s``.
+        epsilon: ``ε`` [m/s²], the realisation bound in the rows (B3).
+        k_R, k_Omega: the owned attitude law's gains [1/s², 1/s].
+        t_in, t_out: [s] the engagement weight's rise and fall times.
+        intent_horizon: ``τ`` [s] of the nominal intent read off ``u_nom``.
+        tilt_envelope_deg: ``θ_env`` [deg]; rate_envelope: ``Ω_env`` [rad/s]; k_envelope:
+            ``k_e`` [1/s] of the attitude envelope.
+        circulation: κ ≥ 0 of the deadlock breaking (0 disables it).
+    """
+
+    a_brake: float = 3.0
+    k_brake: float = 2.0
+    epsilon: float = 1.0
+    k_R: float = 300.0
+    k_Omega: float = 35.0
+    t_in: float = 0.01
+    t_out: float = 0.3
+    intent_horizon: float = 0.1
+    tilt_envelope_deg: float = 60.0
+    rate_envelope: float = 15.0
+    k_envelope: float = 20.0
+    circulation: float = 0.5
+
+    def validate(self) -> None:
+        for name in (
+            "a_brake",
+            "k_brake",
+            "k_R",
+            "k_Omega",
+            "t_in",
+            "t_out",
+            "intent_horizon",
+            "rate_envelope",
+            "k_envelope",
+        ):
+            value = getattr(self, name)
+            if not (isinstance(value, int | float) and math.isfinite(value) and value > 0):
+                raise ValueError(f"BrakingGains: {name} must be finite and > 0, got {value!r}")
+        for name in ("epsilon", "circulation"):
+            value = getattr(self, name)
+            if not (isinstance(value, int | float) and math.isfinite(value) and value >= 0):
+                raise ValueError(f"BrakingGains: {name} must be finite and >= 0, got {value!r}")
+        if not 0 < self.tilt_envelope_deg < 90:
+            raise ValueError(
+                f"BrakingGains: tilt_envelope_deg must be in (0, 90), got {self.tilt_envelope_deg}"
+            )
+
+
+class BrakingFormulation:
+    """The ``braking`` formulation (module docstring) for the 18-state quadrotor.
+
+    Args:
+        barrier: :class:`~tcbf_drake.core.braking.BrakingBarrier` (its ``ε`` is used).
+        params: vehicle parameters (m, g, J, f_max).
+        period: the filter's tick ``Δt`` [s].
+        gains: :class:`BrakingGains` (its ``a_brake``/``k_brake``/``epsilon`` are the
+            barrier's; the others are read here).
+        thrust_set: :class:`ThrustVectorSet` (the QP's input set on ``a``).
+
+    Raises:
+        ValueError: the thrust-vector set does not contain the ball ``‖a‖ ≤ a_b + ε`` (a row
+            could then be infeasible on its own), or bad gains.
+    """
+
+    name = "braking"
+    nominal_input_size = 3
+    memory_size = 1  # the engagement weight λ
+
+    def __init__(self, barrier: BrakingBarrier, params, *, period, gains=None, thrust_set=None):
+        self.gains = gains or BrakingGains()
+        self.gains.validate()
+        if not (np.isfinite(period) and period > 0):
+            raise ValueError(f"BrakingFormulation: period must be > 0 s, got {period}")
+        self.barrier = barrier
+        self.params = params
+        self.period = float(period)
+        self.thrust_set = thrust_set or ThrustVectorSet()
+        self.G, self.h, self.vertices = self.thrust_set.polytope(
+            params.mass, params.gravity, params.max_thrust
+        )
+        self.inscribed_radius = float(np.min(self.h))  # G has unit rows: the ball at a = 0
+        need = barrier.a_brake + barrier.epsilon
+        if need > self.inscribed_radius:
+            raise ValueError(
+                f"BrakingFormulation: a_brake + epsilon = {need:.3g} m/s² exceeds the radius "
+                f"{self.inscribed_radius:.3g} m/s² of the ball the thrust-vector set contains "
+                f"(tilt {self.thrust_set.max_tilt_deg}°, floor {self.thrust_set.floor_fraction} g)"
+                "; lower them or widen the set"
+            )
+        self.num_x2, self.num_u2, self.num_decision = 18, 4, 3
+        self.num_rows = barrier.num_rows
+        self.initial_memory = np.zeros(1)
+        m, g = params.mass, params.gravity
+        self._m, self._g = m, g
+        self._J = np.asarray(params.J, dtype=float)
+        self._Jinv = np.linalg.inv(self._J)
+        self._f_lo = self.thrust_set.floor_fraction * m * g
+        self._f_hi = self.thrust_set.thrust_fraction * params.max_thrust
+        gn = self.gains
+        self._rise, self._fall = self.period / gn.t_in, self.period / gn.t_out
+        self._cos_env = math.cos(math.radians(gn.tilt_envelope_deg))
+        self._cos_tilt = math.cos(math.radians(self.thrust_set.max_tilt_deg))
+
+    @property
+    def epsilon(self) -> float:
+        return self.barrier.epsilon
+
+    # -- the protocol of TcbfFilter ---------------------------------------------------------
+    def rows(self, x2):
+        """``(A, b, b1)`` (B3) at ``(p, v) = Π(x2) = x2[0:6]``."""
+        return self.barrier.rows(x2[0:3], x2[3:6])
+
+    def nominal(self, x2, u_nom, a_nom=None):
+        """The hint ``a_nom`` if given (finite), else the intent read off ``u_nom``."""
+        if a_nom is not None and np.isfinite(np.sum(a_nom)):
+            return np.asarray(a_nom, dtype=float)
+        return self.intent(x2, u_nom)
+
+    def intent(self, x2, u_nom):
+        """``(f_nom/m) b̂3 − g e3`` with ``b̂3`` the body axis predicted ``τ`` ahead (module
+        docstring), its tilt clamped to the thrust set's."""
+        R = x2[6:15].reshape(3, 3)
+        Om = x2[15:18]
+        tau = self.gains.intent_horizon
+        dOm = self._Jinv @ (np.asarray(u_nom[1:4], dtype=float) - np.cross(Om, self._J @ Om))
+        th = tau * Om + (0.5 * tau * tau) * dOm
+        b = R @ np.array([th[1], -th[0], 1.0])
+        b /= np.linalg.norm(b)
+        if b[2] < self._cos_tilt:  # clamp the tilt (keeps the target inside the cone)
+            hz = math.hypot(b[0], b[1])
+            st = math.sqrt(1.0 - self._cos_tilt**2)
+            b = np.array([b[0] / hz * st, b[1] / hz * st, self._cos_tilt]) if hz > 0 else b
+        a = (float(u_nom[0]) / self._m) * b
+        a[2] -= self._g
+        return a
+
+    def adjust_nominal(self, x2, a_nom, A, b, a_in=None):
+        """The deadlock-breaking push on the rows ``a_nom`` violates (module docstring)."""
+        kappa = self.gains.circulation
+        if not kappa:
+            return a_nom
+        bad = np.flatnonzero(A @ a_nom < b)
+        norms = np.sqrt(np.einsum("ij,ij->i", A[bad], A[bad]))
+        keep = norms > 0.0
+        bad, norms = bad[keep], norms[keep]
+        if not len(bad):
+            return a_nom
+        normals = A[bad] / norms[:, None]
+        corrections = (b[bad] - A[bad] @ a_nom) / norms
+        return a_nom + circulation_push(a_nom, x2[3:6], 1.0, kappa, normals, corrections)
+
+    def error_of(self, x2, u2, a) -> float:
+        """``‖e_a‖ = ‖(f/m) R e3 − g e3 − a‖`` [m/s²]."""
+        fm = float(u2[0]) / self._m
+        e = fm * x2[[8, 11, 14]] - np.asarray(a, dtype=float)
+        e[2] -= self._g
+        return float(math.sqrt(e @ e))
+
+    def realise(self, x2, u_nom, a_nom, a):
+        """``(u_own, ‖e_a‖)``: the owned realisation of ``a`` alone (no blend, no memory)."""
+        A, b, _ = self.rows(x2)
+        u = self.own_input(x2, a, A, b)
+        return u, self.error_of(x2, u, a)
+
+    def neutral_nominal(self, x2, a):
+        """A nominal consistent with ``a`` when the real one is unusable: the owned input."""
+        A, b, _ = self.rows(x2)
+        return self.own_input(x2, a, A, b)
+
+    # -- the owned realisation --------------------------------------------------------------
+    def own_input(self, x2, a, A, b):
+        """``(f_own, M_own)`` realising ``a`` (module docstring)."""
+        a = np.asarray(a, dtype=float)
+        w = a + np.array([0.0, 0.0, self._g])
+        b3 = x2[[8, 11, 14]]
+        f = self._m * float(w @ b3)
+        # the realised rows on f: (f/m) (A_i·b3) ≥ b_i + g A_iz
+        c = A @ b3
+        need = b + self._g * A[:, 2]
+        act = np.abs(c) > 1e-9 * (np.linalg.norm(A, axis=1) + 1e-300)
+        lo, hi = self._f_lo, self._f_hi
+        if act.any():
+            bound = self._m * need[act] / c[act]
+            pos = c[act] > 0
+            if pos.any():
+                lo = max(lo, float(bound[pos].max()))
+            if (~pos).any():
+                hi = min(hi, float(bound[~pos].min()))
+        if lo <= hi:
+            f = min(max(f, lo), hi)
+        else:
+            f = min(max(f, self._f_lo), self._f_hi)
+        r = x2[6:15]
+        cols = ((r[0], r[3], r[6]), (r[1], r[4], r[7]), (r[2], r[5], r[8]))
+        psi = math.atan2(r[3], r[0])
+        eR = np.array(_e_R(cols, w.tolist(), math.cos(psi), math.sin(psi)))
+        Om = x2[15:18]
+        gn = self.gains
+        M = self._J @ (-gn.k_R * eR - gn.k_Omega * Om) + np.cross(Om, self._J @ Om)
+        return np.array([f, M[0], M[1], M[2]])
+
+    def envelope_rows(self, x2):
+        """``(C, d)``: the attitude envelope's rows ``C M ≥ d`` (module docstring)."""
+        R = x2[6:15].reshape(3, 3)
+        Om = x2[15:18]
+        gn = self.gains
+        k = gn.k_envelope
+        gyro = np.cross(Om, self._J @ Om)
+        cvec = np.array([-R[2, 1], R[2, 0], 0.0])
+        h = R[2, 2] - self._cos_env
+        hd = cvec @ Om
+        oo = Om @ Om
+        drift = R[2] @ np.array([Om[0] * Om[2], Om[1] * Om[2], Om[2] * Om[2] - oo])
+        row_t = cvec @ self._Jinv
+        d_t = -(drift - row_t @ gyro + 2.0 * k * hd + k * k * h)
+        row_r = -2.0 * (Om @ self._Jinv)
+        hr = gn.rate_envelope**2 - oo
+        d_r = -k * hr - row_r @ gyro
+        return np.array([row_t, row_r]), np.array([d_t, d_r])
+
+    def finish(self, x2, u_nom, a_nom, a, rows_met, memory, A, b):
+        """The tick's applied input from the QP's ``a`` (module docstring).
+
+        Args:
+            u_nom: the (finite) nominal input.  a_nom: the nominal decision.  a: the QP's
+            solution.  rows_met: ``a_nom`` met every row (so ``a = a_nom``).  memory: ``(λ,)``.
+            A, b: the tick's rows.
+
+        Returns:
+            ``(u2, ‖e_a‖, memory, passed)``; ``passed``: ``u2`` is ``u_nom`` bit for bit.
+        """
+        lam = float(memory[0])
+        engaged = not rows_met
+        if not engaged and len(b):
+            b3 = x2[[8, 11, 14]]
+            now = (float(u_nom[0]) / self._m) * b3
+            now[2] -= self._g
+            engaged = float((b - A @ now).max()) > 0.0
+        C, d = self.envelope_rows(x2)
+        M_nom = np.asarray(u_nom[1:4], dtype=float)
+        if not engaged:
+            engaged = float((d - C @ M_nom).max()) > 0.0
+        if not engaged and lam <= 0.0:
+            return u_nom.copy(), self.error_of(x2, u_nom, a), np.zeros(1), True
+        lam = min(1.0, lam + self._rise) if engaged else max(0.0, lam - self._fall)
+        u = (1.0 - lam) * u_nom + lam * self.own_input(x2, a, A, b)
+        M = u[1:4]
+        if float((d - C @ M).max()) > 0.0:
+            Mp, status = ldp.project(M, C, d)
+            if status == ldp.OK and np.all(np.isfinite(Mp)):
+                u[1:4] = Mp
+        return u, self.error_of(x2, u, a), np.array([lam]), False
