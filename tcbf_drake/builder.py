@@ -113,11 +113,35 @@ def plan_nominal(
     return NominalPlan(waypoints, minimum_snap(waypoints, config=scenario.planner.minsnap()))
 
 
-def make_transfer(scenario: Scenario, params: QuadrotorParams) -> TransferredBarrier:
-    """The paper's instance for the scenario's obstacles (inflated radii ρ_i)."""
-    return paper_instance(
-        params, scenario.centers, scenario.inflated_radii(params), scenario.gains.transfer()
-    )
+#: [m] Radius of the sphere that stands for the floor in the sphere-only formulations
+#: (``paper``, ``acceleration``, ``backstep``): tangent to the inflated floor below the centre
+#: of the bounds box, so within a horizontal distance L of that point it lies at most
+#: ``L²/(2R)`` below the plane (2.5 mm at 7 m). The ``braking`` formulation has the exact plane.
+FLOOR_SPHERE_RADIUS = 1e4
+
+
+def floor_sphere(scenario: Scenario, params: QuadrotorParams):
+    """``(centre (3,), radius)`` of the ground as a sphere (:data:`FLOOR_SPHERE_RADIUS`) whose
+    top is ``bounds.lower[2]`` below the centre of the bounds box; it is inflated by
+    ``r_B + filter.margin`` like every obstacle."""
+    lo = np.asarray(scenario.bounds.lower, dtype=float)
+    hi = np.asarray(scenario.bounds.upper, dtype=float)
+    centre = np.array([(lo[0] + hi[0]) / 2, (lo[1] + hi[1]) / 2, lo[2] - FLOOR_SPHERE_RADIUS])
+    return centre, FLOOR_SPHERE_RADIUS
+
+
+def make_transfer(
+    scenario: Scenario, params: QuadrotorParams, *, floor: bool = True
+) -> TransferredBarrier:
+    """The paper's instance for the scenario's obstacles (inflated radii ρ_i); with ``floor``
+    (default) the ground is its last obstacle, as the sphere :func:`floor_sphere`."""
+    centers = scenario.centers.reshape(-1, 3)
+    radii = scenario.inflated_radii(params)
+    if floor:
+        c, r = floor_sphere(scenario, params)
+        centers = np.vstack([centers, c])
+        radii = np.append(radii, r + params.body_radius + scenario.filter.margin)
+    return paper_instance(params, centers, radii, scenario.gains.transfer())
 
 
 def make_braking(scenario: Scenario, params: QuadrotorParams):
@@ -139,7 +163,9 @@ def make_braking(scenario: Scenario, params: QuadrotorParams):
         k=g.k_brake,
         epsilon=g.epsilon + scenario.disturbances.bound,
     )
-    thrust_set = ThrustVectorSet(floor_fraction=sec.rotor_floor, max_tilt_deg=sec.max_tilt_deg)
+    thrust_set = ThrustVectorSet(
+        floor_fraction=max(sec.rotor_floor, g.thrust_floor), max_tilt_deg=sec.max_tilt_deg
+    )
     return BrakingFormulation(
         barrier, params, period=1.0 / sec.rate, gains=g, thrust_set=thrust_set
     )

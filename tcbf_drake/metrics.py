@@ -17,6 +17,12 @@ import numpy as np
 from tcbf_drake.quadrotor import state as qs
 
 GOAL_TOLERANCE = 0.2  # [m] "reached the goal"
+#: [rad/s] body rates beyond this are a loss of control (a flight is then unsafe): about the
+#: range of the gyroscopes of vehicles of this class (2000 °/s), far above any rate a tracking
+#: flight needs (the shipped flights stay below 10 rad/s).
+LOSS_OF_CONTROL_RATE = 35.0
+#: [deg] tilt beyond this is a loss of control (the thrust points below the horizon).
+LOSS_OF_CONTROL_TILT_DEG = 90.0
 INTERVENTION_EPS = 1e-9  # [input units] "the filter changed the input"
 
 
@@ -39,7 +45,17 @@ class FlightMetrics:
     """The metrics of one flight (one RUN record of ``metrics.json``).
 
     Attributes:
-        collided: some ``‖p − c_i‖ − r_i − r_B < 0`` (the body sphere entered an obstacle).
+        safe: the flight touched nothing and kept control: not ``collided``, no ground
+            contact (``min_ground_clearance ≥ 0``), never ``out_of_bounds``, tilt never beyond
+            :data:`LOSS_OF_CONTROL_TILT_DEG` and ``‖Ω‖`` never beyond
+            :data:`LOSS_OF_CONTROL_RATE`. Campaigns and benchmarks count unsafe flights by it.
+        unsafe_reason: ``""`` when ``safe``, else the reasons, comma-separated, from
+            ``obstacle``, ``ground``, ``out_of_bounds``, ``lost_control``.
+        collided: some ``‖p − c_i‖ − r_i − r_B < 0`` (the body sphere entered an obstacle;
+            obstacles only: the ground is ``min_ground_clearance``).
+        min_ground_clearance: [m] ``min_t (p_z − r_B − bounds.lower[2])``: the body sphere's
+            height above the ground; < 0 is a ground contact.
+        max_rate: [rad/s] ``max_t ‖Ω‖``.
         out_of_bounds: ``p`` left the scenario's bounds box at some time.
         below_ground: ``p_z`` went below ``bounds.lower[2]`` (the ground).
         max_tilt_deg: [deg] the largest angle between the body z axis and the world z axis.
@@ -69,7 +85,11 @@ class FlightMetrics:
         max_disturbance_estimate: [m/s²] ``max_t ‖d̂‖`` (0 without the monitor).
     """
 
+    safe: bool
+    unsafe_reason: str
     collided: bool
+    min_ground_clearance: float
+    max_rate: float
     out_of_bounds: bool
     below_ground: bool
     max_tilt_deg: float
@@ -136,9 +156,28 @@ class FlightMetrics:
         sim_time = float(t[-1] - t[0])
         filtered = logs.filtered
         status = logs.signals.get("status")
+        collided = bool(np.min(clear_true) < 0.0)
+        ground = float(np.min(p[:, 2]) - params.body_radius - lo[2])
+        out = bool(np.any(p < lo[None, :]) or np.any(p > hi[None, :]))
+        rate = float(np.max(np.linalg.norm(X[qs.W], axis=0)))
+        lost = bool(np.max(tilt) > LOSS_OF_CONTROL_TILT_DEG or rate > LOSS_OF_CONTROL_RATE)
+        reasons = [
+            name
+            for name, bad in (
+                ("obstacle", collided),
+                ("ground", ground < 0.0),
+                ("out_of_bounds", out),
+                ("lost_control", lost),
+            )
+            if bad
+        ]
         return cls(
-            collided=bool(np.min(clear_true) < 0.0),
-            out_of_bounds=bool(np.any(p < lo[None, :]) or np.any(p > hi[None, :])),
+            safe=not reasons,
+            unsafe_reason=",".join(reasons),
+            collided=collided,
+            min_ground_clearance=ground,
+            max_rate=rate,
+            out_of_bounds=out,
             below_ground=bool(np.any(p[:, 2] < lo[2])),
             max_tilt_deg=float(np.max(tilt)),
             min_clearance_true=float(np.min(clear_true)),
@@ -255,7 +294,12 @@ class FlightLogs:
 
 #: The metrics in the summary table of ``tcbf-drake fly``, in order.
 SUMMARY_FIELDS = (
+    "safe",
+    "unsafe_reason",
     "collided",
+    "min_ground_clearance",
+    "out_of_bounds",
+    "max_rate",
     "below_ground",
     "max_tilt_deg",
     "min_clearance_true",
@@ -266,6 +310,7 @@ SUMMARY_FIELDS = (
     "max_intervention",
     "intervention_fraction",
     "qp_failures",
+    "slack_ticks",
     "slack_max",
     "rotor_saturation_fraction",
     "so3_error_max",
@@ -281,6 +326,9 @@ def summary_table(runs: dict[str, FlightMetrics]) -> str:
         row = f"{k:28s}"
         for n in names:
             v = getattr(runs[n], k)
-            row += f"{str(v):>14s}" if isinstance(v, bool) else f"{v:14.4g}"
+            if isinstance(v, str):
+                row += f"{v or '-':>14s}"
+            else:
+                row += f"{str(v):>14s}" if isinstance(v, bool) else f"{v:14.4g}"
         lines.append(row)
     return "\n".join(lines)

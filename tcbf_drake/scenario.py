@@ -489,13 +489,13 @@ def validate_scenario(s: Scenario) -> Scenario:
         )
     if s.filter.formulation in ("acceleration", "braking"):  # its thrust-vector set must exist
         try:
-            _, h_set, _ = ThrustVectorSet(
+            ThrustVectorSet(
                 floor_fraction=s.filter.rotor_floor, max_tilt_deg=s.filter.max_tilt_deg
             ).polytope(params.mass, params.gravity, params.max_thrust)
         except ValueError as e:
             raise ScenarioError(f"filter.rotor_floor / filter.max_tilt_deg: {e}") from None
         if s.filter.formulation == "braking":
-            _validate_braking(s, float(np.min(h_set)))
+            _validate_braking(s, params)
     rho = np.maximum(s.inflated_radii(params), s.planner_radii(params))
     for label, p in (("start", start), ("goal", goal)):
         if np.any(p < lo) or np.any(p > hi):
@@ -513,9 +513,9 @@ def validate_scenario(s: Scenario) -> Scenario:
     return s
 
 
-def _validate_braking(s: Scenario, radius: float) -> None:
+def _validate_braking(s: Scenario, params) -> None:
     """The ``filter.braking`` gains, and ``a_brake + epsilon + disturbances.bound`` inside the
-    ball (radius [m/s²]) the thrust-vector set contains (every row feasible on its own)."""
+    ball the thrust-vector set contains (every row feasible on its own)."""
     g = s.filter.braking
     for f in dataclasses.fields(BrakingGains):
         value = getattr(g, f.name)
@@ -531,12 +531,22 @@ def _validate_braking(s: Scenario, radius: float) -> None:
                      ("rate_envelope", 1e3), ("k_envelope", 1e4), ("circulation", 1e3)):
         # fmt: on
         _finite_in(getattr(g, name), f"filter.braking.{name}", 0.0, hi, lo_open=False)
+    if not 0.0 < g.thrust_floor < 1.0:
+        raise ScenarioError(f"filter.braking.thrust_floor: must be in (0, 1), got {g.thrust_floor}")
+    try:
+        _, h_set, _ = ThrustVectorSet(
+            floor_fraction=max(s.filter.rotor_floor, g.thrust_floor),
+            max_tilt_deg=s.filter.max_tilt_deg,
+        ).polytope(params.mass, params.gravity, params.max_thrust)
+    except ValueError as e:
+        raise ScenarioError(f"filter.braking.thrust_floor / filter.max_tilt_deg: {e}") from None
+    radius = float(np.min(h_set))
     need = g.a_brake + g.epsilon + s.disturbances.bound
     if need > radius:
         raise ScenarioError(
             f"filter.braking: a_brake + epsilon + disturbances.bound = {need:.3g} m/s² must fit "
             f"in the ball of radius {radius:.3g} m/s² that the thrust-vector set contains "
-            "(filter.max_tilt_deg, filter.rotor_floor); lower them"
+            "(filter.max_tilt_deg, filter.braking.thrust_floor); lower them"
         )
 
 

@@ -157,6 +157,7 @@ def test_a_broken_controller_contract_names_the_system_and_port(scenario, plan, 
 def test_flight_metrics_are_typed_and_strict_json():
     names = FlightMetrics.names()
     values = {n: (False if n in ("collided", "reached_goal") else 1.0) for n in names}
+    values.update({"safe": True, "unsafe_reason": ""})
     values.update(
         {
             "out_of_bounds": False,

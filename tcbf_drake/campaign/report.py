@@ -35,10 +35,10 @@ def summarize(csv_path: Path, out: Path | None = None) -> str:
     lines = [f"# Safety campaign: {Path(csv_path).parent.name}", ""]
     groups = sorted({r["params"] for r in rows})
     lines += [
-        "| parameters | mode | flights | failed | collisions | collision rate (95% CI) | "
-        "median min clearance [m] | median intervention | QP failures (total) | "
-        "median RTF |",
-        "|---|---|---|---|---|---|---|---|---|---|",
+        "| unsafe rate (95% CI) | parameters | mode | flights | failed | unsafe | collisions | "
+        "collision rate (95% CI) | reached goal | median min clearance [m] | "
+        "median intervention | QP failures (total) | slack ticks (total) | median RTF |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     stats = {}
     for g in groups:
@@ -47,6 +47,12 @@ def summarize(csv_path: Path, out: Path | None = None) -> str:
             ok = [r for r in rs if r["status"] == "ok"]
             k = sum(r["collided"] == "True" for r in ok)
             lo, hi = wilson_interval(k, len(ok))
+            # rows written before the `safe` column existed count as unsafe on a collision
+            unsafe = sum(r.get("safe", str(r["collided"] != "True")) != "True" for r in ok)
+            ulo, uhi = wilson_interval(unsafe, len(ok))
+            urate = unsafe / len(ok) if ok else float("nan")
+            goal = sum(r.get("reached_goal") == "True" for r in ok)
+            slack = sum(int(float(r.get("slack_ticks") or 0)) for r in ok)
             clear = np.array([float(r["min_clearance_true"]) for r in ok]) if ok else np.array([])
             interv = (
                 np.array([float(r["intervention_fraction"]) for r in ok]) if ok else np.array([])
@@ -57,9 +63,10 @@ def summarize(csv_path: Path, out: Path | None = None) -> str:
             rate = k / len(ok) if ok else float("nan")
             med = lambda a: f"{np.median(a):.3f}" if a.size else "–"  # noqa: E731
             lines.append(
-                f"| {g} | {mode} | {len(rs)} | {len(rs) - len(ok)} | {k} | "
-                f"{rate:.1%} [{lo:.1%}, {hi:.1%}] | {med(clear)} | {med(interv)} | "
-                f"{qpf} | {med(rtf)} |"
+                f"| {urate:.1%} [{ulo:.1%}, {uhi:.1%}] | {g} | {mode} | {len(rs)} | "
+                f"{len(rs) - len(ok)} | {unsafe} | {k} | {rate:.1%} [{lo:.1%}, {hi:.1%}] | "
+                f"{goal}/{len(ok)} | {med(clear)} | {med(interv)} | {qpf} | {slack} | "
+                f"{med(rtf)} |"
             )
     failed = [r for r in rows if r["status"] != "ok"]
     if failed:

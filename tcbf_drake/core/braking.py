@@ -4,42 +4,47 @@ formulation (:mod:`tcbf_drake.safety.braking`).
 
 **Barrier.** For an obstacle ``i`` with signed distance ``s_i(p)`` to its inflated surface and
 outward unit normal ``n_i = ∇s_i`` (a sphere: ``s = ‖p − c‖ − ρ``, ``n = (p − c)/‖p − c‖``; a
-half-space ``{nᵀp ≤ o}`` kept outside: ``s = nᵀp − o``, ``n`` constant), the normal speed
-``v_n = n_i·v`` and the approach speed ``q = max(0, −v_n)``,
+half-space ``{nᵀp ≤ o}`` kept outside: ``s = nᵀp − o``, ``n`` constant), the approach speed
+``u_i = −n_i·v`` and its positive part ``q_i = max(0, u_i)``,
 
-    b1_i(p, v) = s_i(p) − q² / (2 a_b),                                          (B1)
+    b1_i(p, v) = s_i(p) − q_i² / (2 a_b),                                          (B1)
 
 the distance left minus the braking distance at the budget ``a_b`` [m/s²]: the form of Wang,
-Ames and Egerstedt (2017) without their square root (so ``b1`` is C¹ everywhere outside the
-obstacle's centre; ``q²`` is C¹ in ``v``). With ``κ_i = (‖v‖² − v_n²)/‖p − c‖ ≥ 0`` for a
-sphere (``v·ṅ``, the curvature term) and ``κ_i = 0`` for a half-space, along ``v̇ = a``
+Ames and Egerstedt (2017) without their square root, so that ``b1`` is C¹ (``q²`` is C¹ in
+``v``) and its gradient stays bounded on the boundary. With the curvature term
+``κ_i = (‖v‖² − (n_i·v)²)/‖p − c‖ ≥ 0`` of a sphere (``v·ṅ``; 0 for a half-space), along
+``v̇ = a``
 
-    ḃ1_i = v_n + (q / a_b)(n_i·a + κ_i).                                           (B2)
+    ḃ1_i = −u_i + (q_i / a_b)(n_i·a + κ_i).                                         (B2)
 
 **Validity under the input bound (Definition 1 on a bounded set).** If the input set contains
-the ball ``‖a‖ ≤ a_b``, then ``a = a_b n_i`` gives ``ḃ1_i = v_n + q + q κ_i/a_b ≥ 0`` (for
-``v_n < 0`` the first two cancel, else ``q = 0``), so ``sup_a ḃ1_i ≥ 0 ≥ −α(b1_i)`` on
-``{b1_i ≥ 0}``: each ``b1_i`` is a valid CBF for Σ1 with the *bounded* input, not only with
-``a ∈ R³`` as the exponential sphere CBF of Sec. 4.2. (This is what the paper's Assumption 1
-takes for granted of ``b1``; the exponential CBF ``2 d·v + k(‖d‖² − ρ²)`` is not valid under a
-bound: at speed its set cannot be kept with finite braking.)
+the ball ``‖a‖ ≤ a_b``, then ``a = a_b n_i`` gives ``ḃ1_i = −u_i + q_i + q_i κ_i/a_b ≥ 0`` (for
+``u_i > 0`` the first two cancel, else ``q_i = 0``), so ``sup_a ḃ1_i ≥ 0 ≥ −α(b1_i)`` on
+``{b1_i ≥ 0}``: each ``b1_i`` is a valid CBF for Σ1 with the *bounded* input. The exponential
+sphere CBF of Sec. 4.2, ``2 d·v + k(‖d‖² − ρ²)``, is valid only for ``a ∈ R³``: at speed its
+condition asks for more braking than any bounded input has, which is what the paper's
+Assumption 1 takes for granted and the rotor limits do not give. *Not guaranteed*: that the
+rows of several obstacles hold together (two obstacles faced at once can each ask for braking
+toward the other); the filter's slack stage reports such ticks, and README counts them.
 
-**Rows.** The CBF condition ``ḃ1_i ≥ −k b1_i`` (linear ``α``, standard sign) multiplied by
-``a_b``, tightened by ``ε`` [m/s²] for an input that is realised with an error ``‖e_a‖ ≤ ε``
-(``∇_a ḃ1_i · e_a ≥ −(q/a_b) ε``):
+**Rows.** The CBF condition ``ḃ1_i ≥ −k b1_i`` (linear ``α``, the standard sign: *deviation from
+the paper's text*, whose proof of Lemma 1 drops the minus) multiplied by ``a_b``, tightened by
+``ε`` [m/s²] for an input realised with an error ``‖e_a‖ ≤ ε`` (``∇_a ḃ1_i · e_a ≥ −q_i ε/a_b``):
 
-    A_i = q n_iᵀ,     b_i = −a_b (k b1_i + v_n) − q κ_i + q ε.                      (B3)
+    A_i = q_i n_iᵀ,     b_i = −a_b (k b1_i − u_i) − q_i κ_i + q_i ε.                   (B3)
 
-Where ``q = 0`` the row is ``0 ≥ −a_b (k b1_i + v_n)``, which holds on ``{b1 ≥ 0}`` (the vehicle
-is not approaching). Every single row is feasible over an input set that contains the ball of
-radius ``a_b + ε`` (``a = (a_b + ε) n_i``); the builder checks that the thrust-vector set does.
+Where ``q_i = 0`` the row reads ``0 ≥ −a_b (k b1_i + |u_i|)``, which holds on ``{b1_i ≥ 0}`` (the
+vehicle is not approaching). Each row is feasible on its own over an input set that contains
+the ball of radius ``a_b + ε`` (``a = (a_b + ε) n_i``); the builder checks that the thrust-vector
+set does (:class:`~tcbf_drake.safety.braking.BrakingFormulation`).
 
 **Where this sits in the paper.** ``Π(x2) = (p, v)``, ``V̄ = 0``, ``φ(0) = 0``, so
 ``b2 = b1 ∘ Π`` (eq. 8), and the dynamics mismatch of Definition 4 is ``δ = (0, e_a)``, the
 realised minus the commanded acceleration. *Deviation from the paper*: H2 of Assumption 1
-(``|∇b1ᵀδ| ≤ γ(V̄)``) is replaced by ``‖e_a‖ ≤ ε`` on the ticks where a row is active, which the
-formulation's own realisation (:mod:`tcbf_drake.safety.braking`) makes hold at the tick along
-the normals it can, and which is measured in flight (``realisation_error``).
+(``|∇b1ᵀδ| ≤ γ(V̄)``) is replaced by ``‖e_a‖ ≤ ε`` on the ticks where a row is active, and Σ1's
+input is bounded (Definition 1 on the ball, not on R³). The formulation's own realisation
+keeps the command trackable by its attitude loop; the error is measured in flight
+(``realisation_error``), not proven.
 """
 
 from __future__ import annotations
@@ -97,8 +102,8 @@ class BrakingBarrier:
         return len(self.radii) + len(self.offsets)
 
     def geometry(self, p, v):
-        """``(s, n, v_n, κ)`` per row at ``(p, v)``: signed distance [m], unit normal (rows, 3),
-        normal speed [m/s], curvature term ``κ`` [m/s²] (B2)."""
+        """``(s, n, u, κ)`` per row at ``(p, v)``: signed distance [m], unit normal (rows, 3),
+        approach speed ``u = −n·v`` [m/s], curvature term ``κ`` [m/s²] (B2)."""
         p, v = np.asarray(p, dtype=float), np.asarray(v, dtype=float)
         d = p - self.centers
         nd = np.sqrt(np.einsum("ij,ij->i", d, d))
@@ -109,32 +114,34 @@ class BrakingBarrier:
         kappa_s = np.maximum(0.0, v @ v - vn_s * vn_s) / safe
         s = np.concatenate([nd - self.radii, self.normals @ p - self.offsets])
         n = np.vstack([ns, self.normals])
-        vn = np.concatenate([vn_s, self.normals @ v])
+        u = -np.concatenate([vn_s, self.normals @ v])
         kappa = np.concatenate([kappa_s, np.zeros(len(self.offsets))])
-        return s, n, vn, kappa
+        return s, n, u, kappa
 
     def value(self, p, v):
         """``b1_i`` (B1) [m] per row."""
-        s, _, vn, _ = self.geometry(p, v)
-        q = np.maximum(0.0, -vn)
+        s, _, u, _ = self.geometry(p, v)
+        q = np.maximum(0.0, u)
         return s - q * q / (2.0 * self.a_brake)
 
     def rows(self, p, v, epsilon=None):
         """``(A, b, b1)`` of (B3) on the acceleration ``a`` [m/s²]: ``A`` (rows, 3), ``b``,
         ``b1`` (rows,); ``epsilon`` overrides the barrier's ``ε``."""
         eps = self.epsilon if epsilon is None else float(epsilon)
-        s, n, vn, kappa = self.geometry(p, v)
-        q = np.maximum(0.0, -vn)
+        s, n, u, kappa = self.geometry(p, v)
+        q = np.maximum(0.0, u)
         b1 = s - q * q / (2.0 * self.a_brake)
         A = q[:, None] * n
-        b = -self.a_brake * (self.k * b1 + vn) - q * kappa + q * eps
+        b = -self.a_brake * (self.k * b1 - u) - q * kappa
+        if eps:
+            b = b + q * eps
         return A, b, b1
 
     def time_derivative(self, p, v, a):
         """``ḃ1_i`` (B2) along ``v̇ = a`` [m/s] (the reference the rows are tested against)."""
-        s, n, vn, kappa = self.geometry(p, v)
-        q = np.maximum(0.0, -vn)
-        return vn + (q / self.a_brake) * (n @ np.asarray(a, dtype=float) + kappa)
+        _, n, u, kappa = self.geometry(p, v)
+        q = np.maximum(0.0, u)
+        return -u + (q / self.a_brake) * (n @ np.asarray(a, dtype=float) + kappa)
 
 
 def bounds_half_spaces(lower, upper, inflation: float, keep_inside: bool = False):

@@ -20,15 +20,25 @@ acceleration ``u_nom`` realises *now*, ``(f_nom/m) R e3 − g e3``, violates a r
 nominal moments leave the attitude envelope (below). Otherwise, and when no hand-back is under
 way, ``u_nom`` passes bit for bit.
 
+**The QP's target** on an engaged tick is not ``a_nom`` itself but
+``(a_push + β a_now)/(1 + β)``: ``a_nom`` with the deadlock-breaking push (below), pulled toward
+the acceleration the vehicle realises now, ``a_now = (f_nom/m) R e3 − g e3`` (``β`` =
+``realisable_weight``), and moved from the previous tick's target by at most
+``target_rate · Δt``. The rows stay hard, so ``a*`` is safe whatever the target; the target only
+makes ``a*`` a command the attitude loop can follow (measured: without the pull and the rate
+limit the realised acceleration lagged the command by 5–13 m/s² (p99) in the cluttered worlds
+and the flights entered the inflated set; with them, 0.5–6 m/s²).
+
 **The filter's own realisation** of the QP's ``a*`` (``w = a* + g e3``), never a correction of
 ``u_nom``:
 
 * moments: the geometric attitude law toward ``R_d(w)`` (body z along ``w``, the vehicle's own
-  heading): ``M_own = J(−k_R e_R(R_d) − k_Ω Ω) + Ω × JΩ`` (Lee et al.'s law with ``Ω_d = 0``);
-* thrust: ``f_own = m w·R e3``, then moved to the nearest value in the rotor range for which
-  the *realised* acceleration ``(f/m) R e3 − g e3`` meets every row whose coefficient
-  ``A_i·R e3`` lets the thrust act on it (so along those normals the realisation error is not
-  against the row at this tick); the range is ``[rotor_floor · m g, thrust_fraction · f_max]``.
+  heading), ``M_own = J(−k_R e_R(R_d) − k_Ω (Ω − Rᵀω_d)) + Ω × JΩ`` (Lee et al.'s law), with the
+  desired rate fed forward from the change of the command between ticks,
+  ``ω_d = z_d,prev × z_d / Δt`` (world frame, capped at ``feedforward_rate``);
+* thrust: ``f_own = m w·R e3``, raised where needed so that the *realised* acceleration
+  ``(f/m) R e3 − g e3`` meets every row whose normal is within 70° of the body axis
+  (:data:`THRUST_ROW_COSINE`), in ``[rotor_floor · m g, thrust_fraction · f_max]``.
 
 **Attitude envelope** (a CBF on the moments; catches a nominal whose moment command has drifted
 from the state, e.g. an LQR that was overridden for a while): the tilt barrier
@@ -36,8 +46,10 @@ from the state, e.g. an LQR that was overridden for a while): the tilt barrier
 ``ḧ_θ + 2 k_e ḣ_θ + k_e² h_θ ≥ 0`` with ``ḣ_θ = (−R₂₁, R₂₀, 0)·Ω`` and
 ``ḧ_θ = e3ᵀR(Ω × (Ω × e3)) + (−R₂₁, R₂₀, 0)·Ω̇``, and the rate barrier
 ``h_Ω = Ω_env² − ‖Ω‖²``, ``ḣ_Ω = −2 Ω·Ω̇ ≥ −k_e h_Ω``, with ``Ω̇ = J⁻¹(M − Ω × JΩ)``: two rows
-linear in ``M``. The applied moments are projected onto them (exact least-distance projection)
-whenever the filter is engaged or handing back.
+linear in ``M``. Whenever the filter is engaged or handing back, the applied moments are
+projected onto them inside the rotor box at the applied thrust (exact least-distance projection);
+where the box cannot give the moment the envelope asks for, the moments stay the box-fitted ones
+(the rotor box wins: the mixer would clip them anyway).
 
 **Entering and leaving** (the jump in ``M``). The filter keeps an engagement weight ``λ ∈ [0, 1]``
 in its discrete state. The applied input is ``u = (1 − λ) u_nom + λ u_own`` (then the envelope
@@ -66,8 +78,14 @@ from dataclasses import dataclass
 import numpy as np
 
 from tcbf_drake.core.braking import BrakingBarrier
+from tcbf_drake.quadrotor.params import mixer_matrix
 from tcbf_drake.safety import ldp
 from tcbf_drake.safety.formulations import ThrustVectorSet, _e_R, circulation_push
+
+#: The thrust alone is made to meet a row at the tick only where the body axis is within
+#: ``acos(0.34) ≈ 70°`` of the row's normal (nearer the horizontal the thrust needed grows
+#: without bound, and a large thrust along a misaligned axis is itself the error).
+THRUST_ROW_COSINE = 0.34
 
 
 @dataclass
@@ -85,6 +103,15 @@ class BrakingGains:
         tilt_envelope_deg: ``θ_env`` [deg]; rate_envelope: ``Ω_env`` [rad/s]; k_envelope:
             ``k_e`` [1/s] of the attitude envelope.
         circulation: κ ≥ 0 of the deadlock breaking (0 disables it).
+        realisable_weight: ``β ≥ 0``: on engaged ticks the QP's target is
+            ``(a_nom + β a_now)/(1 + β)``, ``a_now = (f_nom/m) R e3 − g e3`` (module docstring).
+        target_rate: [m/s³] the fastest the QP's target moves while engaged (0: no limit).
+        feedforward_rate: [rad/s] the cap on the desired body rate fed forward from the change
+            of the command between ticks (0: no feed-forward).
+        thrust_floor: the lowest vertical specific thrust of the QP's thrust-vector set and the
+            lowest thrust of the owned realisation, as a fraction of ``g`` (resp. ``m g``); above
+            the rotor floor so that the rotors keep moment authority (at the rotor floor's
+            thrust every rotor sits at its floor and no moment is left).
     """
 
     a_brake: float = 3.0
@@ -99,6 +126,10 @@ class BrakingGains:
     rate_envelope: float = 15.0
     k_envelope: float = 20.0
     circulation: float = 0.5
+    realisable_weight: float = 1.0
+    target_rate: float = 60.0
+    feedforward_rate: float = 5.0
+    thrust_floor: float = 0.5
 
     def validate(self) -> None:
         for name in (
@@ -115,7 +146,13 @@ class BrakingGains:
             value = getattr(self, name)
             if not (isinstance(value, int | float) and math.isfinite(value) and value > 0):
                 raise ValueError(f"BrakingGains: {name} must be finite and > 0, got {value!r}")
-        for name in ("epsilon", "circulation"):
+        for name in (
+            "epsilon",
+            "circulation",
+            "realisable_weight",
+            "target_rate",
+            "feedforward_rate",
+        ):
             value = getattr(self, name)
             if not (isinstance(value, int | float) and math.isfinite(value) and value >= 0):
                 raise ValueError(f"BrakingGains: {name} must be finite and >= 0, got {value!r}")
@@ -134,7 +171,8 @@ class BrakingFormulation:
         period: the filter's tick ``Δt`` [s].
         gains: :class:`BrakingGains` (its ``a_brake``/``k_brake``/``epsilon`` are the
             barrier's; the others are read here).
-        thrust_set: :class:`ThrustVectorSet` (the QP's input set on ``a``).
+        thrust_set: :class:`ThrustVectorSet` (the QP's input set on ``a``; default: the
+            default set with the floor ``gains.thrust_floor``).
 
     Raises:
         ValueError: the thrust-vector set does not contain the ball ``‖a‖ ≤ a_b + ε`` (a row
@@ -143,7 +181,7 @@ class BrakingFormulation:
 
     name = "braking"
     nominal_input_size = 3
-    memory_size = 1  # the engagement weight λ
+    memory_size = 7  # (λ, the QP's target, the previous command a*)
 
     def __init__(self, barrier: BrakingBarrier, params, *, period, gains=None, thrust_set=None):
         self.gains = gains or BrakingGains()
@@ -153,7 +191,7 @@ class BrakingFormulation:
         self.barrier = barrier
         self.params = params
         self.period = float(period)
-        self.thrust_set = thrust_set or ThrustVectorSet()
+        self.thrust_set = thrust_set or ThrustVectorSet(floor_fraction=self.gains.thrust_floor)
         self.G, self.h, self.vertices = self.thrust_set.polytope(
             params.mass, params.gravity, params.max_thrust
         )
@@ -168,15 +206,20 @@ class BrakingFormulation:
             )
         self.num_x2, self.num_u2, self.num_decision = 18, 4, 3
         self.num_rows = barrier.num_rows
-        self.initial_memory = np.zeros(1)
+        self.initial_memory = np.zeros(7)
         m, g = params.mass, params.gravity
         self._m, self._g = m, g
         self._J = np.asarray(params.J, dtype=float)
         self._Jinv = np.linalg.inv(self._J)
-        self._f_lo = self.thrust_set.floor_fraction * m * g
+        self._f_lo = max(self.thrust_set.floor_fraction, self.gains.thrust_floor) * m * g
         self._f_hi = self.thrust_set.thrust_fraction * params.max_thrust
+        # the rotor box ω²_lo ≤ mixer⁻¹ (f, M) ≤ ω²_max, for the saturation-aware moments
+        self._Minv = np.linalg.inv(mixer_matrix(params))
+        self._w2_lo = self.thrust_set.floor_fraction * params.hover_omega2
+        self._w2_hi = params.omega2_max
         gn = self.gains
         self._rise, self._fall = self.period / gn.t_in, self.period / gn.t_out
+        self._max_step = gn.target_rate * self.period
         self._cos_env = math.cos(math.radians(gn.tilt_envelope_deg))
         self._cos_tilt = math.cos(math.radians(self.thrust_set.max_tilt_deg))
 
@@ -213,8 +256,25 @@ class BrakingFormulation:
         a[2] -= self._g
         return a
 
-    def adjust_nominal(self, x2, a_nom, A, b, a_in=None):
-        """The deadlock-breaking push on the rows ``a_nom`` violates (module docstring)."""
+    def adjust_nominal(self, x2, a_nom, A, b, a_in=None, u_nom=None, memory=None):
+        """The QP's target on a tick where ``a_nom`` violates a row: the deadlock-breaking push
+        on those rows, pulled toward the acceleration realisable now, and moved from the
+        previous tick's target by at most ``target_rate · Δt`` (module docstring)."""
+        target = self._push(x2, a_nom, A, b)
+        beta = self.gains.realisable_weight
+        if beta and u_nom is not None:
+            now = (float(u_nom[0]) / self._m) * x2[[8, 11, 14]]
+            now[2] -= self._g
+            target = (target + beta * now) / (1.0 + beta)
+        if memory is not None and self._max_step > 0.0:
+            prev = np.asarray(memory[1:4], dtype=float)
+            step = target - prev
+            n = math.sqrt(float(step @ step))
+            if n > self._max_step:
+                target = prev + step * (self._max_step / n)
+        return target
+
+    def _push(self, x2, a_nom, A, b):
         kappa = self.gains.circulation
         if not kappa:
             return a_nom
@@ -247,35 +307,40 @@ class BrakingFormulation:
         return self.own_input(x2, a, A, b)
 
     # -- the owned realisation --------------------------------------------------------------
-    def own_input(self, x2, a, A, b):
-        """``(f_own, M_own)`` realising ``a`` (module docstring)."""
+    def own_input(self, x2, a, A, b, a_prev=None):
+        """``(f_own, M_own)`` realising ``a`` (module docstring); ``a_prev``: the previous tick's
+        command, for the desired rate ``Ω_d`` (finite difference of ``R_d``'s body z axis)."""
         a = np.asarray(a, dtype=float)
         w = a + np.array([0.0, 0.0, self._g])
         b3 = x2[[8, 11, 14]]
         f = self._m * float(w @ b3)
-        # the realised rows on f: (f/m) (A_i·b3) ≥ b_i + g A_iz
+        # the realised rows on f, (f/m)(A_i·b3) ≥ b_i + g A_iz, for the rows the thrust axis
+        # acts on (A_i·b3 ≥ cos 70° ‖A_i‖): the thrust that meets them at this tick
         c = A @ b3
         need = b + self._g * A[:, 2]
-        act = np.abs(c) > 1e-9 * (np.linalg.norm(A, axis=1) + 1e-300)
-        lo, hi = self._f_lo, self._f_hi
+        act = c >= THRUST_ROW_COSINE * np.sqrt(np.einsum("ij,ij->i", A, A)) + 1e-12
+        lo = self._f_lo
         if act.any():
-            bound = self._m * need[act] / c[act]
-            pos = c[act] > 0
-            if pos.any():
-                lo = max(lo, float(bound[pos].max()))
-            if (~pos).any():
-                hi = min(hi, float(bound[~pos].min()))
-        if lo <= hi:
-            f = min(max(f, lo), hi)
-        else:
-            f = min(max(f, self._f_lo), self._f_hi)
+            lo = max(lo, float((self._m * need[act] / c[act]).max()))
+        f = min(max(f, lo), self._f_hi)
         r = x2[6:15]
         cols = ((r[0], r[3], r[6]), (r[1], r[4], r[7]), (r[2], r[5], r[8]))
         psi = math.atan2(r[3], r[0])
         eR = np.array(_e_R(cols, w.tolist(), math.cos(psi), math.sin(psi)))
         Om = x2[15:18]
         gn = self.gains
-        M = self._J @ (-gn.k_R * eR - gn.k_Omega * Om) + np.cross(Om, self._J @ Om)
+        eW = Om
+        cap = gn.feedforward_rate
+        if a_prev is not None and cap > 0.0:
+            wp = np.asarray(a_prev, dtype=float) + np.array([0.0, 0.0, self._g])
+            nw, npv = math.sqrt(float(w @ w)), math.sqrt(float(wp @ wp))
+            if nw > 0.0 and npv > 0.0:  # ω_d = z_d,prev × z_d / Δt (world), in the body frame
+                omega = np.cross(wp / npv, w / nw) / self.period
+                no = math.sqrt(float(omega @ omega))
+                if no > cap:
+                    omega *= cap / no
+                eW = Om - x2[6:15].reshape(3, 3).T @ omega
+        M = self._J @ (-gn.k_R * eR - gn.k_Omega * eW) + np.cross(Om, self._J @ Om)
         return np.array([f, M[0], M[1], M[2]])
 
     def envelope_rows(self, x2):
@@ -297,18 +362,20 @@ class BrakingFormulation:
         d_r = -k * hr - row_r @ gyro
         return np.array([row_t, row_r]), np.array([d_t, d_r])
 
-    def finish(self, x2, u_nom, a_nom, a, rows_met, memory, A, b):
+    def finish(self, x2, u_nom, a_nom, a, rows_met, memory, A, b, target=None):
         """The tick's applied input from the QP's ``a`` (module docstring).
 
         Args:
             u_nom: the (finite) nominal input.  a_nom: the nominal decision.  a: the QP's
-            solution.  rows_met: ``a_nom`` met every row (so ``a = a_nom``).  memory: ``(λ,)``.
-            A, b: the tick's rows.
+            solution.  rows_met: ``a_nom`` met every row (so ``a = a_nom``).  memory:
+            ``(λ, target, a_prev)`` of the previous tick.  A, b: the tick's rows.  target: the
+            QP's target this tick (``None``: ``a_nom``).
 
         Returns:
             ``(u2, ‖e_a‖, memory, passed)``; ``passed``: ``u2`` is ``u_nom`` bit for bit.
         """
         lam = float(memory[0])
+        a = np.asarray(a, dtype=float)
         engaged = not rows_met
         if not engaged and len(b):
             b3 = x2[[8, 11, 14]]
@@ -319,13 +386,37 @@ class BrakingFormulation:
         M_nom = np.asarray(u_nom[1:4], dtype=float)
         if not engaged:
             engaged = float((d - C @ M_nom).max()) > 0.0
+        tgt = a_nom if target is None else target
         if not engaged and lam <= 0.0:
-            return u_nom.copy(), self.error_of(x2, u_nom, a), np.zeros(1), True
+            mem = np.concatenate([[0.0], a_nom, a])
+            return u_nom.copy(), self.error_of(x2, u_nom, a), mem, True
+        a_prev = np.asarray(memory[4:7], dtype=float) if lam > 0.0 else None
         lam = min(1.0, lam + self._rise) if engaged else max(0.0, lam - self._fall)
-        u = (1.0 - lam) * u_nom + lam * self.own_input(x2, a, A, b)
-        M = u[1:4]
-        if float((d - C @ M).max()) > 0.0:
-            Mp, status = ldp.project(M, C, d)
+        u = self.fit_rotor_box((1.0 - lam) * u_nom + lam * self.own_input(x2, a, A, b, a_prev))
+        if float((d - C @ u[1:4]).max()) > 0.0:  # the envelope, inside the rotor box at f
+            base = self._Minv[:, 0] * u[0]
+            Cb = np.vstack([C, self._Minv[:, 1:], -self._Minv[:, 1:]])
+            db = np.concatenate([d, self._w2_lo - base, base - self._w2_hi])
+            Mp, status = ldp.project(u[1:4], Cb, db)
             if status == ldp.OK and np.all(np.isfinite(Mp)):
                 u[1:4] = Mp
-        return u, self.error_of(x2, u, a), np.array([lam]), False
+        mem = np.concatenate([[lam], tgt, a])
+        return u, self.error_of(x2, u, a), mem, False
+
+    def fit_rotor_box(self, u):
+        """``u`` with its moments scaled by the largest ``s ∈ [0, 1]`` that keeps every rotor in
+        ``[ω²_lo, ω²_max]`` at its thrust (the thrust first clipped to the box's range), so that
+        the mixer never clips the owned input into a thrust it was not asked for (at low
+        thrust the box leaves little moment authority)."""
+        f = min(max(float(u[0]), self._f_lo), self._f_hi)
+        base = self._Minv[:, 0] * f  # ω² of the thrust alone
+        dm = self._Minv[:, 1:] @ u[1:4]  # ω² per unit s of the moments
+        s = 1.0
+        for lo_i, hi_i, b_i, d_i in zip(
+            (self._w2_lo,) * 4, (self._w2_hi,) * 4, base.tolist(), dm.tolist(), strict=True
+        ):
+            if d_i > 0.0 and b_i + d_i > hi_i:
+                s = min(s, max(0.0, (hi_i - b_i) / d_i))
+            elif d_i < 0.0 and b_i + d_i < lo_i:
+                s = min(s, max(0.0, (lo_i - b_i) / d_i))
+        return np.array([f, s * u[1], s * u[2], s * u[3]])

@@ -647,7 +647,13 @@ class TcbfFilter(LeafSystem):
                 adjust = getattr(form, "adjust_nominal", None)
                 if adjust is not None:  # realise() still starts from the unadjusted w_nom
                     try:
-                        w_target = np.asarray(adjust(x2, w_nom, A, b, a_nom), dtype=float)
+                        if self._memory_size:  # owned realisation: it may look at u_nom
+                            w_target = adjust(
+                                x2, w_nom, A, b, a_nom, u_nom=u_nom_finite, memory=memory
+                            )
+                        else:
+                            w_target = adjust(x2, w_nom, A, b, a_nom)
+                        w_target = np.asarray(w_target, dtype=float)
                     except (ValueError, RuntimeError, ArithmeticError, np.linalg.LinAlgError):
                         w_target = w_nom  # the adjustment is optional: solve without it
                     if not math.isfinite(w_target.sum()):
@@ -692,7 +698,7 @@ class TcbfFilter(LeafSystem):
         if self._memory_size and finite:
             try:
                 u_o, err_o, memory, passed = form.finish(
-                    x2, u_base, w_nom, w, passed, memory, A[: self.N], b[: self.N]
+                    x2, u_base, w_nom, w, passed, memory, A[: self.N], b[: self.N], w_target
                 )
                 u_o = np.asarray(u_o, dtype=float)
                 if not np.all(np.isfinite(u_o)):

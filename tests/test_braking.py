@@ -1,0 +1,271 @@
+"""The ``braking`` formulation (the default): the barrier and its rows against finite
+differences and closed forms, validity under the bounded input, the filter's own realisation,
+pass-through bit for bit, the engagement weight and the bound on the jump in ``M``, the
+attitude envelope, the rotor box, and its scenario validation."""
+
+import dataclasses
+import math
+
+import numpy as np
+import pytest
+
+from tcbf_drake.builder import make_braking, make_formulation, make_transfer
+from tcbf_drake.core.braking import BrakingBarrier, bounds_half_spaces
+from tcbf_drake.quadrotor.params import mixer_matrix
+from tcbf_drake.safety.braking import BrakingFormulation, BrakingGains
+from tcbf_drake.safety.filter import TcbfFilter
+from tcbf_drake.safety.formulations import DEFAULT_FORMULATION
+from tcbf_drake.scenario import ScenarioError, load_scenario, validate_scenario
+
+RNG = np.random.default_rng(7)
+
+
+@pytest.fixture(scope="module")
+def barrier():
+    c = RNG.uniform(0, 10, (8, 3))
+    r = RNG.uniform(0.4, 1.2, 8)
+    n, o = bounds_half_spaces([0, 0, 0], [10, 10, 4], 0.35, keep_inside=True)
+    return BrakingBarrier(c, r, n, o, a_brake=3.0, k=2.0, epsilon=0.5)
+
+
+@pytest.fixture(scope="module")
+def head_on():
+    return load_scenario("head_on")
+
+
+@pytest.fixture(scope="module")
+def form(head_on):
+    return make_braking(head_on, head_on.vehicle_params())
+
+
+def hover(p, v=(0.0, 0.0, 0.0)):
+    x = np.zeros(18)
+    x[0:3], x[3:6] = p, v
+    x[6:15] = np.eye(3).reshape(9)
+    return x
+
+
+def test_braking_is_the_default_formulation():
+    assert DEFAULT_FORMULATION == "braking"
+    assert load_scenario("forest_demo").filter.formulation == "braking"
+
+
+def test_half_spaces_of_the_bounds_box():
+    n, o = bounds_half_spaces([0, 0, 0], [10, 8, 4], 0.3)
+    np.testing.assert_array_equal(n, [[0, 0, 1]])
+    np.testing.assert_allclose(o, [0.3])
+    n, o = bounds_half_spaces([0, 0, 0], [10, 8, 4], 0.3, keep_inside=True)
+    assert len(n) == 6
+    # a point 0.3 m inside every face is on every kept boundary
+    for p in ([0.3, 4, 2], [9.7, 4, 2], [5, 0.3, 2], [5, 7.7, 2], [5, 4, 0.3], [5, 4, 3.7]):
+        assert np.isclose(np.min(n @ np.array(p, float) - o), 0.0)
+
+
+def test_value_is_distance_minus_braking_distance(barrier):
+    p, v = np.array([5.0, 5.0, 2.0]), np.array([0.3, -1.2, 0.4])
+    s, n, u, _ = barrier.geometry(p, v)
+    d = p - barrier.centers
+    np.testing.assert_allclose(s[:8], np.linalg.norm(d, axis=1) - barrier.radii)
+    np.testing.assert_allclose(u[:8], -(d / np.linalg.norm(d, axis=1)[:, None]) @ v)
+    q = np.maximum(0, u)
+    np.testing.assert_allclose(barrier.value(p, v), s - q**2 / 6.0)
+
+
+def test_time_derivative_matches_finite_differences(barrier):
+    for _ in range(20):
+        p, v, a = RNG.uniform(0, 10, 3), RNG.normal(0, 2, 3), RNG.normal(0, 3, 3)
+        h = 1e-6
+        fd = (
+            barrier.value(p + h * v + 0.5 * h * h * a, v + h * a)
+            - barrier.value(p - h * v + 0.5 * h * h * a, v - h * a)
+        ) / (2 * h)
+        np.testing.assert_allclose(barrier.time_derivative(p, v, a), fd, atol=1e-6)
+
+
+def test_rows_are_the_tightened_cbf_condition(barrier):
+    """A a − b = a_b (ḃ1 + k b1) − q ε for every a (B3): the row holds iff the condition does."""
+    for _ in range(20):
+        p, v, a = RNG.uniform(0, 10, 3), RNG.normal(0, 2, 3), RNG.normal(0, 3, 3)
+        A, b, b1 = barrier.rows(p, v)
+        q = np.maximum(0.0, barrier.geometry(p, v)[2])
+        lhs = A @ a - b
+        rhs = 3.0 * (barrier.time_derivative(p, v, a) + 2.0 * b1) - 0.5 * q
+        np.testing.assert_allclose(lhs, rhs, atol=1e-9)
+
+
+def test_every_row_is_feasible_on_the_ball_of_radius_a_brake_plus_epsilon(barrier):
+    """Definition 1 on the bounded input: at states with b1_i ≥ 0, a = (a_b + ε) n_i meets
+    row i (and so the CBF condition holds under any error ‖e‖ ≤ ε)."""
+    checked = 0
+    for _ in range(3000):
+        p, v = RNG.uniform(0, 10, 3), RNG.normal(0, 3, 3)
+        A, b, b1 = barrier.rows(p, v)
+        _, n, _, _ = barrier.geometry(p, v)
+        for i in np.flatnonzero(b1 >= 0):
+            assert A[i] @ (3.5 * n[i]) >= b[i] - 1e-9
+            checked += 1
+    assert checked > 1000
+
+
+def test_bad_barrier_input_is_refused():
+    with pytest.raises(ValueError, match="unit vectors"):
+        BrakingBarrier(np.zeros((0, 3)), [], [[0, 0, 2.0]], [0.0], a_brake=3.0, k=1.0)
+    with pytest.raises(ValueError, match="a_brake"):
+        BrakingBarrier([[0, 0, 0]], [1.0], a_brake=0.0, k=1.0)
+    with pytest.raises(ValueError, match="2 centres but 1 radii"):
+        BrakingBarrier([[0, 0, 0], [1, 1, 1]], [1.0], a_brake=1.0, k=1.0)
+
+
+def test_the_thrust_set_must_contain_the_braking_ball(head_on):
+    params = head_on.vehicle_params()
+    barrier = BrakingBarrier(head_on.centers, [1.0], a_brake=4.5, k=2.0, epsilon=1.0)
+    with pytest.raises(ValueError, match="exceeds the radius"):
+        BrakingFormulation(barrier, params, period=0.002)
+    bad = dataclasses.replace(
+        head_on,
+        filter=dataclasses.replace(
+            head_on.filter, braking=dataclasses.replace(head_on.filter.braking, a_brake=6.0)
+        ),
+    )
+    with pytest.raises(ScenarioError, match="filter.braking: a_brake"):
+        validate_scenario(bad)
+
+
+@pytest.mark.parametrize(
+    "field, value, message",
+    [
+        ("t_out", 0.0, "t_out must be finite and > 0"),
+        ("circulation", -1.0, "circulation must be finite and >= 0"),
+        ("tilt_envelope_deg", 95.0, "tilt_envelope_deg must be in"),
+        ("k_R", math.nan, "k_R must be finite"),
+        ("thrust_floor", 1.5, "thrust_floor: must be in"),
+        ("epsilon", 1e9, "epsilon"),
+    ],
+)
+def test_bad_braking_gains_name_the_field(head_on, field, value, message):
+    bad = dataclasses.replace(
+        head_on,
+        filter=dataclasses.replace(
+            head_on.filter, braking=dataclasses.replace(head_on.filter.braking, **{field: value})
+        ),
+    )
+    with pytest.raises(ScenarioError, match=message):
+        validate_scenario(bad)
+
+
+def test_the_floor_is_a_row(form, head_on):
+    params = head_on.vehicle_params()
+    assert form.num_rows == len(head_on.obstacles) + 1
+    # falling toward the floor at 2 m/s from 0.8 m: the floor row asks to brake upward
+    x = hover([1.0, 1.0, 0.8], [0.0, 0.0, -2.0])
+    A, b, b1 = form.rows(x)
+    floor = params.body_radius + head_on.filter.margin
+    assert np.isclose(b1[-1], 0.8 - floor - 4.0 / 6.0)
+    np.testing.assert_allclose(A[-1], [0, 0, 2.0])
+    assert b[-1] > A[-1] @ np.zeros(3)  # free fall's a = 0 (hover thrust) violates it
+
+
+def test_u_nom_that_meets_every_row_passes_bit_for_bit(form):
+    filt = TcbfFilter(form)
+    x = hover([1.0, 5.0, 2.0], [0.2, 0.0, 0.0])
+    u_nom = np.array([0.5 * 9.81 + 1e-13, 1e-4, -2e-4, 3e-5])
+    out = filt.filter(x, u_nom)
+    assert out["u_safe"].tobytes() == u_nom.tobytes()
+    assert out["intervention"] == 0.0 and out["memory"][0] == 0.0
+
+
+def _approach(form):
+    """A state flying at the head_on sphere at 3 m/s, 0.9 m from its inflated surface."""
+    c, rho = form.barrier.centers[0], form.barrier.radii[0]
+    return hover(c - np.array([rho + 0.9, 0.0, 0.0]), [3.0, 0.0, 0.0])
+
+
+def test_engaging_owns_the_realisation_and_hands_back_continuously(form):
+    filt = TcbfFilter(form)
+    m, g = form.params.mass, form.params.gravity
+    x = _approach(form)
+    # a nominal that pushes on into the obstacle, its moments far from the filter's own
+    u_nom = np.array([m * g, 0.3, -0.2, 0.05])
+    a_push = np.array([4.0, 0.0, 0.0])
+    mem = None
+    lams = []
+    for _ in range(8):
+        before = mem
+        out = filt.filter(x, u_nom, a_nom=a_push, memory=mem)
+        mem = out["memory"]
+        lams.append(mem[0])
+    # λ rises by Δt/T_in per tick: 0.2, 0.4, ... then 1
+    np.testing.assert_allclose(lams[:5], [0.2, 0.4, 0.6, 0.8, 1.0])
+    assert out["intervention"] > 0.1 and out["status"] == 0.0
+    a_star = out["qp_solution"]
+    A, b, _ = form.rows(x)
+    assert np.all(A @ a_star >= b - 1e-9)
+    # the applied input is the owned one (λ = 1), whatever M_nom was
+    own = form.fit_rotor_box(form.own_input(x, a_star, A, b, before[4:7]))
+    np.testing.assert_allclose(out["u_safe"][1:], own[1:], atol=1e-9)
+    # far from everything the nominal meets every row: λ falls by Δt/T_out per tick, and the
+    # applied moments move by at most (Δt/T_out)‖M_nom − M_own‖ per tick at a fixed state
+    far = hover([1.0, 5.0, 2.0])
+    u_far = np.array([m * g, 0.02, -0.01, 0.0])
+    prev, lam_prev, ticks = None, mem[0], 0
+    while True:
+        out = filt.filter(far, u_far, memory=mem)
+        mem = out["memory"]
+        ticks += 1
+        if out["u_safe"].tobytes() == u_far.tobytes():
+            break
+        assert np.isclose(mem[0], max(0.0, lam_prev - 0.002 / 0.3))
+        own = form.own_input(far, u_far_a := np.array([0.0, 0.0, 0.0]), *form.rows(far)[:2])
+        gap = np.linalg.norm(u_far[1:] - own[1:])
+        if ticks > 2:  # (tick 1 feeds forward the jump of the command from the old state)
+            assert np.linalg.norm(out["u_safe"][1:] - prev) <= 0.002 / 0.3 * gap + 1e-9
+        prev, lam_prev = out["u_safe"][1:].copy(), mem[0]
+        assert ticks < 200 and u_far_a is not None
+    assert 140 <= ticks <= 152  # T_out / Δt = 150 ticks, then bit for bit
+
+
+def test_a_flipping_moment_command_is_held_in_the_attitude_envelope(form):
+    """A nominal whose moments would roll the vehicle past the envelope (the LQR after an
+    override, README) engages the filter, and the applied moments meet the envelope rows."""
+    filt = TcbfFilter(form)
+    x = hover([1.0, 5.0, 2.0])
+    th = math.radians(50.0)  # rolled 50°, rolling on at 3 rad/s
+    R = np.array([[1, 0, 0], [0, math.cos(th), -math.sin(th)], [0, math.sin(th), math.cos(th)]])
+    x[6:15], x[15:18] = R.reshape(9), [3.0, 0.0, 0.0]
+    u_nom = np.array([8.0, 10.9, -12.7, 0.06])
+    C, d = form.envelope_rows(x)
+    assert np.max(d - C @ u_nom[1:]) > 0
+    out = filt.filter(x, u_nom)
+    assert out["intervention"] > 1.0
+    assert np.all(C @ out["u_safe"][1:] >= d - 1e-6)
+    w2 = np.linalg.inv(mixer_matrix(form.params)) @ out["u_safe"]
+    assert np.all(w2 >= form._w2_lo - 1e-6) and np.all(w2 <= form._w2_hi + 1e-6)
+
+
+def test_the_owned_input_stays_in_the_rotor_box(form):
+    G = np.linalg.inv(mixer_matrix(form.params))
+    for _ in range(200):
+        u = np.concatenate([[RNG.uniform(-5, 80)], RNG.normal(0, 3, 3)])
+        w2 = G @ form.fit_rotor_box(u)
+        assert np.all(w2 >= form._w2_lo - 1e-9) and np.all(w2 <= form._w2_hi + 1e-9)
+
+
+def test_the_intent_of_a_controller_without_a_nom(form):
+    """Without moments the intent is the acceleration u_nom realises now; a moment that tilts
+    the body toward +x gives an intent with a +x component."""
+    m, g = form.params.mass, form.params.gravity
+    x = hover([1.0, 5.0, 2.0])
+    np.testing.assert_allclose(form.nominal(x, np.array([m * g, 0, 0, 0])), 0.0, atol=1e-12)
+    a = form.nominal(x, np.array([m * g, 0.0, 0.02, 0.0]))  # +M_y pitches the thrust to +x
+    assert a[0] > 0.1 and abs(a[1]) < 1e-12
+    hint = np.array([0.3, -0.2, 0.1])
+    np.testing.assert_array_equal(form.nominal(x, np.array([m * g, 0, 0, 0]), hint), hint)
+
+
+def test_the_other_formulations_have_the_floor(head_on):
+    params = head_on.vehicle_params()
+    transfer = make_transfer(head_on, params)
+    assert transfer.num_constraints == len(head_on.obstacles) + 1
+    for name in ("paper", "acceleration", "backstep"):
+        sc = dataclasses.replace(head_on, filter=dataclasses.replace(head_on.filter, formulation=name))
+        assert make_formulation(sc, params, transfer).num_rows == len(head_on.obstacles) + 1
