@@ -192,9 +192,11 @@ def make_formulation(scenario: Scenario, params: QuadrotorParams, transfer: Tran
     if sec.formulation == "backstep":
         G, h, vertices = rotor_polytope(params, sec.rotor_floor)
         k2 = scenario.gains.k_b2
+        # the scenario's spheres only: the backstepped layers do not carry the floor as a
+        # sphere of radius FLOOR_SPHERE_RADIUS (measured: hundreds of QP failures; README)
         barrier = BackstepBarrier(
-            transfer.barrier.centers,
-            transfer.barrier.radii,
+            scenario.centers.reshape(-1, 3),
+            scenario.inflated_radii(params),
             scenario.gains.k_b1,
             k2,
             params.mass,

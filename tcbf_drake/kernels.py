@@ -414,6 +414,9 @@ def warm_up() -> None:
         return
     _warm_up()
     _warm_up_ticks()
+    from tcbf_drake.safety import braking_tick  # the braking formulation's tick, beside it
+
+    braking_tick.warm_up()
     _WARM = True
 
 

@@ -13,19 +13,32 @@ from pydrake.systems.framework import LeafSystem
 
 
 class CascadedPd(LeafSystem):
-    """Position PD → thrust vector → attitude PD (``k_q``, ``k_w`` per unit inertia).
+    """Position PD → thrust vector → attitude PD (``k_q``, ``k_w`` per unit inertia on roll
+    and pitch; ``k_yaw``, ``k_wz`` on yaw, where the rotors have little authority).
 
     Args:
         params: vehicle parameters (mass, gravity, J).
         k_p, k_d: position gains [1/s², 1/s].  k_q, k_w: attitude gains [1/s², 1/s].
-        max_tilt_deg: the thrust vector's tilt limit.
+        k_yaw, k_wz: yaw gains [1/s², 1/s].  max_tilt_deg: the thrust vector's tilt limit.
     """
 
-    def __init__(self, params, k_p=6.0, k_d=4.5, k_q=700.0, k_w=50.0, max_tilt_deg=50.0):
+    def __init__(
+        self,
+        params,
+        k_p=6.0,
+        k_d=4.5,
+        k_q=700.0,
+        k_w=50.0,
+        k_yaw=40.0,
+        k_wz=12.0,
+        max_tilt_deg=50.0,
+    ):
         super().__init__()
         self.m, self.g = params.mass, params.gravity
         self.J = np.asarray(params.J, dtype=float)
-        self.k_p, self.k_d, self.k_q, self.k_w = k_p, k_d, k_q, k_w
+        self.k_p, self.k_d = k_p, k_d
+        self.kq = np.array([k_q, k_q, k_yaw])
+        self.kw = np.array([k_w, k_w, k_wz])
         self.tan_tilt = math.tan(math.radians(max_tilt_deg))
         self._x = self.DeclareVectorInputPort("state", 18)
         self._r = self.DeclareVectorInputPort("reference", 17)
@@ -60,7 +73,7 @@ class CascadedPd(LeafSystem):
         sn = np.linalg.norm(s)
         angle = math.atan2(sn, 0.5 * (np.trace(E) - 1.0))
         e = s * (angle / sn) if sn > 1e-12 else s
-        M = self.J @ (-self.k_q * e - self.k_w * (w - np.array([0.0, 0.0, r[16]])))
+        M = self.J @ (-self.kq * e - self.kw * (w - np.array([0.0, 0.0, r[16]])))
         M += np.cross(w, self.J @ w)
         return np.array([f, M[0], M[1], M[2]])
 

@@ -266,6 +266,39 @@ def test_the_other_formulations_have_the_floor(head_on):
     params = head_on.vehicle_params()
     transfer = make_transfer(head_on, params)
     assert transfer.num_constraints == len(head_on.obstacles) + 1
-    for name in ("paper", "acceleration", "backstep"):
+    for name, rows in (("paper", 2), ("acceleration", 2), ("backstep", 1)):
         sc = dataclasses.replace(head_on, filter=dataclasses.replace(head_on.filter, formulation=name))
-        assert make_formulation(sc, params, transfer).num_rows == len(head_on.obstacles) + 1
+        assert make_formulation(sc, params, transfer).num_rows == rows * len(head_on.obstacles)
+
+
+@pytest.mark.skipif(not __import__("tcbf_drake").kernels.ENABLED, reason="kernels disabled")
+def test_the_compiled_tick_equals_the_reference_tick(form):
+    """:func:`braking_tick` against the general Python path (``fast_paths=False``, every stage
+    solved in full) on random ticks near the obstacle and the floor: same input and telemetry
+    to 1e-6, and it must take the common cases (the kernel's ticks are counted)."""
+    from tcbf_drake.safety.filter import FilterConfig
+
+    fused = TcbfFilter(form)
+    ref = TcbfFilter(form, config=FilterConfig(fast_paths=False))
+    assert fused._fused is not None and ref._fused is None
+    m, g = form.params.mass, form.params.gravity
+    c, rho = form.barrier.centers[0], form.barrier.radii[0]
+    taken = 0
+    for _ in range(400):
+        x = hover(c + RNG.normal(0, 1, 3) * [1.5, 1.5, 0.6], RNG.normal(0, 1.5, 3))
+        x[2] = max(x[2], 0.4)
+        ax = RNG.normal(0, 0.3, 3)
+        th = np.linalg.norm(ax)
+        K = np.array([[0, -ax[2], ax[1]], [ax[2], 0, -ax[0]], [-ax[1], ax[0], 0]]) / th
+        x[6:15] = (np.eye(3) + math.sin(th) * K + (1 - math.cos(th)) * K @ K).reshape(9)
+        x[15:18] = RNG.normal(0, 1.0, 3)
+        u_nom = np.concatenate([[m * g * RNG.uniform(0.7, 1.5)], RNG.normal(0, 0.05, 3)])
+        a = RNG.normal(0, 2, 3) if RNG.random() < 0.5 else None
+        mem = np.concatenate([[RNG.choice([0.0, 0.5, 1.0])], RNG.normal(0, 1, 6)])
+        u1, t1 = fused.step(x, u_nom, a, None, mem)
+        u2, t2 = ref.step(x, u_nom, a, None, mem)
+        np.testing.assert_allclose(u1, u2, atol=1e-6, rtol=1e-6)
+        np.testing.assert_allclose(t1, t2, atol=1e-6, rtol=1e-6)
+        code = fused._run_fused(x, u_nom, a, mem)
+        taken += code is not None
+    assert taken > 300

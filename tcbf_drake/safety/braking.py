@@ -306,6 +306,45 @@ class BrakingFormulation:
         A, b, _ = self.rows(x2)
         return self.own_input(x2, a, A, b)
 
+    def kernel_tick_data(self):
+        """``("braking", data)`` for :func:`tcbf_drake.safety.braking_tick.braking_tick` (the
+        filter's compiled whole tick)."""
+        bar, gn = self.barrier, self.gains
+        return "braking", {
+            "rows": (
+                np.ascontiguousarray(bar.centers, dtype=float),
+                np.ascontiguousarray(bar.radii, dtype=float),
+                np.ascontiguousarray(bar.normals, dtype=float).reshape(-1, 3),
+                np.ascontiguousarray(bar.offsets, dtype=float),
+                bar.a_brake,
+                bar.k,
+                bar.epsilon,
+            ),
+            "target": (float(gn.circulation), float(gn.realisable_weight), self._max_step),
+            "own": (
+                self._m,
+                self._g,
+                np.ascontiguousarray(self._J),
+                np.ascontiguousarray(self._Jinv),
+                float(gn.k_R),
+                float(gn.k_Omega),
+                float(gn.feedforward_rate),
+                self.period,
+                self._f_lo,
+                self._f_hi,
+                self._rise,
+                self._fall,
+                float(gn.intent_horizon),
+                self._cos_tilt,
+                self._cos_env,
+                float(gn.rate_envelope),
+                float(gn.k_envelope),
+                np.ascontiguousarray(self._Minv),
+                float(self._w2_lo),
+                float(self._w2_hi),
+            ),
+        }
+
     # -- the owned realisation --------------------------------------------------------------
     def own_input(self, x2, a, A, b, a_prev=None):
         """``(f_own, M_own)`` realising ``a`` (module docstring); ``a_prev``: the previous tick's

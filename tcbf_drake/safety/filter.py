@@ -348,6 +348,13 @@ class TcbfFilter(LeafSystem):
                 c, rho2, k1, k2, eps, kappa, mass, g, Jk = args
                 self._fused = (kind, (c, rho2, k1, k2, eps, self.G, self.h, center, reach,
                                       kappa, mass, g, Jk, tol, *solve))  # fmt: skip
+            elif kind == "braking" and m == 3:
+                rows, tgt, own = args["rows"], args["target"], args["own"]
+                m_, g_, J_, Jinv_, kR, kW, cap, dt, f_lo, f_hi, rise, fall, tau, ct, ce, re, ke, \
+                    Minv, lo2, hi2 = own  # fmt: skip
+                self._fused = (kind, (*rows, self.G, self.h, center, reach, *tgt, m_, g_, J_,
+                                      Jinv_, kR, kW, cap, dt, f_lo, f_hi, rise, fall, tau, ct,
+                                      ce, re, ke, Minv, lo2, hi2, tol, *solve))  # fmt: skip
             elif kind == "paper" and m == 4:
                 self._fused = (kind, (*args, self.G, self.h, center, reach, tol, *solve))
             self._work = (np.empty((N, m)), np.empty(N), np.empty(N))
@@ -458,7 +465,7 @@ class TcbfFilter(LeafSystem):
         ok = u is not None and bool(np.all(np.isfinite(u))) and self._residual(A, b, u) <= tol
         return u, ok
 
-    def _run_fused(self, x2, u_nom, a_nom):
+    def _run_fused(self, x2, u_nom, a_nom, memory=None):
         """The compiled whole tick (:func:`tcbf_drake.kernels.acceleration_tick` or
         :func:`~tcbf_drake.kernels.paper_tick`): ``(u_safe,
         telemetry)`` for the common cases (the nominal passes, or the one-half-space path or the
@@ -469,6 +476,14 @@ class TcbfFilter(LeafSystem):
         x2, u_nom = np.ascontiguousarray(x2), np.ascontiguousarray(u_nom)
         if kind == "paper":
             code = kernels.paper_tick(x2, u_nom, *args, *self._work, u, tel)
+        elif kind == "braking":
+            from tcbf_drake.safety.braking_tick import braking_tick
+
+            has_a = a_nom is not None and len(a_nom) == 3
+            a = np.ascontiguousarray(a_nom, dtype=float) if has_a else self._no_a
+            mem = self.formulation.initial_memory if memory is None else memory
+            mem = np.array(mem, dtype=float)  # writable: a read-only array is another Numba type
+            code = braking_tick(x2, u_nom, a, has_a, mem, *args, *self._work, u, tel)
         else:
             has_a = a_nom is not None and len(a_nom) == 3
             a = np.ascontiguousarray(a_nom, dtype=float) if has_a else self._no_a
@@ -774,7 +789,7 @@ class TcbfFilter(LeafSystem):
         if type(u_nom) is not np.ndarray or u_nom.dtype != float:
             u_nom = np.asarray(u_nom, dtype=float)
         if self._fused is not None and x2.shape == (self.formulation.num_x2,):
-            done = self._run_fused(x2, u_nom, a_nom)
+            done = self._run_fused(x2, u_nom, a_nom, memory)
             if done is not None:
                 return done
         out = self._tick(x2, u_nom, a_nom, u_prev, memory)

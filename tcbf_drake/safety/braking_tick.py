@@ -1,0 +1,331 @@
+"""The ``braking`` formulation's whole filter tick, compiled (Numba), beside its owner.
+
+Reference form: :meth:`tcbf_drake.safety.filter.TcbfFilter._tick` with
+:class:`tcbf_drake.safety.braking.BrakingFormulation` (its ``rows``, ``nominal``,
+``adjust_nominal``, ``finish``, ``own_input``, ``fit_rotor_box``, ``envelope_rows``) and
+:class:`tcbf_drake.core.braking.BrakingBarrier` (``rows``): the same operations in the same
+order, so the results agree to rounding (tests/test_braking.py compares them tick by tick).
+The kernel covers the common cases — the nominal passes, the one-half-space projection or the
+exact hard stage solves the QP — and hands every other one (non-finite data, an absurd nominal,
+the slack stage) to the general path by returning :data:`~tcbf_drake.kernels.TICK_GENERAL`.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from tcbf_drake import kernels
+from tcbf_drake.kernels import (
+    TICK_DONE,
+    TICK_GENERAL,
+    _e_R,
+    _finite_norm_diff,
+    _jit,
+    acceleration_push,
+    hard_stage,
+    ldp_project,
+    one_row,
+)
+from tcbf_drake.safety.braking import THRUST_ROW_COSINE
+
+
+@_jit
+def braking_rows(x2, c, rho, pn, po, a_b, k, eps, A, b, b1):
+    """Rows (B3) of :class:`~tcbf_drake.core.braking.BrakingBarrier`: spheres ``(c, rho)``
+    then half-spaces ``(pn, po)``."""
+    vx, vy, vz = x2[3], x2[4], x2[5]
+    vv = vx * vx + vy * vy + vz * vz
+    N = c.shape[0]
+    for i in range(N + pn.shape[0]):
+        if i < N:
+            d0, d1, d2 = x2[0] - c[i, 0], x2[1] - c[i, 1], x2[2] - c[i, 2]
+            nd = math.sqrt(d0 * d0 + d1 * d1 + d2 * d2)
+            if nd > 0.0:
+                n0, n1, n2 = d0 / nd, d1 / nd, d2 / nd
+                safe = nd
+            else:
+                n0, n1, n2, safe = 0.0, 0.0, 1.0, 1.0
+            vn = n0 * vx + n1 * vy + n2 * vz
+            kap = max(0.0, vv - vn * vn) / safe
+            s = nd - rho[i]
+        else:
+            j = i - N
+            n0, n1, n2 = pn[j, 0], pn[j, 1], pn[j, 2]
+            vn = n0 * vx + n1 * vy + n2 * vz
+            kap = 0.0
+            s = n0 * x2[0] + n1 * x2[1] + n2 * x2[2] - po[j]
+        u = -vn
+        q = max(0.0, u)
+        b1[i] = s - q * q / (2.0 * a_b)
+        A[i, 0], A[i, 1], A[i, 2] = q * n0, q * n1, q * n2
+        bi = -a_b * (k * b1[i] - u) - q * kap
+        if eps != 0.0:
+            bi = bi + q * eps
+        b[i] = bi
+
+
+@_jit
+def _intent(x2, u_nom, m, g, J, Jinv, tau, cos_tilt, out):
+    """:meth:`BrakingFormulation.intent`."""
+    w0, w1, w2 = x2[15], x2[16], x2[17]
+    jw0 = J[0, 0] * w0 + J[0, 1] * w1 + J[0, 2] * w2
+    jw1 = J[1, 0] * w0 + J[1, 1] * w1 + J[1, 2] * w2
+    jw2 = J[2, 0] * w0 + J[2, 1] * w1 + J[2, 2] * w2
+    r0 = u_nom[1] - (w1 * jw2 - w2 * jw1)
+    r1 = u_nom[2] - (w2 * jw0 - w0 * jw2)
+    r2 = u_nom[3] - (w0 * jw1 - w1 * jw0)
+    h = 0.5 * tau * tau
+    th0 = tau * w0 + h * (Jinv[0, 0] * r0 + Jinv[0, 1] * r1 + Jinv[0, 2] * r2)
+    th1 = tau * w1 + h * (Jinv[1, 0] * r0 + Jinv[1, 1] * r1 + Jinv[1, 2] * r2)
+    e0, e1, e2 = th1, -th0, 1.0
+    b0 = x2[6] * e0 + x2[7] * e1 + x2[8] * e2
+    b1 = x2[9] * e0 + x2[10] * e1 + x2[11] * e2
+    b2 = x2[12] * e0 + x2[13] * e1 + x2[14] * e2
+    nb = math.sqrt(b0 * b0 + b1 * b1 + b2 * b2)
+    b0, b1, b2 = b0 / nb, b1 / nb, b2 / nb
+    if b2 < cos_tilt:
+        hz = math.sqrt(b0 * b0 + b1 * b1)
+        if hz > 0.0:
+            st = math.sqrt(1.0 - cos_tilt * cos_tilt)
+            b0, b1, b2 = b0 / hz * st, b1 / hz * st, cos_tilt
+    fm = u_nom[0] / m
+    out[0], out[1], out[2] = fm * b0, fm * b1, fm * b2 - g
+
+
+@_jit
+def _own_input(x2, a, A, b, a_prev, has_prev, m, g, J, kR, kW, cap, dt, f_lo, f_hi, out):
+    """:meth:`BrakingFormulation.own_input`."""
+    w0, w1, w2 = a[0], a[1], a[2] + g
+    b30, b31, b32 = x2[8], x2[11], x2[14]
+    f = m * (w0 * b30 + w1 * b31 + w2 * b32)
+    lo = f_lo
+    for i in range(A.shape[0]):
+        ci = A[i, 0] * b30 + A[i, 1] * b31 + A[i, 2] * b32
+        na = math.sqrt(A[i, 0] * A[i, 0] + A[i, 1] * A[i, 1] + A[i, 2] * A[i, 2])
+        if ci >= THRUST_ROW_COSINE * na + 1e-12:
+            lo = max(lo, m * (b[i] + g * A[i, 2]) / ci)
+    f = min(max(f, lo), f_hi)
+    psi = math.atan2(x2[9], x2[6])
+    eR = _e_R(x2[6], x2[7], x2[8], x2[9], x2[10], x2[11], x2[12], x2[13], x2[14],
+              w0, w1, w2, math.cos(psi), math.sin(psi))  # fmt: skip
+    om0, om1, om2 = x2[15], x2[16], x2[17]
+    ew0, ew1, ew2 = om0, om1, om2
+    if has_prev and cap > 0.0:
+        p0, p1, p2 = a_prev[0], a_prev[1], a_prev[2] + g
+        nw = math.sqrt(w0 * w0 + w1 * w1 + w2 * w2)
+        npv = math.sqrt(p0 * p0 + p1 * p1 + p2 * p2)
+        if nw > 0.0 and npv > 0.0:
+            z0, z1, z2 = p0 / npv, p1 / npv, p2 / npv
+            y0, y1, y2 = w0 / nw, w1 / nw, w2 / nw
+            o0 = (z1 * y2 - z2 * y1) / dt
+            o1 = (z2 * y0 - z0 * y2) / dt
+            o2 = (z0 * y1 - z1 * y0) / dt
+            no = math.sqrt(o0 * o0 + o1 * o1 + o2 * o2)
+            if no > cap:
+                o0, o1, o2 = o0 * (cap / no), o1 * (cap / no), o2 * (cap / no)
+            ew0 = om0 - (x2[6] * o0 + x2[9] * o1 + x2[12] * o2)
+            ew1 = om1 - (x2[7] * o0 + x2[10] * o1 + x2[13] * o2)
+            ew2 = om2 - (x2[8] * o0 + x2[11] * o1 + x2[14] * o2)
+    t0 = -kR * eR[0] - kW * ew0
+    t1 = -kR * eR[1] - kW * ew1
+    t2 = -kR * eR[2] - kW * ew2
+    jw0 = J[0, 0] * om0 + J[0, 1] * om1 + J[0, 2] * om2
+    jw1 = J[1, 0] * om0 + J[1, 1] * om1 + J[1, 2] * om2
+    jw2 = J[2, 0] * om0 + J[2, 1] * om1 + J[2, 2] * om2
+    out[0] = f
+    out[1] = J[0, 0] * t0 + J[0, 1] * t1 + J[0, 2] * t2 + (om1 * jw2 - om2 * jw1)
+    out[2] = J[1, 0] * t0 + J[1, 1] * t1 + J[1, 2] * t2 + (om2 * jw0 - om0 * jw2)
+    out[3] = J[2, 0] * t0 + J[2, 1] * t1 + J[2, 2] * t2 + (om0 * jw1 - om1 * jw0)
+
+
+@_jit
+def _fit_rotor_box(u, Minv, w2_lo, w2_hi, f_lo, f_hi):
+    """:meth:`BrakingFormulation.fit_rotor_box`, in place."""
+    f = min(max(u[0], f_lo), f_hi)
+    s = 1.0
+    for i in range(4):
+        base = Minv[i, 0] * f
+        dm = Minv[i, 1] * u[1] + Minv[i, 2] * u[2] + Minv[i, 3] * u[3]
+        if dm > 0.0 and base + dm > w2_hi:
+            s = min(s, max(0.0, (w2_hi - base) / dm))
+        elif dm < 0.0 and base + dm < w2_lo:
+            s = min(s, max(0.0, (w2_lo - base) / dm))
+    u[0], u[1], u[2], u[3] = f, s * u[1], s * u[2], s * u[3]
+
+
+@_jit
+def _envelope(x2, J, Jinv, cos_env, rate_env, k, C, d):
+    """:meth:`BrakingFormulation.envelope_rows` into ``C`` (2×3), ``d`` (2)."""
+    om0, om1, om2 = x2[15], x2[16], x2[17]
+    jw0 = J[0, 0] * om0 + J[0, 1] * om1 + J[0, 2] * om2
+    jw1 = J[1, 0] * om0 + J[1, 1] * om1 + J[1, 2] * om2
+    jw2 = J[2, 0] * om0 + J[2, 1] * om1 + J[2, 2] * om2
+    g0, g1, g2 = om1 * jw2 - om2 * jw1, om2 * jw0 - om0 * jw2, om0 * jw1 - om1 * jw0
+    c0, c1 = -x2[13], x2[12]
+    h = x2[14] - cos_env
+    hd = c0 * om0 + c1 * om1
+    oo = om0 * om0 + om1 * om1 + om2 * om2
+    drift = x2[12] * (om0 * om2) + x2[13] * (om1 * om2) + x2[14] * (om2 * om2 - oo)
+    for j in range(3):
+        C[0, j] = c0 * Jinv[0, j] + c1 * Jinv[1, j]
+        C[1, j] = -2.0 * (om0 * Jinv[0, j] + om1 * Jinv[1, j] + om2 * Jinv[2, j])
+    d[0] = -(drift - (C[0, 0] * g0 + C[0, 1] * g1 + C[0, 2] * g2) + 2.0 * k * hd + k * k * h)
+    d[1] = -k * (rate_env * rate_env - oo) - (C[1, 0] * g0 + C[1, 1] * g1 + C[1, 2] * g2)
+
+
+@_jit
+def braking_tick(
+    x2, u_nom, a_in, has_a, mem, c, rho, pn, po, a_b, k, eps, G, h, center, reach, kappa,
+    beta, max_step, m, g, J, Jinv, kR, kW, cap, dt, f_lo, f_hi, rise, fall, tau, cos_tilt,
+    cos_env, rate_env, k_env, Minv, w2_lo, w2_hi, tol, V, prune, full, A, b, b1, u_out, tel,
+):  # fmt: skip
+    """One tick of the braking formulation's filter for the common cases (module docstring).
+    Writes ``u_out`` (4) and the telemetry ``tel`` (status, slack, min_b2, active_rows,
+    intervention, u_nom (4), b2 (N), qp_solution (3), realisation_error, memory (7)) and
+    returns :data:`TICK_DONE`, or returns :data:`TICK_GENERAL`."""
+    N = A.shape[0]
+    u_sum = u_nom[0] + u_nom[1] + u_nom[2] + u_nom[3]
+    if not math.isfinite(u_sum):
+        return TICK_GENERAL
+    wn = np.empty(3)
+    if has_a and math.isfinite(a_in[0] + a_in[1] + a_in[2]):
+        wn[0], wn[1], wn[2] = a_in[0], a_in[1], a_in[2]
+    else:
+        _intent(x2, u_nom, m, g, J, Jinv, tau, cos_tilt, wn)
+    braking_rows(x2, c, rho, pn, po, a_b, k, eps, A, b, b1)
+    total = u_sum + wn[0] + wn[1] + wn[2] + mem[0] + mem[1] + mem[2] + mem[3]
+    for i in range(x2.shape[0]):
+        total += x2[i]
+    for i in range(N):
+        total += A[i, 0] + A[i, 1] + A[i, 2] + b[i] + b1[i]
+    if not math.isfinite(total):
+        return TICK_GENERAL
+    for j in range(3):
+        if abs(wn[j] - center[j]) > reach[j]:
+            return TICK_GENERAL
+    feasible = True
+    for i in range(N):
+        if b[i] - (A[i, 0] * wn[0] + A[i, 1] * wn[1] + A[i, 2] * wn[2]) > 0.0:
+            feasible = False
+            break
+    if feasible:
+        for r in range(G.shape[0]):
+            if G[r, 0] * wn[0] + G[r, 1] * wn[1] + G[r, 2] * wn[2] - h[r] > 0.0:
+                feasible = False
+                break
+    w = np.empty(3)
+    tgt = np.empty(3)
+    if feasible:
+        w[:] = wn
+        tgt[:] = wn
+    else:  # adjust_nominal: push, the pull toward a_now, the rate limit
+        if kappa != 0.0:
+            acceleration_push(wn, x2[3:6], A, b, 1.0, kappa, tgt)
+        else:
+            tgt[:] = wn
+        if beta != 0.0:
+            fm = u_nom[0] / m
+            tgt[0] = (tgt[0] + beta * (fm * x2[8])) / (1.0 + beta)
+            tgt[1] = (tgt[1] + beta * (fm * x2[11])) / (1.0 + beta)
+            tgt[2] = (tgt[2] + beta * (fm * x2[14] - g)) / (1.0 + beta)
+        if max_step > 0.0:
+            s0, s1, s2 = tgt[0] - mem[1], tgt[1] - mem[2], tgt[2] - mem[3]
+            n = math.sqrt(s0 * s0 + s1 * s1 + s2 * s2)
+            if n > max_step:
+                tgt[0] = mem[1] + s0 * (max_step / n)
+                tgt[1] = mem[2] + s1 * (max_step / n)
+                tgt[2] = mem[3] + s2 * (max_step / n)
+        if not math.isfinite(tgt[0] + tgt[1] + tgt[2]):
+            tgt[:] = wn
+        if not one_row(tgt, A, b, b, G, h, tol, w):
+            if not (full and hard_stage(tgt, A, b, G, h, V, prune, tol, w)):
+                return TICK_GENERAL
+    # finish(): engagement, pass-through, the owned realisation
+    lam = mem[0]
+    engaged = not feasible
+    if not engaged:
+        fm = u_nom[0] / m
+        n0, n1, n2 = fm * x2[8], fm * x2[11], fm * x2[14] - g
+        for i in range(N):
+            if b[i] - (A[i, 0] * n0 + A[i, 1] * n1 + A[i, 2] * n2) > 0.0:
+                engaged = True
+                break
+    C = np.empty((10, 3))
+    d = np.empty(10)
+    _envelope(x2, J, Jinv, cos_env, rate_env, k_env, C, d)
+    if not engaged:
+        for r in range(2):
+            if d[r] - (C[r, 0] * u_nom[1] + C[r, 1] * u_nom[2] + C[r, 2] * u_nom[3]) > 0.0:
+                engaged = True
+    passed = (not engaged) and lam <= 0.0
+    if passed:
+        for j in range(4):
+            u_out[j] = u_nom[j]
+        lam_new = 0.0
+    else:
+        has_prev = lam > 0.0
+        lam_new = min(1.0, lam + rise) if engaged else max(0.0, lam - fall)
+        own = np.empty(4)
+        _own_input(x2, w, A, b, mem[4:7], has_prev, m, g, J, kR, kW, cap, dt, f_lo, f_hi, own)
+        for j in range(4):
+            u_out[j] = (1.0 - lam_new) * u_nom[j] + lam_new * own[j]
+        _fit_rotor_box(u_out, Minv, w2_lo, w2_hi, f_lo, f_hi)
+        viol = False
+        for r in range(2):
+            if d[r] - (C[r, 0] * u_out[1] + C[r, 1] * u_out[2] + C[r, 2] * u_out[3]) > 0.0:
+                viol = True
+        if viol:
+            for i in range(4):
+                base = Minv[i, 0] * u_out[0]
+                for j in range(3):
+                    C[2 + i, j] = Minv[i, 1 + j]
+                    C[6 + i, j] = -Minv[i, 1 + j]
+                d[2 + i] = w2_lo - base
+                d[6 + i] = base - w2_hi
+            Mp = np.empty(3)
+            if ldp_project(u_out[1:4].copy(), C, d, Mp) == 0:
+                if math.isfinite(Mp[0] + Mp[1] + Mp[2]):
+                    u_out[1], u_out[2], u_out[3] = Mp[0], Mp[1], Mp[2]
+        if not math.isfinite(u_out[0] + u_out[1] + u_out[2] + u_out[3]):
+            return TICK_GENERAL
+    fm = u_out[0] / m
+    e0, e1, e2 = fm * x2[8] - w[0], fm * x2[11] - w[1], fm * x2[14] - g - w[2]
+    err = math.sqrt(e0 * e0 + e1 * e1 + e2 * e2)
+    active = 0
+    min_b2 = np.inf
+    for i in range(N):
+        if abs(A[i, 0] * w[0] + A[i, 1] * w[1] + A[i, 2] * w[2] - b[i]) <= tol:
+            active += 1
+        min_b2 = min(min_b2, b1[i])
+        tel[9 + i] = b1[i]
+    for j in range(4):
+        tel[5 + j] = u_nom[j]
+    tel[0], tel[1], tel[2], tel[3] = 0.0, 0.0, min_b2, float(active)
+    tel[4] = 0.0 if passed else _finite_norm_diff(u_out, u_nom)
+    tel[9 + N], tel[10 + N], tel[11 + N] = w[0], w[1], w[2]
+    tel[12 + N] = err if math.isfinite(err) else 1e300
+    tel[13 + N] = lam_new
+    tel[14 + N], tel[15 + N], tel[16 + N] = tgt[0], tgt[1], tgt[2]
+    tel[17 + N], tel[18 + N], tel[19 + N] = w[0], w[1], w[2]
+    return TICK_DONE
+
+
+def warm_up() -> None:
+    """Compile (or load from the cache) :func:`braking_tick` on representative arguments."""
+    if not kernels.ENABLED:
+        return
+    x = np.zeros(18)
+    x[6] = x[10] = x[14] = 1.0
+    J = np.eye(3) * 1e-3
+    c, rho = np.ones((1, 3)), np.ones(1)
+    pn, po = np.array([[0.0, 0.0, 1.0]]), np.zeros(1)
+    G, h = np.ones((2, 3)), np.ones(2)
+    braking_tick(
+        x, np.ones(4), np.zeros(3), True, np.zeros(7), c, rho, pn, po, 3.0, 2.0, 1.0, G, h,
+        np.zeros(3), np.ones(3), 0.5, 1.0, 0.1, 0.5, 9.81, J, J, 300.0, 35.0, 5.0, 0.002,
+        1.0, 40.0, 0.2, 0.01, 0.1, 0.7, 0.5, 15.0, 20.0, np.eye(4), 0.1, 2.0, 1e-6,
+        np.ones((3, 3)), True, True, np.zeros((2, 3)), np.zeros(2), np.zeros(2), np.zeros(4),
+        np.zeros(22),
+    )  # fmt: skip
