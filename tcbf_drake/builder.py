@@ -131,10 +131,12 @@ def floor_sphere(scenario: Scenario, params: QuadrotorParams):
 
 
 def make_transfer(
-    scenario: Scenario, params: QuadrotorParams, *, floor: bool = True
+    scenario: Scenario, params: QuadrotorParams, *, floor: bool = False
 ) -> TransferredBarrier:
     """The paper's instance for the scenario's obstacles (inflated radii ρ_i); with ``floor``
-    (default) the ground is its last obstacle, as the sphere :func:`floor_sphere`."""
+    the ground is its last obstacle, as the sphere :func:`floor_sphere` (what the ``paper`` and
+    ``acceleration`` formulations enforce; the witness block and the metrics' ``b2`` are the
+    paper's, on the scenario's obstacles)."""
     centers = scenario.centers.reshape(-1, 3)
     radii = scenario.inflated_radii(params)
     if floor:
@@ -173,8 +175,13 @@ def make_braking(scenario: Scenario, params: QuadrotorParams):
 
 def make_formulation(scenario: Scenario, params: QuadrotorParams, transfer: TransferredBarrier):
     """The filter's formulation named by ``scenario.filter.formulation`` (see
-    :mod:`tcbf_drake.safety.formulations`), on the obstacles of ``transfer``."""
+    :mod:`tcbf_drake.safety.formulations`), on the obstacles of ``transfer`` and the floor
+    (``paper``, ``acceleration``: the floor as :func:`floor_sphere`; ``braking``: the exact
+    half-space, and the box's other faces with ``bounds.keep_inside``; ``backstep``: no floor
+    row, README)."""
     sec = scenario.filter
+    if sec.formulation in ("paper", "acceleration"):  # their rows include the floor
+        transfer = make_transfer(scenario, params, floor=True)
     if sec.formulation == "paper":
         G, h, vertices = rotor_polytope(params, sec.rotor_floor)
         return PaperFormulation(transfer, G, h, vertices)

@@ -598,6 +598,134 @@ def backstep_rows(scenario: Scenario, params: QuadrotorParams, input_set: str, *
     )
 
 
+def braking_rows(scenario: Scenario, params: QuadrotorParams, input_set: str, *, rotor_floor=None):
+    """:class:`CertifyProblem` of the braking formulation
+    (:class:`~tcbf_drake.safety.braking.BrakingFormulation` as the filter builds it): its rows
+    (B3) on ``a`` [m/s²] over its thrust-vector set (``rotor``), sampled on the zero level set
+    ``b1_i = s_i − q_i²/(2 a_b) = 0`` of a drawn row ``i`` — an inflated sphere or the floor
+    (and the box's faces with ``bounds.keep_inside``) — in closed form: for a direction ``n``
+    and a velocity ``v``, ``s_i = max(0, −n·v)²/(2 a_b)`` puts the state exactly on it.
+    Attitude and rates are sampled as for the other formulations (the rows do not read them:
+    what they assume of the attitude loop is ``‖e_a‖ ≤ ε``, measured in flight, README).
+    ``rotor_floor`` overrides the set's floor (as a fraction of ``g``)."""
+    from tcbf_drake.builder import make_braking
+
+    _check_input_set(input_set)
+    sc = dataclasses.replace(scenario, filter=dataclasses.replace(scenario.filter))
+    if rotor_floor is not None:
+        sc.filter.braking = dataclasses.replace(sc.filter.braking, thrust_floor=float(rotor_floor))
+    form = make_braking(sc, params)
+    bar = form.barrier
+    N, P = bar.num_spheres, len(bar.offsets)
+    lo = np.asarray(scenario.bounds.lower, dtype=float)
+    hi = np.asarray(scenario.bounds.upper, dtype=float)
+
+    def rows(x):
+        A, b, _ = form.rows(np.asarray(x, dtype=float))
+        return A, b
+
+    def place(i, n, v):
+        """A position on ``b1_i = 0`` for the direction ``n`` (sphere) or at random (plane)."""
+        q = np.maximum(0.0, -(n * v).sum(axis=1)) if i < N else None
+        if i < N:
+            s = q * q / (2.0 * bar.a_brake)
+            return bar.centers[i] + (bar.radii[i] + s)[:, None] * n
+        return None
+
+    def sample(count, rng, box):
+        safe_only = box.get("safe_only", True)
+        parts, have = [], 0
+        for _ in range(_MAX_ROUNDS):
+            batch = max(2 * (count - have), 16)
+            spd, tlt, rte = box["speed_max"], box["tilt_max_deg"], box["rate_max"]
+            X, _ = _draw(rng, np.zeros((1, 3)), np.ones(1), 1.0, [], batch, spd, tlt, rte,
+                         0.0, 0.0, 0.0)  # fmt: skip
+            obst = rng.integers(N + P, size=batch)
+            dirs = _unit_vectors(rng, batch)
+            v = X[:, qs.V]
+            for i in np.unique(obst):
+                sel = obst == i
+                if i < N:
+                    X[sel, 0:3] = place(i, dirs[sel], v[sel])
+                else:  # a kept half-space n·p ≥ o: a point of the box at n·p = o + s
+                    nrm = bar.normals[i - N]
+                    p = rng.uniform(lo, hi, size=(int(sel.sum()), 3))
+                    q = np.maximum(0.0, -(v[sel] @ nrm))
+                    s = q * q / (2.0 * bar.a_brake)
+                    p += (bar.offsets[i - N] + s - p @ nrm)[:, None] * nrm
+                    X[sel, 0:3] = p
+            keep = np.ones(batch, dtype=bool)
+            if safe_only:
+                b1 = np.array([bar.value(x[0:3], x[3:6]) for x in X])
+                b1[np.arange(batch), obst] = 0.0
+                keep = (b1 >= -1e-9).all(axis=1)
+            parts.append((X[keep], obst[keep]))
+            have += int(keep.sum())
+            if have >= count:
+                break
+        else:
+            raise ValueError(f"braking sampling: fewer than {count} samples in the safe set")
+        X = np.concatenate([q[0] for q in parts])[:count]
+        obst = np.concatenate([q[1] for q in parts])[:count]
+        normals = np.array(
+            [bar.geometry(x[0:3], x[3:6])[1][i] for x, i in zip(X, obst, strict=True)]
+        )
+        return X, body_z_angle_deg(normals, X[:, qs.BODY_Z]), obst
+
+    class Perturb:
+        """6-parameter falsifier move on ``b1_i = 0``: ``z = (δn or δp, δv)``."""
+
+        dim = 6
+
+        def __init__(self, box):
+            self.speed_max = float(box["speed_max"])
+            self.safe_only = box.get("safe_only", True)
+
+        def __call__(self, x0, z):
+            x0, z = np.asarray(x0, dtype=float), np.asarray(z, dtype=float)
+            i = int(np.argmin(np.abs(bar.value(x0[0:3], x0[3:6]))))
+            v = x0[3:6] + z[3:6]
+            sp = np.linalg.norm(v)
+            if sp > self.speed_max:
+                v = v * (self.speed_max / sp)
+            x = x0.copy()
+            x[3:6] = v
+            if i < N:
+                n = x0[0:3] - bar.centers[i]
+                n = n / np.linalg.norm(n) + z[0:3]
+                n = n / np.linalg.norm(n)
+                x[0:3] = place(i, n[None], v[None])[0]
+            else:
+                nrm = bar.normals[i - N]
+                p = np.clip(x0[0:3] + z[0:3], lo, hi)
+                q = max(0.0, -float(v @ nrm))
+                x[0:3] = p + (bar.offsets[i - N] + q * q / (2 * bar.a_brake) - p @ nrm) * nrm
+            if self.safe_only:
+                b1 = bar.value(x[0:3], x[3:6])
+                b1[i] = 0.0
+                if (b1 < -1e-9).any():
+                    return None
+            return x
+
+    def describe(x, row):
+        s, n, u, kappa = bar.geometry(x[0:3], x[3:6])
+        return {"signed_distance": float(s[row]), "approach_speed": float(u[row]),
+                "b1_braking": float(bar.value(x[0:3], x[3:6])[row])}  # fmt: skip
+
+    notes = {
+        "a_brake": bar.a_brake,
+        "epsilon_braking": bar.epsilon,
+        "k_brake": bar.k,
+        "inscribed_radius": form.inscribed_radius,
+        "rows": {"spheres": N, "half_spaces": P},
+    }
+    G = h = None
+    if input_set == "rotor":
+        G, h = form.G, form.h
+    return CertifyProblem(rows, G, h, sample=sample, perturb=Perturb, describe=describe,
+                          notes=notes)  # fmt: skip
+
+
 #: Registered formulations: name -> factory(scenario, params, input_set, *, rotor_floor=None)
 #: returning ``(rows(x2) -> (A, b), G, h)`` (``G, h`` None for ``U = R^m``) or a
 #: :class:`CertifyProblem`.
@@ -605,6 +733,7 @@ CERTIFY_FORMULATIONS: dict[str, Callable] = {
     "paper": paper_rows,
     "acceleration": acceleration_rows,
     "backstep": backstep_rows,
+    "braking": braking_rows,
 }
 
 
@@ -627,6 +756,8 @@ def _describe_state(x, scenario, params, row, k_b1):
     """Readable numbers of a state for the report (obstacle ``row``'s d, b1, angle)."""
     x = np.asarray(x, dtype=float)
     p, v = x[qs.P], x[qs.V]
+    if row >= len(scenario.centers):  # a half-space row (the floor): the formulation describes it
+        return {"obstacle": int(row), "tilt_deg": float(tilt_deg(x)[0])}
     c = scenario.centers[row]
     rho = float(scenario.inflated_radii(params)[row])
     d = p - c
@@ -696,7 +827,7 @@ def certify(
         X, angles, obst = sample_states(scenario, params, samples, rng, **sample_box)
     else:
         X, angles, obst = problem.sample(samples, rng, sample_box)
-    n_rows = len(scenario.centers)
+    n_rows = len(np.asarray(rows(X[0])[1]))  # the spheres, and any other row (the floor)
     per_row = np.full((samples, n_rows), np.nan)
     per_row[np.arange(samples), obst] = angles  # histogram: the drawn obstacle's row only
     if problem.perturb is None:

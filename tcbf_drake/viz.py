@@ -10,10 +10,10 @@ One recording shows both flights of ``tcbf-drake fly`` (:func:`publish_replay`):
   obstacle (``nominal collision (magenta)``);
 * both leave sparse trails that grow with time; the filtered trail is coloured by the filter's
   status at each tick (:data:`STATUS_COLOURS`: nominal, active, slack, fallback);
-* for the acceleration and backstep formulations, the commanded and the realised thrust
-  vectors are arrows on the filtered vehicle (:func:`thrust_vectors`), and the abstract state
-  ``Π(x2)`` is a marker where it differs from the vehicle (it coincides for the paper's exact
-  witness map, eq. (25));
+* for the braking, acceleration and backstep formulations, the commanded and the realised
+  thrust vectors are arrows on the filtered vehicle (:func:`thrust_vectors`), and the abstract
+  state ``Π(x2)`` is a marker where it differs from the vehicle (it coincides for the paper's
+  exact witness map, eq. (25));
 * the static scene (:func:`draw_scene`): obstacles, their inflated shells ρ_i (the set the
   filter enforces, translucent), start and goal, the bounds box, the RRT* path and the
   minimum-snap curve as thin tubes.
@@ -355,13 +355,13 @@ def thrust_vectors(scenario, nav, logs: dict):
     filtered flight, or ``None`` for a formulation without them (``paper``).
 
     Realised: ``f R e3`` with ``f`` the applied thrust and ``R`` the flown attitude.
-    Commanded: for ``acceleration``, ``m (a + g e3)`` with ``a`` the QP's decision (the
-    realisation turns the body towards it, so the arrows differ while it turns); for
-    ``backstep``, whose decision is ``u2 = (κ f, M)`` itself, ``(w_0/κ) R e3`` — it coincides
-    with the realised vector by construction (realisation error 0).
+    Commanded: for ``braking`` and ``acceleration``, ``m (a + g e3)`` with ``a`` the QP's
+    decision [m/s²] (the realisation turns the body towards it, so the arrows differ while it
+    turns); for ``backstep``, whose decision is ``u2 = (κ f, M)`` itself, ``(w_0/κ) R e3`` —
+    it coincides with the realised vector by construction (realisation error 0).
     """
     form = scenario.filter.formulation
-    if form not in ("acceleration", "backstep") or "qp_solution" not in logs:
+    if form not in ("braking", "acceleration", "backstep") or "qp_solution" not in logs:
         return None
     t = logs["state_t"]
     X = logs["state"]
@@ -369,7 +369,7 @@ def thrust_vectors(scenario, nav, logs: dict):
     n = min(len(t), logs["u_applied"].shape[1], logs["qp_solution"].shape[1])
     realised = logs["u_applied"][0, :n, None] * body_z[:n]
     w = logs["qp_solution"][:, :n].T
-    if form == "acceleration":
+    if form in ("braking", "acceleration"):  # the decision is an acceleration a [m/s²]
         p = nav.params
         commanded = p.mass * (w + np.array([0.0, 0.0, p.gravity]))
     else:

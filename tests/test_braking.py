@@ -12,7 +12,7 @@ import pytest
 from tcbf_drake.builder import make_braking, make_formulation, make_transfer
 from tcbf_drake.core.braking import BrakingBarrier, bounds_half_spaces
 from tcbf_drake.quadrotor.params import mixer_matrix
-from tcbf_drake.safety.braking import BrakingFormulation, BrakingGains
+from tcbf_drake.safety.braking import BrakingFormulation
 from tcbf_drake.safety.filter import TcbfFilter
 from tcbf_drake.safety.formulations import DEFAULT_FORMULATION
 from tcbf_drake.scenario import ScenarioError, load_scenario, validate_scenario
@@ -265,9 +265,12 @@ def test_the_intent_of_a_controller_without_a_nom(form):
 def test_the_other_formulations_have_the_floor(head_on):
     params = head_on.vehicle_params()
     transfer = make_transfer(head_on, params)
-    assert transfer.num_constraints == len(head_on.obstacles) + 1
+    assert transfer.num_constraints == len(head_on.obstacles)
+    assert make_transfer(head_on, params, floor=True).num_constraints == 2
     for name, rows in (("paper", 2), ("acceleration", 2), ("backstep", 1)):
-        sc = dataclasses.replace(head_on, filter=dataclasses.replace(head_on.filter, formulation=name))
+        sc = dataclasses.replace(
+            head_on, filter=dataclasses.replace(head_on.filter, formulation=name)
+        )
         assert make_formulation(sc, params, transfer).num_rows == rows * len(head_on.obstacles)
 
 
@@ -282,7 +285,7 @@ def test_the_compiled_tick_equals_the_reference_tick(form):
     ref = TcbfFilter(form, config=FilterConfig(fast_paths=False))
     assert fused._fused is not None and ref._fused is None
     m, g = form.params.mass, form.params.gravity
-    c, rho = form.barrier.centers[0], form.barrier.radii[0]
+    c = form.barrier.centers[0]
     taken = 0
     for _ in range(400):
         x = hover(c + RNG.normal(0, 1, 3) * [1.5, 1.5, 0.6], RNG.normal(0, 1.5, 3))
@@ -302,3 +305,36 @@ def test_the_compiled_tick_equals_the_reference_tick(form):
         code = fused._run_fused(x, u_nom, a, mem)
         taken += code is not None
     assert taken > 300
+
+
+def test_certify_finds_no_violation_of_the_braking_rows(head_on):
+    """Definition 1 on the bounded thrust-vector set, sampled on b1 = 0 of the sphere and the
+    floor (closed form) and by the falsifier: no row fails (by construction: the set contains
+    the ball of radius a_b + ε, and a = (a_b + ε) n meets a row on its boundary)."""
+    from tcbf_drake.certify import certify
+
+    report, doc = certify(head_on, "braking", samples=3000, seed=3, tilt_max_deg=80.0)
+    assert not report.violated and doc["violations"] == 0
+    assert doc["rows"] == {"spheres": 1, "half_spaces": 1}
+    # the samples are on the level set of the drawn row, and some are on the floor
+    assert np.nanmax(np.abs(report.margins)) < np.inf
+
+
+def test_certify_does_find_violations_of_a_braking_budget_the_set_cannot_give(head_on):
+    """The same sampler and rows over a set that does not contain the ball (a 10° tilt limit
+    instead of 45°): the check must find the states where braking fails."""
+    from tcbf_drake import certify as cert
+    from tcbf_drake.safety.formulations import ThrustVectorSet
+
+    def narrow(scenario, params, input_set, *, rotor_floor=None):
+        problem = cert.braking_rows(scenario, params, input_set)
+        tvs = ThrustVectorSet(floor_fraction=0.5, max_tilt_deg=10.0)
+        problem.G, problem.h, _ = tvs.polytope(params.mass, params.gravity, params.max_thrust)
+        return problem
+
+    cert.register_certify_formulation("braking_narrow_test", narrow)
+    try:
+        report, doc = cert.certify(head_on, "braking_narrow_test", samples=2000, seed=3)
+    finally:
+        del cert.CERTIFY_FORMULATIONS["braking_narrow_test"]
+    assert report.violated and doc["violations"] > 0

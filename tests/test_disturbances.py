@@ -115,21 +115,38 @@ def test_wrench_sum_adds_its_inputs_and_an_optional_external_one():
     np.testing.assert_array_equal(s.GetOutputPort("wrench").Eval(ctx), np.arange(6.0) + 3)
 
 
-def test_monitor_estimates_a_constant_force_and_flags_it(base):
-    """1 N along +y on 0.5 kg: d = 2 m/s² (closed form); flagged above a bound of 1.5."""
+@pytest.mark.parametrize(
+    "formulation, force, bound",
+    [
+        # 1 N on 0.5 kg: d = 2 m/s²; told bound 2 (+ floor 0.5 > 2)
+        ("acceleration", 1.0, 2.0),
+        # the default; its rows must stay feasible on their own (a_brake + ε + bound inside the
+        # thrust-vector set's ball, 4.91 m/s² here), so a smaller force: 0.4 N, d = 0.8 m/s²,
+        # told bound 0.6 (+ floor 0.5 > 0.8)
+        ("braking", 0.4, 0.6),
+    ],
+)
+def test_monitor_estimates_a_constant_force_and_flags_it(base, formulation, force, bound):
+    """``force`` N along +y on 0.5 kg: d = force/m (closed form); flagged above the floor of 0.5,
+    not once the certificate is told the bound."""
     sc = copy.deepcopy(base)
-    sc.disturbances.external_force = [0.0, 1.0, 0.0]
+    sc.filter.formulation = formulation
+    sc.disturbances.external_force = [0.0, force, 0.0]
     result, nav = fly(validate_scenario(sc), duration=2.0)
+    assert nav.filter.formulation.name == formulation
     d = result.logs["disturbance_estimate"]
     mass = nav.params.mass
-    np.testing.assert_allclose(d[:, -1], [0.0, 1.0 / mass, 0.0], atol=2e-3)
-    assert result.metrics.max_disturbance_estimate == pytest.approx(2.0, abs=5e-3)
+    assert force / mass > sc.disturbances.monitor_floor  # flagged without a bound
+    np.testing.assert_allclose(d[:, -1], [0.0, force / mass, 0.0], atol=2e-3)
+    assert result.metrics.max_disturbance_estimate == pytest.approx(force / mass, abs=5e-3)
     assert result.metrics.certificate_violated_ticks > 0.9 * 2.0 * sc.filter.rate
-    # told about it (bound 2 + floor 0.5 > 2): no flag, and the rows are tightened by it
-    sc.disturbances.bound = 2.0
+    # told about it (bound + floor > d): no flag, and the rows are tightened by it
+    sc.disturbances.bound = bound
+    assert bound + sc.disturbances.monitor_floor > force / mass
     result, nav = fly(validate_scenario(sc), duration=2.0)
     assert result.metrics.certificate_violated_ticks == 0
-    assert nav.filter.formulation.epsilon == pytest.approx(sc.filter.epsilon + 2.0)
+    eps = sc.filter.epsilon if formulation == "acceleration" else sc.filter.braking.epsilon
+    assert nav.filter.formulation.epsilon == pytest.approx(eps + bound)
 
 
 def test_no_disturbances_build_the_diagram_of_before(base):
@@ -177,7 +194,13 @@ def test_disturbance_section_validation(base):
             validate_scenario(sc)
     sc = copy.deepcopy(base)
     sc.disturbances.bound, sc.filter.formulation = 1.0, "paper"
-    with pytest.raises(ScenarioError, match="only the acceleration formulation"):
+    with pytest.raises(ScenarioError, match="only the acceleration and braking formulations"):
+        validate_scenario(sc)
+    # braking (the default): a_brake + ε + bound must fit the thrust-vector set's ball
+    sc = copy.deepcopy(base)
+    assert sc.filter.formulation == "braking"
+    sc.disturbances.bound = 3.0
+    with pytest.raises(ScenarioError, match=r"a_brake \+ epsilon \+ disturbances\.bound"):
         validate_scenario(sc)
 
 
@@ -196,7 +219,10 @@ def test_set_param_parses_lists_for_the_cli_and_the_campaign(base):
 def test_cli_disturbance_option(tmp_path, capsys):
     out = tmp_path / "o"
     args = ["fly", "--scenario", "head_on", "--duration", "1", "--out", str(out)]
-    assert main([*args, "--disturbance", "external_force=0,0.5,0", "--disturbance", "bound=3"]) == 0
+    # 0.5 N on 0.5 kg: d = 1 m/s², below bound + floor = 0.8 + 0.5 (a bound the default braking
+    # formulation takes: a_brake + ε + bound inside its thrust-vector set's ball)
+    extra = ["--disturbance", "external_force=0,0.5,0", "--disturbance", "bound=0.8"]
+    assert main([*args, *extra]) == 0
     doc = json.loads((out / "metrics.json").read_text())
     assert "external_force: [0.0, 0.5, 0.0]" in doc["provenance"]["scenario_yaml"]
     assert doc["filtered"]["max_disturbance_estimate"] == pytest.approx(1.0, abs=0.05)
@@ -208,12 +234,18 @@ def test_cli_disturbance_option(tmp_path, capsys):
     assert "expected KEY=VALUE" in capsys.readouterr().err
 
 
-def test_make_formulation_tightens_by_the_bound(base):
+@pytest.mark.parametrize("formulation", ["braking", "acceleration"])
+def test_make_formulation_tightens_by_the_bound(base, formulation):
     sc = copy.deepcopy(base)
+    sc.filter.formulation = formulation
     sc.disturbances.bound = 0.7
     params = sc.vehicle_params()
     form = make_formulation(sc, params, make_transfer(sc, params))
-    assert form.epsilon == pytest.approx(sc.filter.epsilon + 0.7)
+    assert form.name == formulation
+    # each formulation's own ε (they differ here, so the check tells them apart)
+    eps = {"braking": sc.filter.braking.epsilon, "acceleration": sc.filter.epsilon}
+    assert eps["braking"] != eps["acceleration"]
+    assert form.epsilon == pytest.approx(eps[formulation] + 0.7)
 
 
 def test_monitor_is_quiet_without_disturbance():

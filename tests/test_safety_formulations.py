@@ -285,16 +285,22 @@ def test_formulation_with_external_polytope_is_rejected(params, transfer):
 
 def test_builder_wires_a_nom_and_picks_the_formulation(scenario):
     nav = MakeNavigationDiagram(scenario)
-    assert nav.filter.formulation.name == scenario.filter.formulation == "acceleration"
+    assert nav.filter.formulation.name == scenario.filter.formulation == "braking"  # the default
     port = nav.filter.get_a_nom_input_port()
     ctx = nav.diagram.CreateDefaultContext()
     assert port.HasValue(nav.filter.GetMyContextFromRoot(ctx))
+    sc = load_scenario("forest_demo")
+    sc.filter.formulation = "acceleration"
+    nav = MakeNavigationDiagram(sc)
+    assert nav.filter.formulation.name == "acceleration"
+    ctx = nav.diagram.CreateDefaultContext()
+    assert nav.filter.get_a_nom_input_port().HasValue(nav.filter.GetMyContextFromRoot(ctx))
     sc = load_scenario("forest_demo")
     sc.filter.formulation = "paper"
     nav = MakeNavigationDiagram(sc)
     assert nav.filter.formulation.name == "paper"
     assert nav.filter.get_a_nom_input_port() is None
-    # LQR has no a_nom output: the acceleration filter's a_nom stays unconnected
+    # LQR has no a_nom output: the (braking) filter's a_nom stays unconnected
     nav = MakeNavigationDiagram(scenario, controller="lqr")
     ctx = nav.diagram.CreateDefaultContext()
     assert not nav.filter.get_a_nom_input_port().HasValue(nav.filter.GetMyContextFromRoot(ctx))
@@ -319,8 +325,10 @@ def test_scenario_rejects_bad_formulation_settings(field, value, match):
 
 def test_make_formulation_uses_the_scenario_settings(scenario, params, transfer):
     sc = load_scenario("forest_demo")
+    sc.filter.formulation = "acceleration"  # filter.epsilon and .circulation are its settings
     sc.filter.epsilon, sc.filter.circulation, sc.filter.max_tilt_deg = 0.7, 0.2, 30.0
     form = make_formulation(sc, params, transfer)
+    assert form.name == "acceleration"
     assert form.epsilon == 0.7 and form.circulation == 0.2
     assert form.thrust_set.max_tilt_deg == 30.0
 

@@ -138,7 +138,7 @@ def test_tick_status_codes():
 
 def test_thrust_vectors_against_the_logs(flown):
     scenario, meshcat, nav, runs, _ = flown
-    assert scenario.filter.formulation == "acceleration"
+    assert scenario.filter.formulation == "braking"  # the default: its decision is a [m/s²]
     logs = runs["filtered"].logs
     t, commanded, realised = viz.thrust_vectors(scenario, nav, logs)
     f = logs["u_applied"][0, : len(t)]
@@ -154,6 +154,11 @@ def test_thrust_vectors_against_the_logs(flown):
     assert np.all(lengths > 0) and np.ptp(lengths) > 0
     hover = p.mass * p.gravity * viz.ReplayStyle().arrow_scale
     assert np.median(lengths) == pytest.approx(hover, rel=0.1)
+    # the acceleration formulation's decision is an acceleration too: the same arrows
+    accel = dataclasses.replace(scenario, filter=dataclasses.replace(scenario.filter))
+    accel.filter.formulation = "acceleration"
+    for mine, theirs in zip(viz.thrust_vectors(accel, nav, logs), (t, commanded, realised)):
+        np.testing.assert_array_equal(mine, theirs)
     # the paper's formulation decides u2 directly: no thrust-vector arrows
     paper = dataclasses.replace(scenario, filter=dataclasses.replace(scenario.filter))
     paper.filter.formulation = "paper"

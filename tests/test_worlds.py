@@ -18,7 +18,7 @@ def test_shipped_file_is_the_generator_output(name):
 def test_straight_nominal_runs_through_obstacles(name):
     s = load_scenario(name)
     assert s.planner.algorithm == "straight"
-    assert s.filter.formulation == "acceleration"  # not pinned by the file: the default
+    assert s.filter.formulation == "braking"  # not pinned by the file: the default
     start, goal = np.asarray(s.start), np.asarray(s.goal)
     u = (goal - start) / np.linalg.norm(goal - start)
     d = s.centers - start

@@ -6,7 +6,8 @@ import sys
 import time
 from pathlib import Path
 
-from tcbf_drake.campaign.execution import parse_params
+from tcbf_drake.builder import CONTROLLERS
+from tcbf_drake.campaign.execution import CONTROLLER_PARAM, parse_params
 from tcbf_drake.campaign.report import summarize
 from tcbf_drake.campaign.worlds import random_world
 from tcbf_drake.scenario import ScenarioError, set_param, validate_scenario
@@ -43,19 +44,27 @@ def add_campaign_arguments(p) -> None:
         help="nominal planner for every world (straight: the segment start → goal, through "
         "the obstacles, so that the filter alone must avoid them)",
     )
+    p.add_argument(
+        "--controller",
+        default=None,
+        help="nominal controller(s), registered names, comma-separated (e.g. se3,lqr; default se3)",
+    )
     p.add_argument("--duration", type=float, default=None, help="simulated seconds per flight")
     p.add_argument("--out", required=True, help="output folder")
 
 
 def campaign_params(args) -> list[str]:
-    """The ``--param`` sweeps with ``--formulation`` and ``--planner`` folded in (as the
-    fields ``filter.formulation`` and ``planner.algorithm``, so they are recorded in the
-    ``params`` column of results.csv and reruns tell them apart)."""
+    """The ``--param`` sweeps with ``--formulation``, ``--planner`` and ``--controller`` folded
+    in (as the fields ``filter.formulation`` and ``planner.algorithm`` and the pseudo-field
+    ``controller``, so they are recorded in the ``params`` column of results.csv and reruns
+    tell them apart)."""
     params = list(args.param or [])
     if getattr(args, "formulation", None):
         params.append(f"filter.formulation={args.formulation}")
     if getattr(args, "planner", None):
         params.append(f"planner.algorithm={args.planner}")
+    if getattr(args, "controller", None):
+        params.append(f"{CONTROLLER_PARAM}={args.controller}")
     return params
 
 
@@ -68,6 +77,13 @@ def run_campaign_command(args) -> int:
         for combo in parse_params(params):
             probe = random_world(args.seed, 0)
             for name, value in combo.items():
+                if name == CONTROLLER_PARAM:
+                    if value not in CONTROLLERS:
+                        raise ScenarioError(
+                            f"--controller: unknown controller {value!r}; valid names are "
+                            f"{sorted(CONTROLLERS)}"
+                        )
+                    continue
                 set_param(probe, name, value)
             validate_scenario(probe)
     except ScenarioError as e:

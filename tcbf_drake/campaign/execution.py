@@ -41,6 +41,9 @@ FIELDS = [
 
 
 MODES = ("nominal", "filtered")
+#: The pseudo-parameter of ``--controller``: a registered controller name
+#: (:data:`tcbf_drake.builder.CONTROLLERS`), recorded in the ``params`` column like a sweep.
+CONTROLLER_PARAM = "controller"
 
 
 def parse_params(specs: list[str]) -> list[dict[str, str]]:
@@ -79,10 +82,20 @@ def run_flight(
         path = Path(tmp) / f"{world}.yaml"
         path.write_text(world_yaml)
         scenario = load_scenario(path)
+    controller = "se3"
     for name, value in params.items():
+        if name == CONTROLLER_PARAM:  # not a scenario field: the nominal controller's name
+            controller = value
+            continue
         set_param(scenario, name, value)
     plan = plan_nominal(scenario)
-    result, _ = fly(scenario, use_filter=(mode == "filtered"), plan=plan, duration=duration)
+    result, _ = fly(
+        scenario,
+        use_filter=(mode == "filtered"),
+        plan=plan,
+        duration=duration,
+        controller=controller,
+    )
     return {**result.metrics.as_dict(), "attempt_pid": os.getpid()}
 
 

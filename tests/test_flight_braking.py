@@ -1,0 +1,113 @@
+"""Closed-loop flights of the default formulation (``braking``) with three nominal controllers:
+the SE(3) controller (publishes ``a_nom``), the LQR (no ``a_nom``) and a cascaded PD written in
+this test suite to README's controller contract (no ``a_nom``, a stiffer attitude loop: the
+filter was not designed around it). On every shipped scenario: safe (no obstacle, ground, box
+or loss of control), no QP failure, no slack tick, the *inflated* clearance kept to 1e-3 m,
+and the goal reached. And the floor: a nominal that descends into it is stopped above it by
+the body radius plus the margin, in every formulation that has the floor row.
+"""
+
+import dataclasses
+import warnings
+
+import numpy as np
+import pytest
+from pd_controller import CascadedPd
+
+from tcbf_drake.resources import scenarios_dir
+from tcbf_drake.scenario import load_scenario
+from tcbf_drake.simulate import fly
+
+pytestmark = pytest.mark.slow
+
+SCENARIOS = tuple(sorted(p.stem for p in scenarios_dir().glob("*.yaml")))
+CONTROLLERS = {
+    "se3": "se3",
+    "lqr": "lqr",
+    "pd": lambda params, scenario: CascadedPd(params),
+}
+
+
+@pytest.mark.parametrize("controller", sorted(CONTROLLERS))
+@pytest.mark.parametrize("name", SCENARIOS)
+def test_default_filter_is_safe_with_any_controller(name, controller):
+    scenario = load_scenario(name)
+    assert scenario.filter.formulation == "braking"
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", RuntimeWarning)  # no "has no a_nom" warning any more
+        result, _ = fly(scenario, controller=CONTROLLERS[controller])
+    m = result.metrics
+    assert m.safe, m.unsafe_reason
+    assert m.qp_failures == 0 and m.slack_ticks == 0
+    assert m.min_clearance_inflated >= -1e-3
+    assert m.reached_goal, f"stopped {m.final_goal_error:.2f} m from the goal"
+
+
+DESCEND = """
+name: descend
+bounds: {lower: [0, 0, 0], upper: [10, 10, 4]}
+start: [1.0, 5.0, 1.5]
+goal: [5.0, 5.0, 0.05]
+obstacles: []
+duration: 8.0
+planner: {algorithm: straight, v_max: 1.5, a_max: 2.0}
+"""
+
+
+@pytest.fixture(scope="module")
+def descend(tmp_path_factory):
+    path = tmp_path_factory.mktemp("descend") / "descend.yaml"
+    path.write_text(DESCEND)
+    return load_scenario(path)
+
+
+def _with(scenario, formulation):
+    return dataclasses.replace(
+        scenario, filter=dataclasses.replace(scenario.filter, formulation=formulation)
+    )
+
+
+def test_a_descent_into_the_floor_without_the_filter_is_unsafe(descend):
+    result, _ = fly(descend, use_filter=False)
+    m = result.metrics
+    assert not m.safe and "ground" in m.unsafe_reason and not m.collided
+    assert m.min_ground_clearance < -0.1
+
+
+@pytest.mark.parametrize("controller", ["se3", "lqr"])
+@pytest.mark.parametrize(
+    "formulation",
+    [
+        "braking",
+        "paper",
+        "acceleration",
+        pytest.param(
+            "backstep",
+            marks=pytest.mark.xfail(
+                strict=True, reason="no floor row: the backstepped layers do not carry it (README)"
+            ),
+        ),
+    ],
+)
+def test_a_nominal_descending_into_the_floor_is_stopped_above_it(descend, formulation, controller):
+    result, nav = fly(_with(descend, formulation), controller=controller)
+    z = result.logs["state"][2]
+    floor = nav.params.body_radius + descend.filter.margin
+    assert z.min() >= floor - 1e-3  # the inflated floor: body radius + margin above z = 0
+    assert result.metrics.safe
+    assert z[-1] < floor + 0.05  # it did go down to it (the goal is below the floor)
+
+
+def test_keep_inside_keeps_the_vehicle_in_the_box(tmp_path):
+    """With ``bounds.keep_inside`` the ceiling is a row too: a goal above the box's top is
+    not reached, and the vehicle stays the inflation below the ceiling."""
+    text = DESCEND.replace("upper: [10, 10, 4]}", "upper: [10, 10, 4], keep_inside: true}")
+    text = text.replace("goal: [5.0, 5.0, 0.05]", "goal: [5.0, 5.0, 3.98]")
+    path = tmp_path / "ceiling.yaml"
+    path.write_text(text)
+    scenario = load_scenario(path)
+    result, nav = fly(scenario)
+    z = result.logs["state"][2]
+    top = 4.0 - nav.params.body_radius - scenario.filter.margin
+    assert z.max() <= top + 1e-3 and z.max() > top - 0.05
+    assert result.metrics.safe and not np.any(result.logs["status"] > 0)
