@@ -54,7 +54,7 @@ from tcbf_drake.nominal.se3 import SE3Controller
 from tcbf_drake.nominal.source import MinimumSnapSource
 from tcbf_drake.quadrotor.params import QuadrotorParams
 from tcbf_drake.quadrotor.plant import QuadrotorGeometry, QuadrotorPlant, RotorMixer, rotor_polytope
-from tcbf_drake.safety.braking import BrakingFormulation
+from tcbf_drake.safety.braking import BrakingFormulation, braking_thrust_set
 from tcbf_drake.safety.filter import TcbfFilter
 from tcbf_drake.safety.formulations import (
     FORMULATIONS,
@@ -164,10 +164,9 @@ def make_braking(scenario: Scenario, params: QuadrotorParams):
         a_brake=g.a_brake,
         k=g.k_brake,
         epsilon=g.epsilon + scenario.disturbances.bound,
+        sigma=g.speed_smoothing,
     )
-    thrust_set = ThrustVectorSet(
-        floor_fraction=max(sec.rotor_floor, g.thrust_floor), max_tilt_deg=sec.max_tilt_deg
-    )
+    thrust_set = braking_thrust_set(params, g, sec.rotor_floor, sec.max_tilt_deg)
     return BrakingFormulation(
         barrier, params, period=1.0 / sec.rate, gains=g, thrust_set=thrust_set
     )

@@ -46,7 +46,7 @@ from tcbf_drake.quadrotor.params import (
     params_from_dict,
 )
 from tcbf_drake.resources import resolve_uri, scenarios_dir
-from tcbf_drake.safety.braking import BrakingGains
+from tcbf_drake.safety.braking import BrakingGains, braking_thrust_set
 from tcbf_drake.safety.filter import ROTOR_FLOOR_FRACTION, SOLVERS, FilterConfig
 from tcbf_drake.safety.formulations import (
     DEFAULT_CIRCULATION,
@@ -64,12 +64,14 @@ class ScenarioError(ValueError):
 @dataclass
 class Bounds:
     """``lower``, ``upper`` [m]: the world box (``lower[2]`` is the ground, an obstacle of the
-    ``braking`` and ``acceleration`` formulations); ``keep_inside``: the other five faces are
-    obstacles too (the vehicle is kept inside the box)."""
+    ``braking``, ``acceleration`` and ``paper`` formulations); ``keep_inside`` (default true):
+    the ``braking`` formulation keeps the other five faces too (the vehicle stays inside the
+    world the scenario declares; leaving it makes a flight unsafe); ``false`` keeps only the
+    ground."""
 
     lower: list[float] = field(default_factory=list)
     upper: list[float] = field(default_factory=list)
-    keep_inside: bool = False
+    keep_inside: bool = True
 
 
 @dataclass
@@ -497,7 +499,20 @@ def validate_scenario(s: Scenario) -> Scenario:
         if s.filter.formulation == "braking":
             _validate_braking(s, params)
     rho = np.maximum(s.inflated_radii(params), s.planner_radii(params))
+    inflation = params.body_radius + s.filter.margin
     for label, p in (("start", start), ("goal", goal)):
+        if p[2] < lo[2] + inflation and label == "start":
+            raise ScenarioError(
+                f"start: {p.tolist()} is within the inflated ground (z < {lo[2] + inflation:.3f}"
+                " m: bounds.lower[2] + body radius + filter.margin)"
+            )
+        if s.filter.formulation == "braking" and s.bounds.keep_inside and label == "start":
+            if np.any(p < lo + inflation) or np.any(p > hi - inflation):
+                raise ScenarioError(
+                    f"start: {p.tolist()} is within {inflation:.3f} m (body radius + "
+                    "filter.margin) of a face of the bounds box, which bounds.keep_inside "
+                    "makes an obstacle; move it inward or set bounds.keep_inside: false"
+                )
         if np.any(p < lo) or np.any(p > hi):
             raise ScenarioError(
                 f"{label}: {p.tolist()} is outside the bounds [{lo.tolist()}, {hi.tolist()}]"
@@ -528,18 +543,20 @@ def _validate_braking(s: Scenario, params) -> None:
     # fmt: off
     for name, hi in (("a_brake", 100.0), ("k_brake", 1e3), ("epsilon", 100.0), ("k_R", 1e6),
                      ("k_Omega", 1e4), ("t_in", 10.0), ("t_out", 10.0), ("intent_horizon", 1.0),
-                     ("rate_envelope", 1e3), ("k_envelope", 1e4), ("circulation", 1e3)):
+                     ("rate_envelope", 1e3), ("k_envelope", 1e4), ("circulation", 1e3),
+                     ("speed_smoothing", 10.0)):
         # fmt: on
         _finite_in(getattr(g, name), f"filter.braking.{name}", 0.0, hi, lo_open=False)
     if not 0.0 < g.thrust_floor < 1.0:
         raise ScenarioError(f"filter.braking.thrust_floor: must be in (0, 1), got {g.thrust_floor}")
+    _finite_in(g.thrust_ceiling, "filter.braking.thrust_ceiling", 1.0, 1e3, lo_open=True)
     try:
-        _, h_set, _ = ThrustVectorSet(
-            floor_fraction=max(s.filter.rotor_floor, g.thrust_floor),
-            max_tilt_deg=s.filter.max_tilt_deg,
-        ).polytope(params.mass, params.gravity, params.max_thrust)
+        tvs = braking_thrust_set(params, g, s.filter.rotor_floor, s.filter.max_tilt_deg)
+        _, h_set, _ = tvs.polytope(params.mass, params.gravity, params.max_thrust)
     except ValueError as e:
-        raise ScenarioError(f"filter.braking.thrust_floor / filter.max_tilt_deg: {e}") from None
+        raise ScenarioError(
+            f"filter.braking.thrust_floor / thrust_ceiling / filter.max_tilt_deg: {e}"
+        ) from None
     radius = float(np.min(h_set))
     need = g.a_brake + g.epsilon + s.disturbances.bound
     if need > radius:

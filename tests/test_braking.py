@@ -67,8 +67,9 @@ def test_value_is_distance_minus_braking_distance(barrier):
     d = p - barrier.centers
     np.testing.assert_allclose(s[:8], np.linalg.norm(d, axis=1) - barrier.radii)
     np.testing.assert_allclose(u[:8], -(d / np.linalg.norm(d, axis=1)[:, None]) @ v)
-    q = np.maximum(0, u)
-    np.testing.assert_allclose(barrier.value(p, v), s - q**2 / 6.0)
+    Q = 0.5 * (u + np.sqrt(u * u + 0.04))  # σ = 0.2 m/s
+    np.testing.assert_allclose(barrier.value(p, v), s - Q**2 / 6.0)
+    assert np.all(Q >= np.maximum(0, u)) and np.all(Q - np.maximum(0, u) <= 0.1 + 1e-12)
 
 
 def test_time_derivative_matches_finite_differences(barrier):
@@ -83,13 +84,15 @@ def test_time_derivative_matches_finite_differences(barrier):
 
 
 def test_rows_are_the_tightened_cbf_condition(barrier):
-    """A a − b = a_b (ḃ1 + k b1) − q ε for every a (B3): the row holds iff the condition does."""
+    """A a − b = a_b (ḃ1 + k b1) − G ε for every a (B3): the row holds iff the condition
+    does; G = ‖A_i‖ (the rows' normals are unit vectors times G ≥ max(0, u) > 0)."""
     for _ in range(20):
         p, v, a = RNG.uniform(0, 10, 3), RNG.normal(0, 2, 3), RNG.normal(0, 3, 3)
         A, b, b1 = barrier.rows(p, v)
-        q = np.maximum(0.0, barrier.geometry(p, v)[2])
+        G = np.linalg.norm(A, axis=1)
+        assert np.all(G >= np.maximum(0.0, barrier.geometry(p, v)[2])) and np.all(G > 0)
         lhs = A @ a - b
-        rhs = 3.0 * (barrier.time_derivative(p, v, a) + 2.0 * b1) - 0.5 * q
+        rhs = 3.0 * (barrier.time_derivative(p, v, a) + 2.0 * b1) - 0.5 * G
         np.testing.assert_allclose(lhs, rhs, atol=1e-9)
 
 
@@ -160,8 +163,9 @@ def test_the_floor_is_a_row(form, head_on):
     x = hover([1.0, 1.0, 0.8], [0.0, 0.0, -2.0])
     A, b, b1 = form.rows(x)
     floor = params.body_radius + head_on.filter.margin
-    assert np.isclose(b1[-1], 0.8 - floor - 4.0 / 6.0)
-    np.testing.assert_allclose(A[-1], [0, 0, 2.0])
+    Q = 0.5 * (2.0 + np.sqrt(4.0 + 0.04))
+    assert np.isclose(b1[-1], 0.8 - floor - Q**2 / 6.0)
+    np.testing.assert_allclose(A[-1], [0, 0, Q**2 / np.sqrt(4.04)])
     assert b[-1] > A[-1] @ np.zeros(3)  # free fall's a = 0 (hover thrust) violates it
 
 

@@ -53,7 +53,7 @@ def test_results_on_stdout_progress_on_stderr_no_meshcat_url(tmp_path, capfd):
     prov = doc["provenance"]
     assert prov["drake"].startswith("1.") and prov["numpy"] == np.__version__
     assert prov["ompl"] and prov["tcbf_drake"] and isinstance(prov["seed"], int)
-    assert prov["formulation"] == doc["formulation"] == "acceleration"
+    assert prov["formulation"] == doc["formulation"] == "braking"  # the default
     assert "name: head_on" in prov["scenario_yaml"]
     assert doc["filtered"]["complete"] is True and doc["nominal"]["complete"] is True
     with np.load(out / "signals.npz") as z:

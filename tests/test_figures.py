@@ -67,7 +67,12 @@ def test_figure2_has_both_flights_a_symlog_axis_and_the_status_shaded(flown):
         expected = nav.transfer.values(logs["state"].T).min(axis=1)
         np.testing.assert_allclose(line.get_ydata(), expected)
     assert min(lines["nominal flight: min_i b2,i"].get_ydata()) < 0  # the nominal flight hits
-    assert min(lines["filtered flight: min_i b2,i"].get_ydata()) > 0
+    # the default (braking) formulation keeps its braking-distance barrier, not the paper's b2
+    # (which asks for more braking than the bounded input has, and may dip below 0 while safe)
+    assert scenario.filter.formulation == "braking"
+    kept = lines["filtered: barrier the braking formulation keeps (b1(Π(x2)))"]
+    np.testing.assert_allclose(kept.get_ydata(), runs["filtered"].logs["min_b2"][0])
+    assert min(kept.get_ydata()) > 0
     t, s = tick_status(runs["filtered"].logs)
     expected = sum(len(figures.status_spans(t, s, STATUS_NAMES.index(k))) for k in figures.SHADES)
     assert expected > 0

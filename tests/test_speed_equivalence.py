@@ -284,28 +284,56 @@ def test_closed_form_V_and_b2_equals_the_generic_evaluation():
         np.testing.assert_allclose(b2, TransferredBarrier.value(tr, x), rtol=1e-12, atol=1e-10)
 
 
+def _intervening(s, duration=7.0):
+    """States and nominal inputs of ``s`` flown for ``duration`` at ticks the filter intervened
+    (about 50 of them)."""
+    r, _ = fly(s, duration=duration)
+    active = np.flatnonzero(r.logs["intervention"][0] > 0)
+    active = active[active + 1 < r.logs["state"].shape[1]]
+    idx = active[:: max(1, len(active) // 50)]
+    return r.logs["state"][:, idx].T, r.logs["u_nom"][:, idx + 1].T
+
+
 @pytest.fixture(scope="module")
 def intervening_ticks():
     """States and nominal inputs of a short default flight at ticks the filter intervened."""
     s = load_scenario("forest_demo")
-    r, _ = fly(s, duration=7.0)
-    active = np.flatnonzero(r.logs["intervention"][0] > 0)
-    active = active[active + 1 < r.logs["state"].shape[1]]
-    idx = active[:: max(1, len(active) // 50)]
-    return s, r.logs["state"][:, idx].T, r.logs["u_nom"][:, idx + 1].T
+    return (s, *_intervening(s))
+
+
+@pytest.fixture(scope="module")
+def own_intervening_ticks():
+    """``formulation -> (scenario, X, U)``: the intervening ticks of a short flight filtered by
+    that formulation itself (flown on first use, kept for the module)."""
+    import dataclasses
+
+    flights = {}
+
+    def get(formulation):
+        if formulation not in flights:
+            s = load_scenario("forest_demo")
+            s.filter = dataclasses.replace(s.filter, formulation=formulation)
+            flights[formulation] = (s, *_intervening(s))
+        return flights[formulation]
+
+    return get
 
 
 @pytest.mark.parametrize("formulation", ["paper", "acceleration", "backstep"])
-def test_one_half_space_fast_path_equals_the_full_solve(intervening_ticks, formulation):
+def test_one_half_space_fast_path_equals_the_full_solve(own_intervening_ticks, formulation):
     """With and without the fast path the filter returns the same input (1e-9) and stage,
-    on recorded intervening ticks, for every formulation; and the fast path is taken."""
+    on recorded intervening ticks, for every formulation; and the fast path is taken.
+
+    The ticks are each formulation's own (where its rows are active): where another
+    formulation intervenes, its rows are mostly met or active several at a time (measured on
+    backstep: the fast path taken on 1 of 51 ticks of the braking default's flight, 5 of an
+    acceleration flight's, 19 of its own)."""
     import dataclasses
 
     from tcbf_drake.builder import make_formulation
 
-    s, X, U = intervening_ticks
-    s = dataclasses.replace(s)
-    s.filter = dataclasses.replace(s.filter, formulation=formulation)
+    s, X, U = own_intervening_ticks(formulation)
+    assert s.filter.formulation == formulation
     params = s.vehicle_params()
     tr = make_transfer(s, params)
     fast = TcbfFilter(make_formulation(s, params, tr), config=s.filter.config())
@@ -333,7 +361,7 @@ def test_one_half_space_fast_path_equals_the_full_solve(intervening_ticks, formu
 
 
 def test_default_flight_with_and_without_the_fast_path_is_the_same_flight():
-    """The default (acceleration) flight, fast path on and off: positions within 1e-9 m."""
+    """The default (braking) flight, fast path on and off: positions within 1e-9 m."""
     import dataclasses
 
     s = load_scenario("forest_demo")
@@ -467,6 +495,7 @@ def test_push_and_realisation_kernels_equal_python_forms():
 
     s = load_scenario("forest_demo")
     params = s.vehicle_params()
+    s.filter.formulation = "acceleration"  # its push and realisation kernels
     form = make_formulation(s, params, make_transfer(s, params))
     assert form.name == "acceleration" and form.circulation > 0
     rng = np.random.default_rng(25)

@@ -157,7 +157,8 @@ def test_thrust_vectors_against_the_logs(flown):
     # the acceleration formulation's decision is an acceleration too: the same arrows
     accel = dataclasses.replace(scenario, filter=dataclasses.replace(scenario.filter))
     accel.filter.formulation = "acceleration"
-    for mine, theirs in zip(viz.thrust_vectors(accel, nav, logs), (t, commanded, realised)):
+    same = zip(viz.thrust_vectors(accel, nav, logs), (t, commanded, realised), strict=True)
+    for mine, theirs in same:
         np.testing.assert_array_equal(mine, theirs)
     # the paper's formulation decides u2 directly: no thrust-vector arrows
     paper = dataclasses.replace(scenario, filter=dataclasses.replace(scenario.filter))

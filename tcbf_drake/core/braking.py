@@ -5,21 +5,26 @@ formulation (:mod:`tcbf_drake.safety.braking`).
 **Barrier.** For an obstacle ``i`` with signed distance ``s_i(p)`` to its inflated surface and
 outward unit normal ``n_i = ∇s_i`` (a sphere: ``s = ‖p − c‖ − ρ``, ``n = (p − c)/‖p − c‖``; a
 half-space ``{nᵀp ≤ o}`` kept outside: ``s = nᵀp − o``, ``n`` constant), the approach speed
-``u_i = −n_i·v`` and its positive part ``q_i = max(0, u_i)``,
+``u_i = −n_i·v`` and its smooth positive part ``Q_i = ½(u_i + √(u_i² + σ²)) ≥ max(0, u_i)``
+(``σ`` [m/s] a small smoothing speed),
 
-    b1_i(p, v) = s_i(p) − q_i² / (2 a_b),                                          (B1)
+    b1_i(p, v) = s_i(p) − Q_i² / (2 a_b),                                          (B1)
 
-the distance left minus the braking distance at the budget ``a_b`` [m/s²]: the form of Wang,
-Ames and Egerstedt (2017) without their square root, so that ``b1`` is C¹ (``q²`` is C¹ in
-``v``) and its gradient stays bounded on the boundary. With the curvature term
-``κ_i = (‖v‖² − (n_i·v)²)/‖p − c‖ ≥ 0`` of a sphere (``v·ṅ``; 0 for a half-space), along
-``v̇ = a``
+the distance left minus the braking distance at the budget ``a_b`` [m/s²]: for ``σ = 0`` the
+form of Wang, Ames and Egerstedt (2017) without their square root. ``b1`` is smooth, and
+conservative by at most ``σ²/(8 a_b)`` (at rest; 1.7 mm with the defaults). The smoothing is
+not cosmetic: with ``max(0, u)`` the gradient of ``b1`` in ``v`` vanishes at rest, so a row has
+no authority over ``a`` exactly where the vehicle sits on the boundary, and a 500 Hz filter
+chatters there between "no constraint" and "brake at ``a_b``" (measured: a vehicle stopped in a
+wedge of three spheres was pushed 0.9 m into one). With ``G_i = Q_i Q'_i = Q_i²/√(u_i² + σ²)``
+(``Q' = dQ/du``) and the curvature term ``κ_i = (‖v‖² − (n_i·v)²)/‖p − c‖ ≥ 0`` of a sphere
+(``v·ṅ``; 0 for a half-space), along ``v̇ = a``
 
-    ḃ1_i = −u_i + (q_i / a_b)(n_i·a + κ_i).                                         (B2)
+    ḃ1_i = −u_i + (G_i / a_b)(n_i·a + κ_i).                                         (B2)
 
-**Validity under the input bound (Definition 1 on a bounded set).** If the input set contains
-the ball ``‖a‖ ≤ a_b``, then ``a = a_b n_i`` gives ``ḃ1_i = −u_i + q_i + q_i κ_i/a_b ≥ 0`` (for
-``u_i > 0`` the first two cancel, else ``q_i = 0``), so ``sup_a ḃ1_i ≥ 0 ≥ −α(b1_i)`` on
+**Validity under the input bound (Definition 1 on a bounded set).** ``G_i ≥ u_i`` for every
+``u_i`` (``Q² − u r = ¼(r − u)² ≥ 0`` with ``r = √(u² + σ²)``). So if the input set contains the
+ball ``‖a‖ ≤ a_b``, then ``a = a_b n_i`` gives ``ḃ1_i ≥ −u_i + G_i ≥ 0 ≥ −α(b1_i)`` on
 ``{b1_i ≥ 0}``: each ``b1_i`` is a valid CBF for Σ1 with the *bounded* input. The exponential
 sphere CBF of Sec. 4.2, ``2 d·v + k(‖d‖² − ρ²)``, is valid only for ``a ∈ R³``: at speed its
 condition asks for more braking than any bounded input has, which is what the paper's
@@ -29,14 +34,13 @@ toward the other); the filter's slack stage reports such ticks, and README count
 
 **Rows.** The CBF condition ``ḃ1_i ≥ −k b1_i`` (linear ``α``, the standard sign: *deviation from
 the paper's text*, whose proof of Lemma 1 drops the minus) multiplied by ``a_b``, tightened by
-``ε`` [m/s²] for an input realised with an error ``‖e_a‖ ≤ ε`` (``∇_a ḃ1_i · e_a ≥ −q_i ε/a_b``):
+``ε`` [m/s²] for an input realised with an error ``‖e_a‖ ≤ ε`` (``∇_a ḃ1_i · e_a ≥ −G_i ε/a_b``):
 
-    A_i = q_i n_iᵀ,     b_i = −a_b (k b1_i − u_i) − q_i κ_i + q_i ε.                   (B3)
+    A_i = G_i n_iᵀ,     b_i = −a_b (k b1_i − u_i) − G_i κ_i + G_i ε.                   (B3)
 
-Where ``q_i = 0`` the row reads ``0 ≥ −a_b (k b1_i + |u_i|)``, which holds on ``{b1_i ≥ 0}`` (the
-vehicle is not approaching). Each row is feasible on its own over an input set that contains
-the ball of radius ``a_b + ε`` (``a = (a_b + ε) n_i``); the builder checks that the thrust-vector
-set does (:class:`~tcbf_drake.safety.braking.BrakingFormulation`).
+Each row is feasible on its own over an input set that contains the ball of radius ``a_b + ε``
+(``a = (a_b + ε) n_i``); the builder checks that the thrust-vector set does
+(:class:`~tcbf_drake.safety.braking.BrakingFormulation`).
 
 **Where this sits in the paper.** ``Π(x2) = (p, v)``, ``V̄ = 0``, ``φ(0) = 0``, so
 ``b2 = b1 ∘ Π`` (eq. 8), and the dynamics mismatch of Definition 4 is ``δ = (0, e_a)``, the
@@ -62,11 +66,14 @@ class BrakingBarrier:
         a_brake: the braking budget ``a_b`` [m/s²] (> 0).
         k: the class-K gain of ``α(s) = k s`` [1/s] (> 0).
         epsilon: ``ε`` [m/s²] ≥ 0, the realisation bound compensated in the rows.
+        sigma: ``σ`` [m/s] > 0, the smoothing speed of ``Q``.
 
     The rows are ordered spheres first, then half-spaces.
     """
 
-    def __init__(self, centers, radii, normals=None, offsets=None, *, a_brake, k, epsilon=0.0):
+    def __init__(
+        self, centers, radii, normals=None, offsets=None, *, a_brake, k, epsilon=0.0, sigma=0.2
+    ):
         c = np.asarray(centers, dtype=float).reshape(-1, 3)
         r = np.asarray(radii, dtype=float).reshape(-1)
         if len(r) != len(c):
@@ -84,7 +91,7 @@ class BrakingBarrier:
             and np.allclose(np.linalg.norm(n, axis=1), 1.0, atol=1e-9)
         ):
             raise ValueError("BrakingBarrier: half-space normals must be finite unit vectors")
-        for name, value in (("a_brake", a_brake), ("k", k)):
+        for name, value in (("a_brake", a_brake), ("k", k), ("sigma", sigma)):
             if not (np.isfinite(value) and value > 0):
                 raise ValueError(f"BrakingBarrier: {name} must be finite and > 0, got {value}")
         if not (np.isfinite(epsilon) and epsilon >= 0):
@@ -92,6 +99,7 @@ class BrakingBarrier:
         self.centers, self.radii = c, r
         self.normals, self.offsets = n, o
         self.a_brake, self.k, self.epsilon = float(a_brake), float(k), float(epsilon)
+        self.sigma = float(sigma)
 
     @property
     def num_spheres(self) -> int:
@@ -118,30 +126,36 @@ class BrakingBarrier:
         kappa = np.concatenate([kappa_s, np.zeros(len(self.offsets))])
         return s, n, u, kappa
 
+    def _smooth(self, u):
+        """``(Q, G)`` of the approach speed ``u`` (module docstring)."""
+        r = np.sqrt(u * u + self.sigma**2)
+        Q = 0.5 * (u + r)
+        return Q, Q * Q / r
+
     def value(self, p, v):
         """``b1_i`` (B1) [m] per row."""
         s, _, u, _ = self.geometry(p, v)
-        q = np.maximum(0.0, u)
-        return s - q * q / (2.0 * self.a_brake)
+        Q, _ = self._smooth(u)
+        return s - Q * Q / (2.0 * self.a_brake)
 
     def rows(self, p, v, epsilon=None):
         """``(A, b, b1)`` of (B3) on the acceleration ``a`` [m/s²]: ``A`` (rows, 3), ``b``,
         ``b1`` (rows,); ``epsilon`` overrides the barrier's ``ε``."""
         eps = self.epsilon if epsilon is None else float(epsilon)
         s, n, u, kappa = self.geometry(p, v)
-        q = np.maximum(0.0, u)
-        b1 = s - q * q / (2.0 * self.a_brake)
-        A = q[:, None] * n
-        b = -self.a_brake * (self.k * b1 - u) - q * kappa
+        Q, G = self._smooth(u)
+        b1 = s - Q * Q / (2.0 * self.a_brake)
+        A = G[:, None] * n
+        b = -self.a_brake * (self.k * b1 - u) - G * kappa
         if eps:
-            b = b + q * eps
+            b = b + G * eps
         return A, b, b1
 
     def time_derivative(self, p, v, a):
         """``ḃ1_i`` (B2) along ``v̇ = a`` [m/s] (the reference the rows are tested against)."""
         _, n, u, kappa = self.geometry(p, v)
-        q = np.maximum(0.0, u)
-        return -u + (q / self.a_brake) * (n @ np.asarray(a, dtype=float) + kappa)
+        _, G = self._smooth(u)
+        return -u + (G / self.a_brake) * (n @ np.asarray(a, dtype=float) + kappa)
 
 
 def bounds_half_spaces(lower, upper, inflation: float, keep_inside: bool = False):

@@ -88,6 +88,28 @@ from tcbf_drake.safety.formulations import ThrustVectorSet, _e_R, circulation_pu
 THRUST_ROW_COSINE = 0.34
 
 
+def braking_thrust_set(params, gains, rotor_floor: float = 0.0, max_tilt_deg: float = 45.0):
+    """The QP's :class:`ThrustVectorSet`: floor ``max(rotor_floor, thrust_floor)`` g, the tilt
+    limit, and the ceiling ``thrust_ceiling · g`` (``thrust_fraction`` of the rotors' total)."""
+    ceiling = gains.thrust_ceiling * params.mass * params.gravity / params.max_thrust
+    return ThrustVectorSet(
+        floor_fraction=max(rotor_floor, gains.thrust_floor),
+        max_tilt_deg=max_tilt_deg,
+        thrust_fraction=min(ceiling, 1.0),
+    )
+
+
+def _fit_scale(base, d, lo, hi) -> float:
+    """The largest ``s ∈ [0, 1]`` with ``lo ≤ base + s d ≤ hi`` per rotor (``base`` inside)."""
+    s = 1.0
+    for b_i, d_i in zip(base.tolist(), d.tolist(), strict=True):
+        if d_i > 0.0 and b_i + d_i > hi:
+            s = min(s, max(0.0, (hi - b_i) / d_i))
+        elif d_i < 0.0 and b_i + d_i < lo:
+            s = min(s, max(0.0, (lo - b_i) / d_i))
+    return s
+
+
 @dataclass
 class BrakingGains:
     """Gains of the ``braking`` formulation (module docstring; scenario ``filter`` fields of the
@@ -112,6 +134,12 @@ class BrakingGains:
             lowest thrust of the owned realisation, as a fraction of ``g`` (resp. ``m g``); above
             the rotor floor so that the rotors keep moment authority (at the rotor floor's
             thrust every rotor sits at its floor and no moment is left).
+        speed_smoothing: ``σ`` [m/s] of the barrier's smooth approach speed
+            (:mod:`tcbf_drake.core.braking`).
+        thrust_ceiling: the largest specific thrust ``‖a + g e3‖`` of the QP's set, as a
+            fraction of ``g`` (the filter never commands more than this, whatever the nominal
+            asks: measured, an SE(3) nominal held back by the filter for seconds asked for
+            23 m/s² once released and flew the vehicle out of the world at 12 m/s).
     """
 
     a_brake: float = 3.0
@@ -130,6 +158,8 @@ class BrakingGains:
     target_rate: float = 60.0
     feedforward_rate: float = 5.0
     thrust_floor: float = 0.5
+    speed_smoothing: float = 0.2
+    thrust_ceiling: float = 2.0
 
     def validate(self) -> None:
         for name in (
@@ -142,6 +172,8 @@ class BrakingGains:
             "intent_horizon",
             "rate_envelope",
             "k_envelope",
+            "speed_smoothing",
+            "thrust_ceiling",
         ):
             value = getattr(self, name)
             if not (isinstance(value, int | float) and math.isfinite(value) and value > 0):
@@ -172,7 +204,7 @@ class BrakingFormulation:
         gains: :class:`BrakingGains` (its ``a_brake``/``k_brake``/``epsilon`` are the
             barrier's; the others are read here).
         thrust_set: :class:`ThrustVectorSet` (the QP's input set on ``a``; default: the
-            default set with the floor ``gains.thrust_floor``).
+            :func:`braking_thrust_set` of ``gains``).
 
     Raises:
         ValueError: the thrust-vector set does not contain the ball ``‖a‖ ≤ a_b + ε`` (a row
@@ -191,7 +223,7 @@ class BrakingFormulation:
         self.barrier = barrier
         self.params = params
         self.period = float(period)
-        self.thrust_set = thrust_set or ThrustVectorSet(floor_fraction=self.gains.thrust_floor)
+        self.thrust_set = thrust_set or braking_thrust_set(params, self.gains)
         self.G, self.h, self.vertices = self.thrust_set.polytope(
             params.mass, params.gravity, params.max_thrust
         )
@@ -319,6 +351,7 @@ class BrakingFormulation:
                 bar.a_brake,
                 bar.k,
                 bar.epsilon,
+                bar.sigma,
             ),
             "target": (float(gn.circulation), float(gn.realisable_weight), self._max_step),
             "own": (
@@ -443,19 +476,22 @@ class BrakingFormulation:
         return u, self.error_of(x2, u, a), mem, False
 
     def fit_rotor_box(self, u):
-        """``u`` with its moments scaled by the largest ``s ∈ [0, 1]`` that keeps every rotor in
-        ``[ω²_lo, ω²_max]`` at its thrust (the thrust first clipped to the box's range), so that
-        the mixer never clips the owned input into a thrust it was not asked for (at low
-        thrust the box leaves little moment authority)."""
+        """``u`` fitted into the rotor box ``[ω²_lo, ω²_max]`` with the priorities of a mixer
+        that keeps the attitude: the thrust clipped to ``[f_lo, f_hi]``; then the yaw moment
+        scaled by the largest ``s_z ∈ [0, 1]`` that fits; if roll and pitch
+        alone still do not fit, they are scaled too (``M_z = 0``). So the mixer never clips
+        the owned input into a thrust or a roll it was not asked for (at low thrust the box
+        leaves little moment authority, and yaw, through the rotor drag, costs the most;
+        measured: scaling all three moments together let a yaw command starve roll and pitch,
+        and the vehicle tilted past 90°; raising the thrust for moment room instead kept the
+        vehicle from descending under an overhang)."""
+        Minv, lo, hi = self._Minv, self._w2_lo, self._w2_hi
         f = min(max(float(u[0]), self._f_lo), self._f_hi)
-        base = self._Minv[:, 0] * f  # ω² of the thrust alone
-        dm = self._Minv[:, 1:] @ u[1:4]  # ω² per unit s of the moments
-        s = 1.0
-        for lo_i, hi_i, b_i, d_i in zip(
-            (self._w2_lo,) * 4, (self._w2_hi,) * 4, base.tolist(), dm.tolist(), strict=True
-        ):
-            if d_i > 0.0 and b_i + d_i > hi_i:
-                s = min(s, max(0.0, (hi_i - b_i) / d_i))
-            elif d_i < 0.0 and b_i + d_i < lo_i:
-                s = min(s, max(0.0, (lo_i - b_i) / d_i))
-        return np.array([f, s * u[1], s * u[2], s * u[3]])
+        dxy = Minv[:, 1] * u[1] + Minv[:, 2] * u[2]  # ω² of roll and pitch per rotor
+        base = Minv[:, 0] * f
+        dz = Minv[:, 3] * u[3]
+        s_xy = _fit_scale(base, dxy, lo, hi)
+        if s_xy < 1.0:  # roll and pitch alone do not fit: scale them, no yaw
+            return np.array([f, s_xy * u[1], s_xy * u[2], 0.0])
+        s_z = _fit_scale(base + dxy, dz, lo, hi)
+        return np.array([f, u[1], u[2], s_z * u[3]])

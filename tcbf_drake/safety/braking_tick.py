@@ -32,7 +32,7 @@ from tcbf_drake.safety.braking import THRUST_ROW_COSINE
 
 
 @_jit
-def braking_rows(x2, c, rho, pn, po, a_b, k, eps, A, b, b1):
+def braking_rows(x2, c, rho, pn, po, a_b, k, eps, sigma, A, b, b1):
     """Rows (B3) of :class:`~tcbf_drake.core.braking.BrakingBarrier`: spheres ``(c, rho)``
     then half-spaces ``(pn, po)``."""
     vx, vy, vz = x2[3], x2[4], x2[5]
@@ -57,12 +57,14 @@ def braking_rows(x2, c, rho, pn, po, a_b, k, eps, A, b, b1):
             kap = 0.0
             s = n0 * x2[0] + n1 * x2[1] + n2 * x2[2] - po[j]
         u = -vn
-        q = max(0.0, u)
-        b1[i] = s - q * q / (2.0 * a_b)
-        A[i, 0], A[i, 1], A[i, 2] = q * n0, q * n1, q * n2
-        bi = -a_b * (k * b1[i] - u) - q * kap
+        r = math.sqrt(u * u + sigma * sigma)
+        Q = 0.5 * (u + r)
+        G = Q * Q / r
+        b1[i] = s - Q * Q / (2.0 * a_b)
+        A[i, 0], A[i, 1], A[i, 2] = G * n0, G * n1, G * n2
+        bi = -a_b * (k * b1[i] - u) - G * kap
         if eps != 0.0:
-            bi = bi + q * eps
+            bi = bi + G * eps
         b[i] = bi
 
 
@@ -141,18 +143,37 @@ def _own_input(x2, a, A, b, a_prev, has_prev, m, g, J, kR, kW, cap, dt, f_lo, f_
 
 
 @_jit
+def _fit_scale(base, d, lo, hi):
+    """:func:`tcbf_drake.safety.braking._fit_scale`."""
+    s = 1.0
+    for i in range(4):
+        if d[i] > 0.0 and base[i] + d[i] > hi:
+            s = min(s, max(0.0, (hi - base[i]) / d[i]))
+        elif d[i] < 0.0 and base[i] + d[i] < lo:
+            s = min(s, max(0.0, (lo - base[i]) / d[i]))
+    return s
+
+
+@_jit
 def _fit_rotor_box(u, Minv, w2_lo, w2_hi, f_lo, f_hi):
     """:meth:`BrakingFormulation.fit_rotor_box`, in place."""
     f = min(max(u[0], f_lo), f_hi)
-    s = 1.0
+    dxy = np.empty(4)
+    dz = np.empty(4)
     for i in range(4):
-        base = Minv[i, 0] * f
-        dm = Minv[i, 1] * u[1] + Minv[i, 2] * u[2] + Minv[i, 3] * u[3]
-        if dm > 0.0 and base + dm > w2_hi:
-            s = min(s, max(0.0, (w2_hi - base) / dm))
-        elif dm < 0.0 and base + dm < w2_lo:
-            s = min(s, max(0.0, (w2_lo - base) / dm))
-    u[0], u[1], u[2], u[3] = f, s * u[1], s * u[2], s * u[3]
+        dxy[i] = Minv[i, 1] * u[1] + Minv[i, 2] * u[2]
+        dz[i] = Minv[i, 3] * u[3]
+    base = np.empty(4)
+    for i in range(4):
+        base[i] = Minv[i, 0] * f
+    s_xy = _fit_scale(base, dxy, w2_lo, w2_hi)
+    if s_xy < 1.0:
+        u[0], u[1], u[2], u[3] = f, s_xy * u[1], s_xy * u[2], 0.0
+        return
+    for i in range(4):
+        base[i] += dxy[i]
+    s_z = _fit_scale(base, dz, w2_lo, w2_hi)
+    u[0], u[3] = f, s_z * u[3]
 
 
 @_jit
@@ -177,7 +198,7 @@ def _envelope(x2, J, Jinv, cos_env, rate_env, k, C, d):
 
 @_jit
 def braking_tick(
-    x2, u_nom, a_in, has_a, mem, c, rho, pn, po, a_b, k, eps, G, h, center, reach, kappa,
+    x2, u_nom, a_in, has_a, mem, c, rho, pn, po, a_b, k, eps, sigma, G, h, center, reach, kappa,
     beta, max_step, m, g, J, Jinv, kR, kW, cap, dt, f_lo, f_hi, rise, fall, tau, cos_tilt,
     cos_env, rate_env, k_env, Minv, w2_lo, w2_hi, tol, V, prune, full, A, b, b1, u_out, tel,
 ):  # fmt: skip
@@ -194,7 +215,7 @@ def braking_tick(
         wn[0], wn[1], wn[2] = a_in[0], a_in[1], a_in[2]
     else:
         _intent(x2, u_nom, m, g, J, Jinv, tau, cos_tilt, wn)
-    braking_rows(x2, c, rho, pn, po, a_b, k, eps, A, b, b1)
+    braking_rows(x2, c, rho, pn, po, a_b, k, eps, sigma, A, b, b1)
     total = u_sum + wn[0] + wn[1] + wn[2] + mem[0] + mem[1] + mem[2] + mem[3]
     for i in range(x2.shape[0]):
         total += x2[i]
@@ -323,7 +344,7 @@ def warm_up() -> None:
     pn, po = np.array([[0.0, 0.0, 1.0]]), np.zeros(1)
     G, h = np.ones((2, 3)), np.ones(2)
     braking_tick(
-        x, np.ones(4), np.zeros(3), True, np.zeros(7), c, rho, pn, po, 3.0, 2.0, 1.0, G, h,
+        x, np.ones(4), np.zeros(3), True, np.zeros(7), c, rho, pn, po, 3.0, 2.0, 1.0, 0.2, G, h,
         np.zeros(3), np.ones(3), 0.5, 1.0, 0.1, 0.5, 9.81, J, J, 300.0, 35.0, 5.0, 0.002,
         1.0, 40.0, 0.2, 0.01, 0.1, 0.7, 0.5, 15.0, 20.0, np.eye(4), 0.1, 2.0, 1e-6,
         np.ones((3, 3)), True, True, np.zeros((2, 3)), np.zeros(2), np.zeros(2), np.zeros(4),

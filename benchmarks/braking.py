@@ -1,0 +1,235 @@
+"""The default (``braking``) formulation: its filter tick against the targets, and the
+formulations table with one column group per nominal controller.
+
+``python -m benchmarks.braking [--quick] [--out benchmarks/results]`` writes
+``braking.json`` and ``braking.md``:
+
+* **tick**: CPU time (``time.thread_time``) of one ``TcbfFilter.step`` of the braking
+  formulation at N = 10 and N = 200 spheres (plus the floor), on ticks recorded from the
+  default filtered flight with the LQR nominal (state, ``u_nom`` and the filter's memory at that
+  tick), interleaved with the acceleration formulation's tick on the same states and repeated;
+  median and p99 against the targets (≤ 40 µs, ≤ 200 µs), and the share of ticks whose
+  decision equals the reference filter's (``fast_paths=False``, every stage in full) to 1e-6.
+* **table**: every shipped scenario × formulation (``braking``, ``acceleration``, ``paper``,
+  ``backstep``) × controller (SE(3), LQR, the test suite's cascaded PD without ``a_nom``):
+  unsafe flights, collisions, ground contacts, slack flights, QP failures, goal reached, the
+  smallest inflated clearance, and the realisation error on the ticks where the filter was
+  engaged (braking: ``λ > 0``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import sys
+import time
+import warnings
+from pathlib import Path
+
+import numpy as np
+
+from tcbf_drake.builder import make_formulation, make_transfer
+from tcbf_drake.resources import scenarios_dir
+from tcbf_drake.safety.filter import FilterConfig, TcbfFilter
+from tcbf_drake.scenario import load_scenario
+from tcbf_drake.simulate import fly
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
+from pd_controller import CascadedPd  # noqa: E402  (the test suite's controller)
+
+from benchmarks.__main__ import machine, world_with_obstacles  # noqa: E402
+
+CONTROLLERS = {"se3": "se3", "lqr": "lqr", "pd": lambda params, sc: CascadedPd(params)}
+FORMULATIONS = ("braking", "acceleration", "paper", "backstep")
+TARGETS = {"median_us": 40.0, "p99_us": 200.0}
+
+
+def recorded(max_states: int):
+    """``(scenario, states, u_noms, memories)`` at ticks of the default filtered forest_demo
+    flight with the LQR where the filter was engaged or handing back, thinned."""
+    s = load_scenario("forest_demo")
+    r, _ = fly(s, controller="lqr")
+    lam = r.logs["memory"][0]
+    idx = np.flatnonzero(lam > 0)
+    idx = idx[np.linspace(0, len(idx) - 1, min(max_states, len(idx))).astype(int)]
+    idx = idx[(idx >= 1) & (idx + 1 < r.logs["state"].shape[1])]
+    X, U, Mem = r.logs["state"], r.logs["u_nom"], r.logs["memory"]
+    # the loggers publish at the end of a tick: state k pairs with the u_nom sampled at k+1,
+    # and the memory the tick reads is the one written at k
+    return s, X[:, idx].T, U[:, idx + 1].T, Mem[:, idx].T
+
+
+def bench_tick(Ns, repeats, quick) -> dict:
+    base, states, unoms, mems = recorded(20 if quick else 60)
+    rng = np.random.default_rng(0)
+    out = {}
+    for N in Ns:
+        s = world_with_obstacles(base, N, rng)
+        params = s.vehicle_params()
+        transfer = make_transfer(s, params)
+        filters, refs = {}, {}
+        for name in ("braking", "acceleration"):
+            sc = dataclasses.replace(s, filter=dataclasses.replace(base.filter, formulation=name))
+            filters[name] = TcbfFilter(make_formulation(sc, params, transfer))
+            refs[name] = TcbfFilter(
+                make_formulation(sc, params, transfer), config=FilterConfig(fast_paths=False)
+            )
+        mem_of = {"braking": list(mems), "acceleration": [None] * len(mems)}
+        for name, f in filters.items():  # warm-up (compilation, caches)
+            for x, u, mm in zip(states, unoms, mem_of[name], strict=True):
+                f.step(x, u, None, None, mm)
+        times = {name: [] for name in filters}
+        for _ in range(repeats):  # interleaved: both formulations on each state in turn
+            for k, (x, u) in enumerate(zip(states, unoms, strict=True)):
+                for name, f in filters.items():
+                    mm = mem_of[name][k]
+                    t0 = time.thread_time()
+                    f.step(x, u, None, None, mm)
+                    times[name].append((time.thread_time() - t0) * 1e6)
+        for name, f in filters.items():
+            exact = 0
+            for x, u, mm in zip(states, unoms, mem_of[name], strict=True):
+                a, b = f.filter(x, u, memory=mm), refs[name].filter(x, u, memory=mm)
+                exact += bool(
+                    np.max(np.abs(a["qp_solution"] - b["qp_solution"])) <= 1e-6
+                    and np.max(np.abs(a["u_safe"] - b["u_safe"])) <= 1e-6
+                )
+            t = np.asarray(times[name])
+            out[f"{name}/N={N}"] = {
+                "formulation": name,
+                "N": N,
+                "median_us": float(np.median(t)),
+                "p99_us": float(np.percentile(t, 99)),
+                "mean_us": float(t.mean()),
+                "max_us": float(t.max()),
+                "ticks": len(t),
+                "exact_fraction": exact / len(states),
+            }
+    return out
+
+
+def bench_table(quick) -> dict:
+    names = sorted(p.stem for p in scenarios_dir().glob("*.yaml"))
+    if quick:
+        names = names[:3]
+    rows = {}
+    for form in FORMULATIONS:
+        for ctrl, c in CONTROLLERS.items():
+            agg = {
+                "flights": 0,
+                "unsafe": [],
+                "collided": 0,
+                "ground": 0,
+                "slack_flights": 0,
+                "qp_failure_flights": 0,
+                "reached_goal": 0,
+                "min_clearance_inflated": np.inf,
+                "max_engaged_realisation_error": 0.0,
+                "p99_engaged_realisation_error": [],
+                "cpu_s": 0.0,
+            }
+            for n in names:
+                sc = load_scenario(n)
+                sc.filter.formulation = form
+                t0 = time.process_time()
+                with warnings.catch_warnings():
+                    warnings.simplefilter("ignore")
+                    r, _ = fly(sc, controller=c)
+                agg["cpu_s"] += time.process_time() - t0
+                m = r.metrics
+                agg["flights"] += 1
+                if not m.safe:
+                    agg["unsafe"].append(f"{n} ({m.unsafe_reason})")
+                agg["collided"] += m.collided
+                agg["ground"] += m.min_ground_clearance < 0
+                agg["slack_flights"] += m.slack_ticks > 0
+                agg["qp_failure_flights"] += m.qp_failures > 0
+                agg["reached_goal"] += m.reached_goal
+                agg["min_clearance_inflated"] = min(
+                    agg["min_clearance_inflated"], m.min_clearance_inflated
+                )
+                err = r.logs["realisation_error"][0]
+                engaged = (
+                    r.logs["memory"][0] > 0
+                    if "memory" in r.logs
+                    else r.logs["intervention"][0] > 0
+                )
+                if engaged.any():
+                    agg["max_engaged_realisation_error"] = max(
+                        agg["max_engaged_realisation_error"], float(err[engaged].max())
+                    )
+                    agg["p99_engaged_realisation_error"].append(
+                        float(np.percentile(err[engaged], 99))
+                    )
+            p99 = agg.pop("p99_engaged_realisation_error")
+            agg["median_flight_p99_engaged_realisation_error"] = (
+                float(np.median(p99)) if p99 else 0.0
+            )
+            rows[f"{form}/{ctrl}"] = agg
+            print(f"  {form:13s} {ctrl:4s} {json.dumps(agg, default=float)}", flush=True)
+    return rows
+
+
+def markdown(res) -> str:
+    lines = [
+        "| tick (CPU) | median | p99 | mean | max | target | exact (1e-6) |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for key, v in res["tick"].items():
+        tgt = "≤ 40 µs median, ≤ 200 µs p99" if v["formulation"] == "braking" else ""
+        met = ""
+        if v["formulation"] == "braking":
+            ok = v["median_us"] <= TARGETS["median_us"] and v["p99_us"] <= TARGETS["p99_us"]
+            met = " (met)" if ok else " (**not met**)"
+        lines.append(
+            f"| {key} | {v['median_us']:.1f} µs | {v['p99_us']:.1f} µs | {v['mean_us']:.1f} µs | "
+            f"{v['max_us']:.0f} µs | {tgt}{met} | {v['exact_fraction']:.0%} |"
+        )
+    lines += [
+        "",
+        "| formulation | controller | flights | unsafe | collisions | ground contacts | "
+        "slack flights | QP-failure flights | reached goal | min inflated clearance [m] | "
+        "engaged ‖e_a‖ max / median p99 [m/s²] |",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for key, v in res["table"].items():
+        form, ctrl = key.split("/")
+        lines.append(
+            f"| {form} | {ctrl} | {v['flights']} | {len(v['unsafe'])} | {v['collided']} | "
+            f"{v['ground']} | {v['slack_flights']} | {v['qp_failure_flights']} | "
+            f"{v['reached_goal']} | {v['min_clearance_inflated']:+.3f} | "
+            f"{v['max_engaged_realisation_error']:.1f} / "
+            f"{v['median_flight_p99_engaged_realisation_error']:.1f} |"
+        )
+    unsafe = [(k, v["unsafe"]) for k, v in res["table"].items() if v["unsafe"]]
+    if unsafe:
+        lines += ["", "Unsafe flights:", ""]
+        lines += [f"- {k}: {', '.join(u)}" for k, u in unsafe]
+    m = res["machine"]
+    lines += ["", f"Machine: {m['processor']}, {m['cpu_count']} cores; drake {m['drake']}."]
+    return "\n".join(lines) + "\n"
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--out", default="benchmarks/results")
+    ap.add_argument("--quick", action="store_true")
+    ap.add_argument("--no-table", action="store_true", help="only the tick")
+    args = ap.parse_args(argv)
+    from tcbf_drake import kernels
+
+    kernels.warm_up()
+    res = {"machine": machine()}
+    res["tick"] = bench_tick((10, 200), 3 if args.quick else 20, args.quick)
+    res["table"] = {} if args.no_table else bench_table(args.quick)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "braking.json").write_text(json.dumps(res, indent=1, default=float))
+    md = markdown(res)
+    (out / "braking.md").write_text(md)
+    print(md)
+
+
+if __name__ == "__main__":
+    main()
