@@ -316,6 +316,21 @@ def run_fly_command(args) -> int:
     viz.save_plots(out, scenario, nav, runs)
     print(f"scenario {scenario.name}, formulation {scenario.filter.formulation}")
     print(summary_table({k: r.metrics for k, r in runs.items()}))
+    filtered = runs.get("filtered")
+    if filtered is not None:  # say it in words: an unsafe filtered flight is never silent
+        m = filtered.metrics
+        if not m.safe:
+            print(f"UNSAFE: the filtered flight was not safe ({m.unsafe_reason})")
+        elif m.min_clearance_inflated < -1e-3:
+            print(
+                f"note: the filtered flight entered the filter's margin by "
+                f"{-m.min_clearance_inflated:.3f} m (inflated clearance), without contact"
+            )
+        if m.slack_ticks or m.qp_failures:
+            print(
+                f"note: the filter needed slack on {m.slack_ticks} ticks and fell back on "
+                f"{m.qp_failures} (the rows could not all be met there)"
+            )
     written = "metrics.json, replay.html, signals.npz, *.png"
     print(f"wrote {out}/ ({written})" + ("" if complete else ", INCOMPLETE (interrupted)"))
     if not complete:

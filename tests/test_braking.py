@@ -158,10 +158,12 @@ def test_bad_braking_gains_name_the_field(head_on, field, value, message):
 
 def test_the_floor_is_a_row(form, head_on):
     params = head_on.vehicle_params()
-    assert form.num_rows == len(head_on.obstacles) + 1
+    assert form.num_rows == len(head_on.obstacles) + 6  # the floor and, keep_inside, 5 faces
     # falling toward the floor at 2 m/s from 0.8 m: the floor row asks to brake upward
     x = hover([1.0, 1.0, 0.8], [0.0, 0.0, -2.0])
     A, b, b1 = form.rows(x)
+    floor_row = len(head_on.obstacles)
+    A, b, b1 = A[: floor_row + 1], b[: floor_row + 1], b1[: floor_row + 1]
     floor = params.body_radius + head_on.filter.margin
     Q = 0.5 * (2.0 + np.sqrt(4.0 + 0.04))
     assert np.isclose(b1[-1], 0.8 - floor - Q**2 / 6.0)
@@ -319,7 +321,7 @@ def test_certify_finds_no_violation_of_the_braking_rows(head_on):
 
     report, doc = certify(head_on, "braking", samples=3000, seed=3, tilt_max_deg=80.0)
     assert not report.violated and doc["violations"] == 0
-    assert doc["rows"] == {"spheres": 1, "half_spaces": 1}
+    assert doc["rows"] == {"spheres": 1, "half_spaces": 6}  # the floor, and keep_inside's 5
     # the samples are on the level set of the drawn row, and some are on the floor
     assert np.nanmax(np.abs(report.margins)) < np.inf
 

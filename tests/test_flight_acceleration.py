@@ -1,4 +1,5 @@
-"""Closed-loop flights of every shipped scenario in the default formulation (``acceleration``):
+"""Closed-loop flights of every shipped scenario in the ``acceleration`` formulation (pinned; the
+default is ``braking``, tests/test_flight_braking.py):
 the RRT* forests, the structured cases and the straight-line worlds whose nominal runs through
 the obstacles. The filtered flight must not collide, must never fall back (no QP failure),
 and must reach the goal; the filter must return ``u_nom`` exactly on every tick where the
@@ -27,7 +28,7 @@ _CACHE: dict = {}
 def flown(name):
     if name not in _CACHE:
         scenario = load_scenario(name)
-        assert scenario.filter.formulation == "acceleration"  # the default
+        scenario.filter.formulation = "acceleration"  # pinned (not the default any more)
         _CACHE[name] = (scenario, *fly_both(scenario))
     return _CACHE[name]
 
@@ -105,6 +106,7 @@ def test_deadlock_without_circulation_is_reported_not_hidden():
     equilibrium. The vehicle stops in front of the sphere, safe, and the metrics say that the
     goal was not reached."""
     scenario = load_scenario("head_on")
+    scenario.filter.formulation = "acceleration"
     scenario.filter.circulation = 0.0
     scenario.duration = 9.0
     _, filtered, _ = fly_both(scenario)

@@ -111,3 +111,17 @@ def test_keep_inside_keeps_the_vehicle_in_the_box(tmp_path):
     top = 4.0 - nav.params.body_radius - scenario.filter.margin
     assert z.max() <= top + 1e-3 and z.max() > top - 0.05
     assert result.metrics.safe and not np.any(result.logs["status"] > 0)
+
+
+def test_deadlock_breaking_frees_the_head_on_approach():
+    """Head-on at a sphere: without the deadlock breaking (κ = 0) the braking filter stops the
+    vehicle in front of it, at rest, safe, and the metrics say the goal was missed; with the
+    default κ the same flight reaches the goal."""
+    scenario = load_scenario("head_on")
+    scenario.filter.braking.circulation = 0.0
+    stuck, _ = fly(scenario)
+    m = stuck.metrics
+    assert m.safe and not m.reached_goal and m.final_goal_error > 3.0
+    assert np.linalg.norm(stuck.logs["state"][3:6, -1]) < 0.05
+    free, _ = fly(load_scenario("head_on"))
+    assert free.metrics.safe and free.metrics.reached_goal

@@ -113,7 +113,8 @@ def test_signals_npz(fly_overhang):
         for sig in ("status", "slack", "b2", "min_b2", "active_rows", "intervention"):
             assert f"filtered/{sig}" in keys
         assert "nominal/status" not in keys
-        assert z["filtered/b2"].shape[0] == 1  # one obstacle
+        # the kept barriers: the one obstacle, the floor and (keep_inside) the box's 5 faces
+        assert z["filtered/b2"].shape[0] == 1 + 6
 
 
 def test_replay_and_plots(fly_overhang, capsys):
