@@ -756,8 +756,19 @@ def _describe_state(x, scenario, params, row, k_b1):
     """Readable numbers of a state for the report (obstacle ``row``'s d, b1, angle)."""
     x = np.asarray(x, dtype=float)
     p, v = x[qs.P], x[qs.V]
-    if row >= len(scenario.centers):  # a half-space row (the floor): the formulation describes it
-        return {"obstacle": int(row), "tilt_deg": float(tilt_deg(x)[0])}
+    if row >= len(scenario.centers):  # a half-space row (the floor): its own numbers
+        R = x[qs.R].reshape(3, 3)
+        return {
+            "obstacle": int(row),
+            "p": p.tolist(),
+            "v": v.tolist(),
+            "Omega": x[qs.W].tolist(),
+            "R": R.tolist(),
+            "speed": float(np.linalg.norm(v)),
+            "tilt_deg": float(tilt_deg(x)[0]),
+            "angle_deg": float(body_z_angle_deg(np.array([0.0, 0.0, 1.0]), R[:, 2])[0]),
+            "half_space": True,  # no centre: its signed distance is in the formulation's part
+        }
     c = scenario.centers[row]
     rho = float(scenario.inflated_radii(params)[row])
     d = p - c
@@ -915,10 +926,15 @@ def format_report(doc: dict) -> str:
         lines += [
             f"  worst sample: margin {_fmt_margin(w['margin'])} on row {w['row']} "
             f"(sample {w['index']}), angle {w['angle_deg']:.2f} deg, tilt {w['tilt_deg']:.2f} deg, "
-            f"|v| {w['speed']:.3f} m/s, b1 {w['b1']:.2e}",
+            f"|v| {w['speed']:.3f} m/s"
+            + (f", b1 {w['b1']:.2e}" if "b1" in w else ", a half-space row"),
             f"    p {_fmt_vec(w['p'])}  v {_fmt_vec(w['v'])}  Omega {_fmt_vec(w['Omega'])}",
-            f"    R e3 {_fmt_vec(np.asarray(w['R'])[:, 2])}  |p - c| {w['distance_to_center']:.4f}"
-            f" m (rho {w['inflated_radius']:.4f} m)",
+            f"    R e3 {_fmt_vec(np.asarray(w['R'])[:, 2])}"
+            + (
+                f"  |p - c| {w['distance_to_center']:.4f} m (rho {w['inflated_radius']:.4f} m)"
+                if "distance_to_center" in w
+                else f"  signed distance {w.get('signed_distance', float('nan')):.4f} m"
+            ),
         ]
     hist = doc["histogram"]
     if hist is not None:
@@ -940,7 +956,8 @@ def format_report(doc: dict) -> str:
         lines.append(
             f"  falsifier: {fz['starts']} descents, {fz['evaluations']} evaluations: margin "
             f"{_fmt_margin(fz['margin'])} on row {fz['row']} ({word} the sampled worst), angle "
-            f"{fz['angle_deg']:.2f} deg, tilt {fz['tilt_deg']:.2f} deg, b1 {fz['b1']:.2e}"
+            f"{fz['angle_deg']:.2f} deg, tilt {fz['tilt_deg']:.2f} deg"
+            + (f", b1 {fz['b1']:.2e}" if "b1" in fz else ", a half-space row")
         )
     lines.append("  result: " + ("VIOLATED" if doc["violated"] else "no violation found"))
     return "\n".join(lines)

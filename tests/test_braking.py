@@ -344,3 +344,16 @@ def test_certify_does_find_violations_of_a_braking_budget_the_set_cannot_give(he
     finally:
         del cert.CERTIFY_FORMULATIONS["braking_narrow_test"]
     assert report.violated and doc["violations"] > 0
+
+
+def test_certify_reports_a_floor_row_in_words(head_on):
+    """The report of a worst case on a half-space row (no centre) prints without error."""
+    from tcbf_drake.certify import _describe_state, format_report, json_safe
+
+    x = hover([2.0, 2.0, 0.4])
+    d = json_safe(_describe_state(x, head_on, head_on.vehicle_params(), 1, 1.0))
+    assert d["half_space"] and d["speed"] == 0.0
+    _, doc = __import__("tcbf_drake.certify").certify.certify(head_on, "braking", samples=200)
+    doc["worst"].update(d)
+    doc["worst"].pop("b1", None)
+    assert "a half-space row" in format_report(doc)
