@@ -151,9 +151,7 @@ def bench_table(quick) -> dict:
                 )
                 err = r.logs["realisation_error"][0]
                 engaged = (
-                    r.logs["memory"][0] > 0
-                    if "memory" in r.logs
-                    else r.logs["intervention"][0] > 0
+                    r.logs["memory"][0] > 0 if "memory" in r.logs else r.logs["intervention"][0] > 0
                 )
                 if engaged.any():
                     agg["max_engaged_realisation_error"] = max(

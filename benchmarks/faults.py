@@ -51,15 +51,23 @@ LEVELS = {
 }
 
 
+#: The largest bound the braking formulation's default thrust set has room for (a_b + ε = 4 of a
+#: 4.9 m/s² ball): the levels' bounds are capped at it there.
+BRAKING_MAX_BOUND = 0.9
+
+
 def fly_one(job):
     """One filtered flight; returns its row (runs in a worker process)."""
     from tcbf_drake.scenario import load_scenario, set_param, validate_scenario
     from tcbf_drake.simulate import fly
     from tcbf_drake.viz import first_collision
 
-    name, level, seed, with_bound = job
+    name, level, seed, with_bound, formulation = job
     fields, bound = LEVELS[level]
     sc = load_scenario(name)
+    sc.filter.formulation = formulation
+    if formulation == "braking":  # its ball a_b + ε + bound must fit in the thrust set
+        bound = min(bound, BRAKING_MAX_BOUND)
     for key, value in fields.items():
         set_param(sc, f"disturbances.{key}", value)
     sc.disturbances.seed = seed
@@ -80,6 +88,11 @@ def fly_one(job):
         flag_t = float(logs["certificate_violated_t"][np.argmax(flags[0] > 0.5)])
     return {
         "scenario": name,
+        "formulation": formulation,
+        "bound_value": bound if with_bound else 0.0,
+        "safe": bool(m.safe),
+        "unsafe_reason": m.unsafe_reason,
+        "min_ground_clearance": m.min_ground_clearance,
         "level": level,
         "seed": seed,
         "bound": bool(with_bound),
@@ -98,9 +111,10 @@ def fly_one(job):
 
 def table(rows) -> str:
     lines = [
-        "| stress | bound in the certificate | flights | collisions | warned | warned before "
-        "contact | min clearance [m] | reached goal | QP failures | max ‖d̂‖ [m/s²] |",
-        "|---|---|---|---|---|---|---|---|---|---|",
+        "| stress | bound in the certificate | flights | unsafe | collisions | ground contacts | "
+        "warned | warned before contact | min clearance [m] | reached goal | QP failures | "
+        "max ‖d̂‖ [m/s²] |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for level, (_, bound) in LEVELS.items():
         for with_bound in (False, True):
@@ -114,9 +128,13 @@ def table(rows) -> str:
                 for r in col
                 if r["first_warning"] is not None and r["first_warning"] < r["first_contact"]
             ]
-            label = f"{bound:g} m/s²" if with_bound else "none (0)"
+            b = rs[0].get("bound_value", bound)
+            label = f"{b:g} m/s²" if with_bound else "none (0)"
+            unsafe = sum(not r.get("safe", not r["collided"]) for r in rs)
+            ground = sum(r.get("min_ground_clearance", 1.0) < 0 for r in rs)
             lines.append(
-                f"| {level} | {label} | {len(rs)} | {len(col)} | {len(warned)} | "
+                f"| {level} | {label} | {len(rs)} | {unsafe} | {len(col)} | {ground} | "
+                f"{len(warned)} | "
                 f"{len(before)}/{len(col)} | {min(r['min_clearance'] for r in rs):+.3f} | "
                 f"{sum(r['reached_goal'] for r in rs)} | {sum(r['qp_failures'] for r in rs)} | "
                 f"{max(r['max_disturbance_estimate'] for r in rs):.2f} |"
@@ -129,10 +147,19 @@ def main(argv=None) -> int:
     ap.add_argument("--seeds", type=int, default=5)
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--out", default=str(Path(__file__).resolve().parent / "results"))
+    ap.add_argument(
+        "--formulation",
+        default="acceleration",
+        help="the filter's formulation (default acceleration: the table in README; braking "
+        "caps the bounds at BRAKING_MAX_BOUND)",
+    )
+    ap.add_argument("--levels", default=",".join(LEVELS), help="stress levels, comma-separated")
+    ap.add_argument("--name", default="faults", help="output file stem")
     args = ap.parse_args(argv)
+    levels = [lv for lv in args.levels.split(",") if lv]
     jobs = [
-        (name, level, seed, with_bound)
-        for level in LEVELS
+        (name, level, seed, with_bound, args.formulation)
+        for level in levels
         for with_bound in (False, True)
         for name in SCENARIOS
         for seed in range(args.seeds)
@@ -143,16 +170,16 @@ def main(argv=None) -> int:
     wall = time.perf_counter() - t0
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    (out / "faults.json").write_text(
+    (out / f"{args.name}.json").write_text(
         json.dumps({"levels": {k: v[0] for k, v in LEVELS.items()}, "rows": rows}, indent=1)
     )
     md = table(rows)
-    (out / "faults.md").write_text(
+    (out / f"{args.name}.md").write_text(
         f"{md}\n\n{len(rows)} flights on {', '.join(SCENARIOS)}, {args.seeds} seeds, "
         f"{wall:.0f} s wall on {args.workers} workers.\n"
     )
     print(md)
-    print(f"{len(rows)} flights, {wall:.0f} s; wrote {out}/faults.json and faults.md")
+    print(f"{len(rows)} flights, {wall:.0f} s; wrote {out}/{args.name}.json and .md")
     return 0
 
 

@@ -1,4 +1,5 @@
-"""Live mode: meshcat sliders for the CBF gains, the margin and the formulation; moving one
+"""Live mode: meshcat sliders for the CBF gains (the paper's ``k_b1``, ``k_b2``; the default
+braking formulation's ``a_brake``, ``k_brake``), the margin and the formulation; moving one
 re-flies the filtered flight and republishes the replay (``tcbf-drake fly --serve``, and the
 quick-start notebook).
 
@@ -46,6 +47,8 @@ SLIDERS = (
     Slider("k_b2 [1/s] (gains)", "gains", "k_b2", 0.1, 12.0, 0.1),
     Slider("margin [m] (filter, rho_i)", "filter", "margin", 0.0, 0.5, 0.01),
     Slider("mu [1/s^3] (backstep)", "filter", "mu", 0.1, 20.0, 0.1),
+    Slider("a_brake [m/s^2] (braking)", "filter.braking", "a_brake", 0.5, 3.9, 0.1),
+    Slider("k_brake [1/s] (braking)", "filter.braking", "k_brake", 0.2, 10.0, 0.1),
     Slider(
         "formulation (" + ", ".join(f"{i} {n}" for i, n in enumerate(FORMULATIONS)) + ")",
         "filter",
@@ -57,15 +60,22 @@ SLIDERS = (
 )
 
 
+def _section(scenario: Scenario, s: Slider):
+    obj = scenario
+    for part in s.section.split("."):  # "filter.braking": a nested section
+        obj = getattr(obj, part)
+    return obj
+
+
 def _get(scenario: Scenario, s: Slider) -> float:
-    value = getattr(getattr(scenario, s.section), s.field)
+    value = getattr(_section(scenario, s), s.field)
     return float(FORMULATIONS.index(value)) if s.field == "formulation" else float(value)
 
 
 def _set(scenario: Scenario, s: Slider, value: float) -> None:
     if s.field == "formulation":
         value = FORMULATIONS[int(round(min(max(value, s.lo), s.hi)))]
-    setattr(getattr(scenario, s.section), s.field, value)
+    setattr(_section(scenario, s), s.field, value)
 
 
 class LiveSession:

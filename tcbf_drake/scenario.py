@@ -119,8 +119,9 @@ class FilterSection(FilterConfig):
     (see :func:`tcbf_drake.safety.filter.rotor_polytope`; in the acceleration formulation, the
     lowest vertical specific thrust as a fraction of g).
 
-    ``formulation``: ``acceleration`` (default; the QP solves for the thrust vector, see
-    :mod:`tcbf_drake.safety.formulations`) or ``paper`` (the paper's QP on ``(f, M)``).
+    ``formulation``: ``braking`` (default; :mod:`tcbf_drake.safety.braking`), ``acceleration``
+    (the QP solves for the thrust vector, see :mod:`tcbf_drake.safety.formulations`) or
+    ``paper`` (the paper's QP on ``(f, M)``).
     ``epsilon`` [m/s²]: the bound on the realisation error compensated in the acceleration
     formulation's rows; ``max_tilt_deg``: the tilt limit of its thrust-vector set.
     ``formulation: backstep`` is the backstepped barrier of :mod:`tcbf_drake.core.backstep`
@@ -501,6 +502,10 @@ def validate_scenario(s: Scenario) -> Scenario:
     rho = np.maximum(s.inflated_radii(params), s.planner_radii(params))
     inflation = params.body_radius + s.filter.margin
     for label, p in (("start", start), ("goal", goal)):
+        if np.any(p < lo) or np.any(p > hi):
+            raise ScenarioError(
+                f"{label}: {p.tolist()} is outside the bounds [{lo.tolist()}, {hi.tolist()}]"
+            )
         if p[2] < lo[2] + inflation and label == "start":
             raise ScenarioError(
                 f"start: {p.tolist()} is within the inflated ground (z < {lo[2] + inflation:.3f}"
@@ -513,10 +518,6 @@ def validate_scenario(s: Scenario) -> Scenario:
                     "filter.margin) of a face of the bounds box, which bounds.keep_inside "
                     "makes an obstacle; move it inward or set bounds.keep_inside: false"
                 )
-        if np.any(p < lo) or np.any(p > hi):
-            raise ScenarioError(
-                f"{label}: {p.tolist()} is outside the bounds [{lo.tolist()}, {hi.tolist()}]"
-            )
         if len(s.obstacles):
             d = np.linalg.norm(s.centers - p, axis=1) - rho
             i = int(np.argmin(d))

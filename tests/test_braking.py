@@ -357,3 +357,24 @@ def test_certify_reports_a_floor_row_in_words(head_on):
     doc["worst"].update(d)
     doc["worst"].pop("b1", None)
     assert "a half-space row" in format_report(doc)
+
+
+@pytest.mark.parametrize(
+    "start, keep, message",
+    [
+        ([1.0, 5.0, 0.2], True, "within the inflated ground"),
+        ([0.2, 5.0, 2.0], True, "of a face of the bounds box"),
+        ([0.2, 5.0, 2.0], False, None),  # keep_inside off: only the ground is an obstacle
+    ],
+)
+def test_a_start_inside_an_inflated_face_is_refused(head_on, start, keep, message):
+    sc = dataclasses.replace(
+        head_on,
+        start=start,
+        bounds=dataclasses.replace(head_on.bounds, keep_inside=keep),
+    )
+    if message is None:
+        validate_scenario(sc)
+    else:
+        with pytest.raises(ScenarioError, match=message):
+            validate_scenario(sc)
