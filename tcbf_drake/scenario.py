@@ -366,6 +366,12 @@ REQUIRED = ("name", "bounds", "start", "goal", "obstacles")
 PLANNERS = ("rrt_star", "straight")
 
 
+#: [m] Positions (bounds, start, goal, obstacle centres) and radii must lie within this of the
+#: origin: beyond ~1e154 m the barriers' squared distances overflow and the filter would fall
+#: back on every tick, silently (issue 28); a world of ±1000 km is far past any use.
+MAX_COORDINATE_M = 1e6
+
+
 def _vec3(value, field_name):
     try:
         arr = np.asarray(value, dtype=float)
@@ -373,6 +379,10 @@ def _vec3(value, field_name):
         raise ScenarioError(f"{field_name}: expected 3 numbers, got {value!r}") from None
     if arr.shape != (3,) or not np.all(np.isfinite(arr)):
         raise ScenarioError(f"{field_name}: expected 3 finite numbers, got {value!r}")
+    if np.any(np.abs(arr) > MAX_COORDINATE_M):
+        raise ScenarioError(
+            f"{field_name}: every coordinate must be within ±{MAX_COORDINATE_M:g} m, got {value!r}"
+        )
     return arr
 
 
@@ -429,8 +439,10 @@ def validate_scenario(s: Scenario) -> Scenario:
     start, goal = _vec3(s.start, "start"), _vec3(s.goal, "goal")
     for i, ob in enumerate(s.obstacles):
         _vec3(ob.center, f"obstacles[{i}].center")
-        if not (np.isfinite(ob.radius) and ob.radius > 0):
-            raise ScenarioError(f"obstacles[{i}].radius: must be > 0, got {ob.radius}")
+        if not (np.isfinite(ob.radius) and 0 < ob.radius <= MAX_COORDINATE_M):
+            raise ScenarioError(
+                f"obstacles[{i}].radius: must be in (0, {MAX_COORDINATE_M:g}] m, got {ob.radius}"
+            )
     if s.duration is not None:
         _finite_in(s.duration, "duration", 0.0, MAX_DURATION_S, unit=" s")
     if s.filter.solver not in SOLVERS:

@@ -378,3 +378,15 @@ def test_a_start_inside_an_inflated_face_is_refused(head_on, start, keep, messag
     else:
         with pytest.raises(ScenarioError, match=message):
             validate_scenario(sc)
+
+
+@pytest.mark.parametrize("field", ["center", "radius"])
+def test_huge_obstacles_are_refused_not_silently_unfiltered(head_on, field):
+    """An obstacle centre or radius of 1e160 m used to overflow the barriers and make the filter
+    fall back on every tick while `fly` exited 0 (issue 28): now refused with the field."""
+    from tcbf_drake.scenario import Obstacle
+
+    ob = Obstacle([5.0, 5.0, 1e160], 0.8) if field == "center" else Obstacle([5.0, 5.0, 2.0], 1e160)
+    sc = dataclasses.replace(head_on, obstacles=[ob])
+    with pytest.raises(ScenarioError, match=rf"obstacles\[0\]\.{field}"):
+        validate_scenario(sc)
