@@ -867,10 +867,20 @@ def certify(
         "scenario": scenario.name,
         "formulation": formulation,
         "input_set": input_set,
-        "rotor_floor": (0.0 if formulation == "paper" else scenario.filter.rotor_floor)
+        "rotor_floor": (
+            0.0
+            if formulation == "paper"
+            else max(scenario.filter.rotor_floor, scenario.filter.braking.thrust_floor)
+            if formulation == "braking"
+            else scenario.filter.rotor_floor
+        )
         if rotor_floor is None
         else float(rotor_floor),
-        "epsilon": scenario.filter.epsilon if formulation == "acceleration" else None,
+        "epsilon": scenario.filter.epsilon
+        if formulation == "acceleration"
+        else scenario.filter.braking.epsilon
+        if formulation == "braking"
+        else None,
         "near": near,
         "pair_fraction": pair_fraction,
         "safe_only": bool(safe_only),

@@ -27,9 +27,12 @@ and accessors ``get_state_input_port()``, ``get_reference_input_port()``,
 ``get_u_nom_output_port()``. Optionally:
 
 * output port ``a_nom`` (3) (optional): the desired acceleration ``a`` [m/s²] in W, gravity
-  included (the SE(3) controller's ``F_d/m − g e3``), read by the ``acceleration`` formulation
-  of the filter; without it the filter uses the acceleration ``u_nom`` realises,
-  ``(f/m) R e3 − g e3``. Accessor ``get_a_nom_output_port()``.
+  included (the SE(3) controller's ``F_d/m − g e3``). The default ``braking`` formulation reads
+  it as a hint for its QP's target only (without it: the acceleration ``u_nom``'s moments steer
+  toward, :meth:`~tcbf_drake.safety.braking.BrakingFormulation.intent`); its safety does not
+  depend on it. The ``acceleration`` formulation needs it (without it, it uses the
+  acceleration ``u_nom`` realises, ``(f/m) R e3 − g e3``, and its correction can fight the
+  controller's attitude loop). Accessor ``get_a_nom_output_port()``.
  :class:`NominalController` provides all of that for a subclass
 that implements ``compute(x, r)`` (and the optional ``a_nom`` port when it also implements
 ``desired_acceleration(x, r)``); :func:`check_controller_contract` verifies any system.
