@@ -661,6 +661,16 @@ def acceleration_tick(
         thrust_vector_correction(x2, u_nom, wn, w, m, g, Jk, u_out)
         if not math.isfinite(u_out[0] + u_out[1] + u_out[2] + u_out[3]):
             return TICK_GENERAL
+    acceleration_telemetry(x2, u_nom, u_out, w, A, b, b1, m, g, tol, tel)
+    return TICK_DONE
+
+
+@_jit
+def acceleration_telemetry(x2, u_nom, u_out, w, A, b, b1, m, g, tol, tel):
+    """The telemetry of a hard-stage tick on the acceleration ``w`` (status, slack, min_b2,
+    active_rows, intervention, u_nom (4), b2 (N), qp_solution (3), realisation_error), shared
+    by :func:`acceleration_tick` and the braking formulation's tick."""
+    N = A.shape[0]
     fm = u_out[0] / m
     e0, e1, e2 = fm * x2[8] - w[0], fm * x2[11] - w[1], fm * x2[14] - g - w[2]
     err = math.sqrt(e0 * e0 + e1 * e1 + e2 * e2)
@@ -677,7 +687,6 @@ def acceleration_tick(
     tel[4] = _finite_norm_diff(u_out, u_nom)
     tel[9 + N], tel[10 + N], tel[11 + N] = w[0], w[1], w[2]
     tel[12 + N] = err if math.isfinite(err) else 1e300
-    return TICK_DONE
 
 
 @_jit

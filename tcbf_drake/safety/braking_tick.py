@@ -21,9 +21,9 @@ from tcbf_drake.kernels import (
     TICK_DONE,
     TICK_GENERAL,
     _e_R,
-    _finite_norm_diff,
     _jit,
     acceleration_push,
+    acceleration_telemetry,
     hard_stage,
     ldp_project,
     one_row,
@@ -311,22 +311,7 @@ def braking_tick(
                     u_out[1], u_out[2], u_out[3] = Mp[0], Mp[1], Mp[2]
         if not math.isfinite(u_out[0] + u_out[1] + u_out[2] + u_out[3]):
             return TICK_GENERAL
-    fm = u_out[0] / m
-    e0, e1, e2 = fm * x2[8] - w[0], fm * x2[11] - w[1], fm * x2[14] - g - w[2]
-    err = math.sqrt(e0 * e0 + e1 * e1 + e2 * e2)
-    active = 0
-    min_b2 = np.inf
-    for i in range(N):
-        if abs(A[i, 0] * w[0] + A[i, 1] * w[1] + A[i, 2] * w[2] - b[i]) <= tol:
-            active += 1
-        min_b2 = min(min_b2, b1[i])
-        tel[9 + i] = b1[i]
-    for j in range(4):
-        tel[5 + j] = u_nom[j]
-    tel[0], tel[1], tel[2], tel[3] = 0.0, 0.0, min_b2, float(active)
-    tel[4] = 0.0 if passed else _finite_norm_diff(u_out, u_nom)
-    tel[9 + N], tel[10 + N], tel[11 + N] = w[0], w[1], w[2]
-    tel[12 + N] = err if math.isfinite(err) else 1e300
+    acceleration_telemetry(x2, u_nom, u_out, w, A, b, b1, m, g, tol, tel)  # passed: 0 exactly
     tel[13 + N] = lam_new
     tel[14 + N], tel[15 + N], tel[16 + N] = tgt[0], tgt[1], tgt[2]
     tel[17 + N], tel[18 + N], tel[19 + N] = w[0], w[1], w[2]
