@@ -62,7 +62,12 @@ class FlightMetrics:
         min_clearance_true: [m] ``min_t min_i (‖p − c_i‖ − r_i − r_B)``; < 0 is a collision.
         min_clearance_inflated: [m] ``min_t min_i (‖p − c_i‖ − ρ_i)``: the set the filter
             enforces; < 0 eats into the filter margin, not (yet) into the obstacle.
-        min_b2: [m²/s] ``min_t min_i b2,i(x2)``, the paper's transferred barrier, eq. (8).
+        min_b2: [m²/s] ``min_t min_i b2,i(x2)``, the paper's transferred barrier, eq. (8) (on
+            the paper's exponential CBF: under another formulation it may dip below 0 while the
+            barrier that formulation keeps does not; see ``min_kept_barrier``).
+        min_kept_barrier: ``min_t`` of the filter's ``min_b2`` output, the barrier its
+            formulation keeps (braking: ``b1∘Π`` [m]; acceleration, paper: ``b2`` [m²/s];
+            backstep: ``b3``); NaN without the filter.
         reached_goal: ``‖p(T) − goal‖ ≤`` :data:`GOAL_TOLERANCE` at the end ``T``.
         final_goal_error: [m] ``‖p(T) − goal‖``.
         max_intervention: [input units: N and N m mixed] ``max_t ‖u_applied − u_nom‖``.
@@ -96,6 +101,7 @@ class FlightMetrics:
     min_clearance_true: float
     min_clearance_inflated: float
     min_b2: float
+    min_kept_barrier: float
     reached_goal: bool
     final_goal_error: float
     max_intervention: float
@@ -183,6 +189,9 @@ class FlightMetrics:
             min_clearance_true=float(np.min(clear_true)),
             min_clearance_inflated=float(np.min(clear_infl)),
             min_b2=float(np.min(b2)),
+            min_kept_barrier=float(np.min(logs.signals["min_b2"]))
+            if filtered and "min_b2" in logs.signals
+            else float("nan"),
             reached_goal=bool(final_err <= GOAL_TOLERANCE),
             final_goal_error=final_err,
             max_intervention=float(np.max(interv)),
@@ -305,6 +314,7 @@ SUMMARY_FIELDS = (
     "min_clearance_true",
     "min_clearance_inflated",
     "min_b2",
+    "min_kept_barrier",
     "reached_goal",
     "final_goal_error",
     "max_intervention",

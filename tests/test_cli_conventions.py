@@ -49,7 +49,9 @@ def test_results_on_stdout_progress_on_stderr_no_meshcat_url(tmp_path, capfd):
     assert "1.50 / 1.50 s simulated" in cap.err  # the simulator's monitor reached the end
     assert "Meshcat listening" not in cap.err + cap.out and "http://" not in cap.err + cap.out
     doc = strict_json((out / "metrics.json").read_text())
-    assert doc["complete"] is True and doc["notes"] == []
+    # the only non-finite value: the nominal flight has no filter, so no kept barrier
+    assert doc["complete"] is True
+    assert doc["notes"] == ["nominal.min_kept_barrier was nan (written as null)"]
     prov = doc["provenance"]
     assert prov["drake"].startswith("1.") and prov["numpy"] == np.__version__
     assert prov["ompl"] and prov["tcbf_drake"] and isinstance(prov["seed"], int)
