@@ -45,9 +45,10 @@ not change the solution.
 **Fast paths** (``FilterConfig.fast_paths``, on by default; each tested to give the reference
 result, tests/test_speed_equivalence.py): before the full hard-stage solve, the projection onto
 the single most violated row, accepted only if every other row and the input set then hold
-exactly (then it is the QP's minimizer); and, for the ``paper`` and ``acceleration``
-formulations on the closed-form sphere rows, the whole tick compiled
-(:func:`tcbf_drake.kernels.paper_tick`, :func:`~tcbf_drake.kernels.acceleration_tick`: rows,
+exactly (then it is the QP's minimizer); and, for the ``paper``, ``acceleration`` and
+``braking`` formulations, the whole tick compiled (:func:`tcbf_drake.kernels.paper_tick`,
+:func:`~tcbf_drake.kernels.acceleration_tick`,
+:func:`~tcbf_drake.safety.braking_tick.braking_tick`: rows,
 pass-through, the one-row path, the exact hard stage by NNLS, realisation, outputs), which
 hands every other case (non-finite data, an absurd nominal, the slack stage) to the general
 path below unchanged.

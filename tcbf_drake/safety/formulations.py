@@ -42,6 +42,12 @@ The protocol (duck-typed; see :class:`PaperFormulation` for the reference implem
   on the input applied at the previous tick (a dynamic extension); the filter then calls
   ``rows(x2, u_prev)`` with the ``u2`` it applied last (``initial_input`` before the first
   tick) and keeps it in its discrete state;
+* optionally ``memory_size = k`` with ``initial_memory`` (k) and
+  ``finish(x2, u_nom, w_nom, w, rows_met, memory, A, b, target) -> (u2, error, memory,
+  passed)``: a formulation that owns its realisation and keeps a memory between ticks (the
+  braking formulation's engagement weight); the filter keeps the memory as the last telemetry
+  entry, passes it to ``adjust_nominal(..., u_nom=, memory=)`` and ``finish``, and returns
+  ``u_nom`` bit for bit only when ``finish`` says ``passed``;
 * optionally ``rows_and_correction(x2, u_prev) -> (A, b, barrier, correction)``, with
   ``correction(w) -> (g, ∇g)`` a concave condition ``g(w) ≥ 0`` per row that the first-order
   rows relax: the filter then adds tangent cuts ``g(w_k) + ∇g(w_k)(w − w_k) ≥ 0`` at its
