@@ -604,7 +604,8 @@ def braking_rows(scenario: Scenario, params: QuadrotorParams, input_set: str, *,
     (B3) on ``a`` [m/s²] over its thrust-vector set (``rotor``), sampled on the zero level set
     ``b1_i = s_i − q_i²/(2 a_b) = 0`` of a drawn row ``i`` — an inflated sphere or the floor
     (and the box's faces with ``bounds.keep_inside``) — in closed form: for a direction ``n``
-    and a velocity ``v``, ``s_i = max(0, −n·v)²/(2 a_b)`` puts the state exactly on it.
+    and a velocity ``v``, ``s_i = Q(−n·v)²/(2 a_b)``
+    (:meth:`~tcbf_drake.core.braking.BrakingBarrier.braking_distance`) puts the state on it.
     Attitude and rates are sampled as for the other formulations (the rows do not read them:
     what they assume of the attitude loop is ``‖e_a‖ ≤ ε``, measured in flight, README).
     ``rotor_floor`` overrides the set's floor (as a fraction of ``g``)."""
@@ -625,12 +626,9 @@ def braking_rows(scenario: Scenario, params: QuadrotorParams, input_set: str, *,
         return A, b
 
     def place(i, n, v):
-        """A position on ``b1_i = 0`` for the direction ``n`` (sphere) or at random (plane)."""
-        q = np.maximum(0.0, -(n * v).sum(axis=1)) if i < N else None
-        if i < N:
-            s = q * q / (2.0 * bar.a_brake)
-            return bar.centers[i] + (bar.radii[i] + s)[:, None] * n
-        return None
+        """Positions on ``b1_i = 0`` of sphere ``i`` along the directions ``n`` (S, 3)."""
+        s = bar.braking_distance(-(n * v).sum(axis=1))
+        return bar.centers[i] + (bar.radii[i] + s)[:, None] * n
 
     def sample(count, rng, box):
         safe_only = box.get("safe_only", True)
@@ -650,8 +648,7 @@ def braking_rows(scenario: Scenario, params: QuadrotorParams, input_set: str, *,
                 else:  # a kept half-space n·p ≥ o: a point of the box at n·p = o + s
                     nrm = bar.normals[i - N]
                     p = rng.uniform(lo, hi, size=(int(sel.sum()), 3))
-                    q = np.maximum(0.0, -(v[sel] @ nrm))
-                    s = q * q / (2.0 * bar.a_brake)
+                    s = bar.braking_distance(-(v[sel] @ nrm))
                     p += (bar.offsets[i - N] + s - p @ nrm)[:, None] * nrm
                     X[sel, 0:3] = p
             keep = np.ones(batch, dtype=bool)
@@ -698,8 +695,8 @@ def braking_rows(scenario: Scenario, params: QuadrotorParams, input_set: str, *,
             else:
                 nrm = bar.normals[i - N]
                 p = np.clip(x0[0:3] + z[0:3], lo, hi)
-                q = max(0.0, -float(v @ nrm))
-                x[0:3] = p + (bar.offsets[i - N] + q * q / (2 * bar.a_brake) - p @ nrm) * nrm
+                s = float(bar.braking_distance(-float(v @ nrm)))
+                x[0:3] = p + (bar.offsets[i - N] + s - p @ nrm) * nrm
             if self.safe_only:
                 b1 = bar.value(x[0:3], x[3:6])
                 b1[i] = 0.0

@@ -322,8 +322,21 @@ def test_certify_finds_no_violation_of_the_braking_rows(head_on):
     report, doc = certify(head_on, "braking", samples=3000, seed=3, tilt_max_deg=80.0)
     assert not report.violated and doc["violations"] == 0
     assert doc["rows"] == {"spheres": 1, "half_spaces": 6}  # the floor, and keep_inside's 5
-    # the samples are on the level set of the drawn row, and some are on the floor
-    assert np.nanmax(np.abs(report.margins)) < np.inf
+
+
+def test_certify_samples_lie_on_the_braking_level_sets(head_on):
+    """Every sample is on b1_i = 0 of its drawn row (sphere or face) to rounding, inside the
+    safe set of the others, and every row is drawn."""
+    from tcbf_drake.certify import braking_rows
+
+    problem = braking_rows(head_on, head_on.vehicle_params(), "rotor")
+    bar = make_braking(head_on, head_on.vehicle_params()).barrier
+    box = {"speed_max": 3.0, "tilt_max_deg": 60.0, "rate_max": 2.0, "safe_only": True}
+    X, _, rows = problem.sample(500, np.random.default_rng(1), box)
+    b1 = np.array([bar.value(x[0:3], x[3:6]) for x in X])
+    np.testing.assert_allclose(b1[np.arange(len(X)), rows], 0.0, atol=1e-9)
+    assert np.all(np.delete(b1, rows + b1.shape[1] * np.arange(len(X))) >= -1e-9)
+    assert set(rows.tolist()) == set(range(bar.num_rows))
 
 
 def test_certify_does_find_violations_of_a_braking_budget_the_set_cannot_give(head_on):

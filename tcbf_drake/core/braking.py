@@ -132,6 +132,12 @@ class BrakingBarrier:
         Q = 0.5 * (u + r)
         return Q, Q * Q / r
 
+    def braking_distance(self, u):
+        """``Q(u)²/(2 a_b)`` [m]: the signed distance at which a state approaching at ``u``
+        [m/s] lies on ``b1 = 0`` (what ``certify`` samples on)."""
+        Q, _ = self._smooth(np.asarray(u, dtype=float))
+        return Q * Q / (2.0 * self.a_brake)
+
     def value(self, p, v):
         """``b1_i`` (B1) [m] per row."""
         s, _, u, _ = self.geometry(p, v)
