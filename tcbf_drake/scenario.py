@@ -502,15 +502,15 @@ def validate_scenario(s: Scenario) -> Scenario:
         raise ScenarioError(
             f"bounds.keep_inside: expected true or false, got {show(s.bounds.keep_inside)}"
         )
-    if s.filter.formulation in ("acceleration", "braking"):  # its thrust-vector set must exist
+    if s.filter.formulation == "acceleration":  # its thrust-vector set must exist
         try:
             ThrustVectorSet(
                 floor_fraction=s.filter.rotor_floor, max_tilt_deg=s.filter.max_tilt_deg
             ).polytope(params.mass, params.gravity, params.max_thrust)
         except ValueError as e:
             raise ScenarioError(f"filter.rotor_floor / filter.max_tilt_deg: {e}") from None
-        if s.filter.formulation == "braking":
-            _validate_braking(s, params)
+    elif s.filter.formulation == "braking":  # its set, and the braking ball inside it
+        _validate_braking(s, params)
     rho = np.maximum(s.inflated_radii(params), s.planner_radii(params))
     inflation = params.body_radius + s.filter.margin
     for label, p in (("start", start), ("goal", goal)):

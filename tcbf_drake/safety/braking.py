@@ -80,7 +80,7 @@ import numpy as np
 from tcbf_drake.core.braking import BrakingBarrier
 from tcbf_drake.quadrotor.params import mixer_matrix
 from tcbf_drake.safety import ldp
-from tcbf_drake.safety.formulations import ThrustVectorSet, _e_R, circulation_push
+from tcbf_drake.safety.formulations import ThrustVectorSet, _e_R, push_on_violated_rows
 
 #: The thrust alone is made to meet a row at the tick only where the body axis is within
 #: ``acos(0.34) ≈ 70°`` of the row's normal (nearer the horizontal the thrust needed grows
@@ -310,15 +310,7 @@ class BrakingFormulation:
         kappa = self.gains.circulation
         if not kappa:
             return a_nom
-        bad = np.flatnonzero(A @ a_nom < b)
-        norms = np.sqrt(np.einsum("ij,ij->i", A[bad], A[bad]))
-        keep = norms > 0.0
-        bad, norms = bad[keep], norms[keep]
-        if not len(bad):
-            return a_nom
-        normals = A[bad] / norms[:, None]
-        corrections = (b[bad] - A[bad] @ a_nom) / norms
-        return a_nom + circulation_push(a_nom, x2[3:6], 1.0, kappa, normals, corrections)
+        return push_on_violated_rows(a_nom, x2[3:6], A, b, 1.0, kappa)
 
     def error_of(self, x2, u2, a) -> float:
         """``‖e_a‖ = ‖(f/m) R e3 − g e3 − a‖`` [m/s²]."""

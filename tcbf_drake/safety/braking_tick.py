@@ -32,6 +32,16 @@ from tcbf_drake.safety.braking import THRUST_ROW_COSINE
 
 
 @_jit
+def _mv(M, a0, a1, a2):
+    """``M (a0, a1, a2)`` for a 3×3 ``M``, as a tuple."""
+    return (
+        M[0, 0] * a0 + M[0, 1] * a1 + M[0, 2] * a2,
+        M[1, 0] * a0 + M[1, 1] * a1 + M[1, 2] * a2,
+        M[2, 0] * a0 + M[2, 1] * a1 + M[2, 2] * a2,
+    )
+
+
+@_jit
 def braking_rows(x2, c, rho, pn, po, a_b, k, eps, sigma, A, b, b1):
     """Rows (B3) of :class:`~tcbf_drake.core.braking.BrakingBarrier`: spheres ``(c, rho)``
     then half-spaces ``(pn, po)``."""
@@ -72,15 +82,14 @@ def braking_rows(x2, c, rho, pn, po, a_b, k, eps, sigma, A, b, b1):
 def _intent(x2, u_nom, m, g, J, Jinv, tau, cos_tilt, out):
     """:meth:`BrakingFormulation.intent`."""
     w0, w1, w2 = x2[15], x2[16], x2[17]
-    jw0 = J[0, 0] * w0 + J[0, 1] * w1 + J[0, 2] * w2
-    jw1 = J[1, 0] * w0 + J[1, 1] * w1 + J[1, 2] * w2
-    jw2 = J[2, 0] * w0 + J[2, 1] * w1 + J[2, 2] * w2
+    jw0, jw1, jw2 = _mv(J, w0, w1, w2)
     r0 = u_nom[1] - (w1 * jw2 - w2 * jw1)
     r1 = u_nom[2] - (w2 * jw0 - w0 * jw2)
     r2 = u_nom[3] - (w0 * jw1 - w1 * jw0)
     h = 0.5 * tau * tau
-    th0 = tau * w0 + h * (Jinv[0, 0] * r0 + Jinv[0, 1] * r1 + Jinv[0, 2] * r2)
-    th1 = tau * w1 + h * (Jinv[1, 0] * r0 + Jinv[1, 1] * r1 + Jinv[1, 2] * r2)
+    d0, d1, _ = _mv(Jinv, r0, r1, r2)
+    th0 = tau * w0 + h * d0
+    th1 = tau * w1 + h * d1
     e0, e1, e2 = th1, -th0, 1.0
     b0 = x2[6] * e0 + x2[7] * e1 + x2[8] * e2
     b1 = x2[9] * e0 + x2[10] * e1 + x2[11] * e2
@@ -133,13 +142,12 @@ def _own_input(x2, a, A, b, a_prev, has_prev, m, g, J, kR, kW, cap, dt, f_lo, f_
     t0 = -kR * eR[0] - kW * ew0
     t1 = -kR * eR[1] - kW * ew1
     t2 = -kR * eR[2] - kW * ew2
-    jw0 = J[0, 0] * om0 + J[0, 1] * om1 + J[0, 2] * om2
-    jw1 = J[1, 0] * om0 + J[1, 1] * om1 + J[1, 2] * om2
-    jw2 = J[2, 0] * om0 + J[2, 1] * om1 + J[2, 2] * om2
+    jw0, jw1, jw2 = _mv(J, om0, om1, om2)
+    m0, m1, m2 = _mv(J, t0, t1, t2)
     out[0] = f
-    out[1] = J[0, 0] * t0 + J[0, 1] * t1 + J[0, 2] * t2 + (om1 * jw2 - om2 * jw1)
-    out[2] = J[1, 0] * t0 + J[1, 1] * t1 + J[1, 2] * t2 + (om2 * jw0 - om0 * jw2)
-    out[3] = J[2, 0] * t0 + J[2, 1] * t1 + J[2, 2] * t2 + (om0 * jw1 - om1 * jw0)
+    out[1] = m0 + (om1 * jw2 - om2 * jw1)
+    out[2] = m1 + (om2 * jw0 - om0 * jw2)
+    out[3] = m2 + (om0 * jw1 - om1 * jw0)
 
 
 @_jit
@@ -180,9 +188,7 @@ def _fit_rotor_box(u, Minv, w2_lo, w2_hi, f_lo, f_hi):
 def _envelope(x2, J, Jinv, cos_env, rate_env, k, C, d):
     """:meth:`BrakingFormulation.envelope_rows` into ``C`` (2×3), ``d`` (2)."""
     om0, om1, om2 = x2[15], x2[16], x2[17]
-    jw0 = J[0, 0] * om0 + J[0, 1] * om1 + J[0, 2] * om2
-    jw1 = J[1, 0] * om0 + J[1, 1] * om1 + J[1, 2] * om2
-    jw2 = J[2, 0] * om0 + J[2, 1] * om1 + J[2, 2] * om2
+    jw0, jw1, jw2 = _mv(J, om0, om1, om2)
     g0, g1, g2 = om1 * jw2 - om2 * jw1, om2 * jw0 - om0 * jw2, om0 * jw1 - om1 * jw0
     c0, c1 = -x2[13], x2[12]
     h = x2[14] - cos_env

@@ -350,12 +350,8 @@ class TcbfFilter(LeafSystem):
                 self._fused = (kind, (c, rho2, k1, k2, eps, self.G, self.h, center, reach,
                                       kappa, mass, g, Jk, tol, *solve))  # fmt: skip
             elif kind == "braking" and m == 3:
-                rows, tgt, own = args["rows"], args["target"], args["own"]
-                m_, g_, J_, Jinv_, kR, kW, cap, dt, f_lo, f_hi, rise, fall, tau, ct, ce, re, ke, \
-                    Minv, lo2, hi2 = own  # fmt: skip
-                self._fused = (kind, (*rows, self.G, self.h, center, reach, *tgt, m_, g_, J_,
-                                      Jinv_, kR, kW, cap, dt, f_lo, f_hi, rise, fall, tau, ct,
-                                      ce, re, ke, Minv, lo2, hi2, tol, *solve))  # fmt: skip
+                self._fused = (kind, (*args["rows"], self.G, self.h, center, reach,
+                                      *args["target"], *args["own"], tol, *solve))  # fmt: skip
             elif kind == "paper" and m == 4:
                 self._fused = (kind, (*args, self.G, self.h, center, reach, tol, *solve))
             self._work = (np.empty((N, m)), np.empty(N), np.empty(N))
@@ -467,8 +463,9 @@ class TcbfFilter(LeafSystem):
         return u, ok
 
     def _run_fused(self, x2, u_nom, a_nom, memory=None):
-        """The compiled whole tick (:func:`tcbf_drake.kernels.acceleration_tick` or
-        :func:`~tcbf_drake.kernels.paper_tick`): ``(u_safe,
+        """The compiled whole tick (:func:`tcbf_drake.kernels.acceleration_tick`,
+        :func:`~tcbf_drake.kernels.paper_tick` or
+        :func:`~tcbf_drake.safety.braking_tick.braking_tick`): ``(u_safe,
         telemetry)`` for the common cases (the nominal passes, or the one-half-space path or the
         exact hard stage solves the QP), ``None`` for the general path (the same results,
         tested)."""
@@ -477,17 +474,16 @@ class TcbfFilter(LeafSystem):
         x2, u_nom = np.ascontiguousarray(x2), np.ascontiguousarray(u_nom)
         if kind == "paper":
             code = kernels.paper_tick(x2, u_nom, *args, *self._work, u, tel)
-        elif kind == "braking":
+            return (u, tel) if code == kernels.TICK_DONE else None
+        has_a = a_nom is not None and len(a_nom) == 3
+        a = np.ascontiguousarray(a_nom, dtype=float) if has_a else self._no_a
+        if kind == "braking":
             from tcbf_drake.safety.braking_tick import braking_tick
 
-            has_a = a_nom is not None and len(a_nom) == 3
-            a = np.ascontiguousarray(a_nom, dtype=float) if has_a else self._no_a
             mem = self.formulation.initial_memory if memory is None else memory
             mem = np.array(mem, dtype=float)  # writable: a read-only array is another Numba type
             code = braking_tick(x2, u_nom, a, has_a, mem, *args, *self._work, u, tel)
         else:
-            has_a = a_nom is not None and len(a_nom) == 3
-            a = np.ascontiguousarray(a_nom, dtype=float) if has_a else self._no_a
             code = kernels.acceleration_tick(x2, u_nom, a, has_a, *args, *self._work, u, tel)
         return (u, tel) if code == kernels.TICK_DONE else None
 

@@ -199,6 +199,21 @@ def circulation_push(a_nom, v, k_b1, kappa, normals, corrections):
     return push
 
 
+def push_on_violated_rows(a_nom, v, A, b, k_b1, kappa):
+    """``a_nom`` plus :func:`circulation_push` over the rows ``A a ≥ b`` that ``a_nom``
+    violates, with their unit normals ``A_i/‖A_i‖`` and corrections
+    ``(b_i − A_i a_nom)/‖A_i‖`` (rows with ``A_i = 0`` are skipped)."""
+    bad = np.flatnonzero(A @ a_nom < b)
+    norms = np.sqrt(np.einsum("ij,ij->i", A[bad], A[bad]))
+    keep = norms > 0.0
+    bad, norms = bad[keep], norms[keep]
+    if not len(bad):
+        return a_nom
+    normals = A[bad] / norms[:, None]
+    corrections = (b[bad] - A[bad] @ a_nom) / norms
+    return a_nom + circulation_push(a_nom, v, k_b1, kappa, normals, corrections)
+
+
 def _e_R(cols, w, cp, sp):
     """``e_R(R_d(w)) = ½ [R_dᵀR − RᵀR_d]∨`` in scalar math: ``cols`` are the columns
     ``(r0, r1, r2)`` of ``R``, ``R_d`` has ``b_z = w/‖w‖`` and the heading ``(cp, sp, 0)``
@@ -402,15 +417,7 @@ class AccelerationFormulation:
 
     def _adjust_python(self, x2, a_nom, A, b):
         """:meth:`adjust_nominal` in Python with numpy (the reference form)."""
-        bad = np.flatnonzero(A @ a_nom < b)
-        norms = np.sqrt(np.einsum("ij,ij->i", A[bad], A[bad]))
-        keep = norms > 0.0
-        bad, norms = bad[keep], norms[keep]
-        normals = A[bad] / norms[:, None]
-        corrections = (b[bad] - A[bad] @ a_nom) / norms
-        return a_nom + circulation_push(
-            a_nom, x2[3:6], self._k1, self.circulation, normals, corrections
-        )
+        return push_on_violated_rows(a_nom, x2[3:6], A, b, self._k1, self.circulation)
 
     def realise(self, x2, u_nom, a_nom, a):
         """``(u2, ‖e_a‖)`` for the safe ``a`` (class docstring)."""
