@@ -186,7 +186,14 @@ def _approach(form):
     return hover(c - np.array([rho + 0.9, 0.0, 0.0]), [3.0, 0.0, 0.0])
 
 
-def test_engaging_owns_the_realisation_and_hands_back_continuously(form):
+def test_engaging_owns_the_realisation_and_hands_back_continuously(head_on):
+    # the observer off: this test holds the state fixed and then jumps it, which an observer
+    # reads as an enormous disturbance (tested on its own below)
+    sc = dataclasses.replace(head_on)
+    sc.filter = dataclasses.replace(
+        head_on.filter, braking=dataclasses.replace(head_on.filter.braking, disturbance_tau=0.0)
+    )
+    form = make_braking(sc, sc.vehicle_params())
     filt = TcbfFilter(form)
     m, g = form.params.mass, form.params.gravity
     x = _approach(form)
@@ -303,7 +310,17 @@ def test_the_compiled_tick_equals_the_reference_tick(form):
         x[15:18] = RNG.normal(0, 1.0, 3)
         u_nom = np.concatenate([[m * g * RNG.uniform(0.7, 1.5)], RNG.normal(0, 0.05, 3)])
         a = RNG.normal(0, 2, 3) if RNG.random() < 0.5 else None
-        mem = np.concatenate([[RNG.choice([0.0, 0.5, 1.0])], RNG.normal(0, 1, 6)])
+        f_prev = RNG.choice([0.0, m * g * RNG.uniform(0.5, 2.0)])  # 0: the observer's 1st tick
+        mem = np.concatenate(
+            [
+                [RNG.choice([0.0, 0.5, 1.0])],
+                RNG.normal(0, 1, 6),
+                x[3:6] - 0.002 * RNG.normal(0, 3, 3),  # the previous velocity
+                x[[8, 11, 14]] + RNG.normal(0, 0.01, 3),  # the previous body axis
+                [f_prev],
+                RNG.normal(0, 2, 3) * RNG.choice([0.0, 1.0, 10.0]),  # d̂ (10: above the cap)
+            ]
+        )
         u1, t1 = fused.step(x, u_nom, a, None, mem)
         u2, t2 = ref.step(x, u_nom, a, None, mem)
         np.testing.assert_allclose(u1, u2, atol=1e-6, rtol=1e-6)
@@ -311,6 +328,59 @@ def test_the_compiled_tick_equals_the_reference_tick(form):
         code = fused._run_fused(x, u_nom, a, mem)
         taken += code is not None
     assert taken > 300
+
+
+def _observed_flight(form, d, ticks, u_of):
+    """Ticks of the filter on states that move as the plant does under the realised thrust and
+    a constant disturbance acceleration ``d``, the vehicle level: returns the last output."""
+    filt = TcbfFilter(form)
+    dt, m, g = form.period, form.params.mass, form.params.gravity
+    x = hover([1.5, 5.0, 2.0])  # 2.35 m from the head_on sphere's inflated surface
+    mem, out = None, None
+    for k in range(ticks):
+        out = filt.filter(x, u_of(x), memory=mem)
+        mem = out["memory"]
+        f = form.realised_thrust(out["u_safe"])
+        x = x.copy()
+        x[3:6] += dt * (np.array([0.0, 0.0, f / m - g]) + d)
+        x[0:3] += dt * x[3:6]
+    return out
+
+
+def test_the_observer_estimates_a_constant_disturbance(form):
+    """Far from every row the nominal passes; the observer's ``d̂`` converges to the constant
+    disturbance of the plant model (closed form: a first-order filter, ``e^{−t/τ}``)."""
+    m, g = form.params.mass, form.params.gravity
+    d = np.array([1.5, -2.0, 0.5])
+    out = _observed_flight(form, d, 250, lambda x: np.array([m * g, 0.0, 0.0, 0.0]))
+    tau, t = form.gains.disturbance_tau, 249 * form.period
+    np.testing.assert_allclose(out["memory"][14:17], d * (1 - math.exp(-t / tau)), atol=1e-6)
+    assert out["u_safe"].tobytes() == np.array([m * g, 0.0, 0.0, 0.0]).tobytes()
+
+
+def test_a_mixer_clip_is_not_read_as_a_disturbance(form):
+    """A nominal thrust above the rotors' total passes unclipped; the observer models the
+    mixer's clip, so the estimate stays at the true disturbance (0)."""
+    f_max = form.params.max_thrust
+    out = _observed_flight(form, np.zeros(3), 100, lambda x: np.array([1.3 * f_max, 0, 0, 0]))
+    np.testing.assert_allclose(out["memory"][14:17], 0.0, atol=1e-9)
+
+
+def test_the_owned_realisation_compensates_the_estimate(form):
+    """With ``d̂`` in memory the owned thrust vector is ``a* + g e3 − d̂``: at a level state and
+    a vertical ``a*`` the owned thrust is ``m (a*_z + g − d̂_z)``, and the owned thrust may
+    exceed the QP set's ceiling by ``m ‖d̂‖``."""
+    m, g = form.params.mass, form.params.gravity
+    x = hover([1.5, 5.0, 2.0])
+    A, b, _ = form.rows(x)
+    a = np.array([0.0, 0.0, 9.0])
+    dc = np.array([0.0, 0.0, -1.5])
+    u = form.own_input(x, a, A, b, None, dc)
+    assert u[0] == pytest.approx(m * (9.0 + g + 1.5))
+    assert form._f_hi < u[0] <= form.thrust_limit(dc)
+    a_high = np.array([0.0, 0.0, 12.0])
+    assert form.own_input(x, a_high, A, b)[0] == pytest.approx(form._f_hi)  # capped, no d̂
+    assert form.own_input(x, a_high, A, b, None, dc)[0] == pytest.approx(form.thrust_limit(dc))
 
 
 def test_certify_finds_no_violation_of_the_braking_rows(head_on):

@@ -84,7 +84,9 @@ def test_a_descent_into_the_floor_without_the_filter_is_unsafe(descend):
         pytest.param(
             "backstep",
             marks=pytest.mark.xfail(
-                strict=True, reason="no floor row: the backstepped layers do not carry it (README)"
+                strict=True,
+                reason="no floor row: with one, the backstepped set pins the rates on the "
+                "floor and the vehicle slides out of the box (README)",
             ),
         ),
     ],
@@ -96,6 +98,26 @@ def test_a_nominal_descending_into_the_floor_is_stopped_above_it(descend, formul
     assert z.min() >= floor - 1e-3  # the inflated floor: body radius + margin above z = 0
     assert result.metrics.safe
     assert z[-1] < floor + 0.05  # it did go down to it (the goal is below the floor)
+
+
+@pytest.mark.parametrize("tau", [0.1, 0.0])
+def test_the_observer_keeps_the_floor_under_a_push_down(descend, tau):
+    """A constant 3 N push down (6 m/s², far above the rows' ε): with the disturbance observer
+    (``disturbance_tau`` 0.1 s, the default) the inflated floor is kept; with it off the owned
+    thrust is the one the rows ask for without the push, and the vehicle hits the ground."""
+    sc = dataclasses.replace(descend)
+    sc.disturbances = dataclasses.replace(descend.disturbances, external_force=[0.0, 0.0, -3.0])
+    sc.filter = dataclasses.replace(
+        descend.filter,
+        braking=dataclasses.replace(descend.filter.braking, disturbance_tau=tau),
+    )
+    result, nav = fly(sc)
+    z = result.logs["state"][2]
+    floor = nav.params.body_radius + descend.filter.margin
+    if tau:
+        assert z.min() >= floor - 1e-3 and result.metrics.safe
+    else:
+        assert not result.metrics.safe and "ground" in result.metrics.unsafe_reason
 
 
 def test_keep_inside_keeps_the_vehicle_in_the_box(tmp_path):

@@ -48,8 +48,11 @@ from the state, e.g. an LQR that was overridden for a while): the tilt barrier
 ``h_Ω = Ω_env² − ‖Ω‖²``, ``ḣ_Ω = −2 Ω·Ω̇ ≥ −k_e h_Ω``, with ``Ω̇ = J⁻¹(M − Ω × JΩ)``: two rows
 linear in ``M``. Whenever the filter is engaged or handing back, the applied moments are
 projected onto them inside the rotor box at the applied thrust (exact least-distance projection);
-where the box cannot give the moment the envelope asks for, the moments stay the box-fitted ones
-(the rotor box wins: the mixer would clip them anyway).
+where the box cannot give the moment the envelope asks for at the applied thrust, the thrust is
+raised to the hover thrust ``m g`` for moment room (at the thrust floor every rotor sits at its
+floor and no roll or pitch moment is left: measured under a severe gust with a rotor loss, the
+vehicle tipped past 90° with zero moments applied); where it cannot give them there either, the
+moments stay the box-fitted ones (the rotor box wins: the mixer would clip them anyway).
 
 **Entering and leaving** (the jump in ``M``). The filter keeps an engagement weight ``λ ∈ [0, 1]``
 in its discrete state. The applied input is ``u = (1 − λ) u_nom + λ u_own`` (then the envelope
@@ -137,9 +140,13 @@ class BrakingGains:
         speed_smoothing: ``σ`` [m/s] of the barrier's smooth approach speed
             (:mod:`tcbf_drake.core.braking`).
         thrust_ceiling: the largest specific thrust ``‖a + g e3‖`` of the QP's set, as a
-            fraction of ``g`` (the filter never commands more than this, whatever the nominal
-            asks: measured, an SE(3) nominal held back by the filter for seconds asked for
-            23 m/s² once released and flew the vehicle out of the world at 12 m/s).
+            fraction of ``g`` (the filter never commands more than this plus the disturbance
+            compensation ``m ‖d̂‖``, whatever the nominal asks: measured, an SE(3) nominal held
+            back by the filter for seconds asked for 23 m/s² once released and flew the
+            vehicle out of the world at 12 m/s).
+        disturbance_tau: ``τ_d`` [s] of the disturbance observer of the owned realisation
+            (module docstring); 0 disables the compensation (``d̂ = 0``).
+        disturbance_cap: [m/s²] the largest ``‖d̂‖`` the realisation compensates.
     """
 
     a_brake: float = 3.0
@@ -160,6 +167,8 @@ class BrakingGains:
     thrust_floor: float = 0.5
     speed_smoothing: float = 0.2
     thrust_ceiling: float = 2.0
+    disturbance_tau: float = 0.1
+    disturbance_cap: float = 19.62
 
     def validate(self) -> None:
         for name in (
@@ -184,6 +193,8 @@ class BrakingGains:
             "realisable_weight",
             "target_rate",
             "feedforward_rate",
+            "disturbance_tau",
+            "disturbance_cap",
         ):
             value = getattr(self, name)
             if not (isinstance(value, int | float) and math.isfinite(value) and value >= 0):
@@ -213,7 +224,9 @@ class BrakingFormulation:
 
     name = "braking"
     nominal_input_size = 3
-    memory_size = 7  # (λ, the QP's target, the previous command a*)
+    #: (λ, the QP's target (3), the previous command a* (3), the observer's previous velocity
+    #: (3), body axis (3) and realised thrust (1; 0: no previous tick), its estimate d̂ (3))
+    memory_size = 17
 
     def __init__(self, barrier: BrakingBarrier, params, *, period, gains=None, thrust_set=None):
         self.gains = gains or BrakingGains()
@@ -238,7 +251,7 @@ class BrakingFormulation:
             )
         self.num_x2, self.num_u2, self.num_decision = 18, 4, 3
         self.num_rows = barrier.num_rows
-        self.initial_memory = np.zeros(7)
+        self.initial_memory = np.zeros(self.memory_size)
         m, g = params.mass, params.gravity
         self._m, self._g = m, g
         self._J = np.asarray(params.J, dtype=float)
@@ -252,6 +265,9 @@ class BrakingFormulation:
         gn = self.gains
         self._rise, self._fall = self.period / gn.t_in, self.period / gn.t_out
         self._max_step = gn.target_rate * self.period
+        # the observer's low-pass weight per tick (0: off)
+        self._obs = 1.0 - math.exp(-self.period / gn.disturbance_tau) if gn.disturbance_tau else 0.0
+        self._mix = np.asarray(mixer_matrix(params), dtype=float)
         self._cos_env = math.cos(math.radians(gn.tilt_envelope_deg))
         self._cos_tilt = math.cos(math.radians(self.thrust_set.max_tilt_deg))
 
@@ -297,6 +313,8 @@ class BrakingFormulation:
         if beta and u_nom is not None:
             now = (float(u_nom[0]) / self._m) * x2[[8, 11, 14]]
             now[2] -= self._g
+            if memory is not None:
+                now += self.compensation(self.observe(x2, memory))
             target = (target + beta * now) / (1.0 + beta)
         if memory is not None and self._max_step > 0.0:
             prev = np.asarray(memory[1:4], dtype=float)
@@ -312,12 +330,51 @@ class BrakingFormulation:
             return a_nom
         return push_on_violated_rows(a_nom, x2[3:6], A, b, 1.0, kappa)
 
-    def error_of(self, x2, u2, a) -> float:
-        """``‖e_a‖ = ‖(f/m) R e3 − g e3 − a‖`` [m/s²]."""
+    def error_of(self, x2, u2, a, d_hat=None) -> float:
+        """``‖e_a‖ = ‖(f/m) R e3 − g e3 + d̂ − a‖`` [m/s²] (``d̂``: the compensated estimate,
+        default 0)."""
         fm = float(u2[0]) / self._m
         e = fm * x2[[8, 11, 14]] - np.asarray(a, dtype=float)
         e[2] -= self._g
+        if d_hat is not None:
+            e += d_hat
         return float(math.sqrt(e @ e))
+
+    # -- the disturbance observer ------------------------------------------------------------
+    def observe(self, x2, memory):
+        """The observer's estimate ``d̂`` [m/s²] after this tick's measurement (module
+        docstring): ``d̂ ← d̂ + a_d (r − d̂)`` with the residual
+        ``r = (v − v_prev)/Δt − ((f_prev/m) ½(b̂3,prev + b̂3) − g e3)``, ``a_d = 1 − e^{−Δt/τ_d}``;
+        unchanged on the first tick, with the observer off, or where ``r`` is not finite."""
+        d = np.array(memory[14:17], dtype=float)
+        f_prev = float(memory[13])
+        if not (self._obs and f_prev > 0.0):
+            return d
+        bz = 0.5 * (np.asarray(memory[10:13], dtype=float) + x2[[8, 11, 14]])
+        r = (x2[3:6] - np.asarray(memory[7:10], dtype=float)) / self.period - (
+            f_prev / self._m
+        ) * bz
+        r[2] += self._g
+        if math.isfinite(float(r.sum())):
+            d += self._obs * (r - d)
+        return d
+
+    def compensation(self, d):
+        """``d̂`` capped at ``disturbance_cap`` in norm: what the realisation cancels."""
+        n = math.sqrt(float(d @ d))
+        cap = self.gains.disturbance_cap
+        return d * (cap / n) if n > cap else d
+
+    def realised_thrust(self, u) -> float:
+        """The thrust ``k_f Σ ω²`` [N] the mixer realises for ``u = (f, M)``: ``ω² = mixer⁻¹ u``
+        clipped to ``[0, ω²_max]`` as the mixer does (what the observer's model uses)."""
+        w2 = np.clip(self._Minv @ np.asarray(u, dtype=float), 0.0, self._w2_hi)
+        return float(self._mix[0] @ w2)
+
+    def _memory(self, lam, target, a, x2, u, d):
+        return np.concatenate(
+            [[lam], target, a, x2[3:6], x2[[8, 11, 14]], [self.realised_thrust(u)], d]
+        )
 
     def realise(self, x2, u_nom, a_nom, a):
         """``(u_own, ‖e_a‖)``: the owned realisation of ``a`` alone (no blend, no memory)."""
@@ -367,26 +424,38 @@ class BrakingFormulation:
                 np.ascontiguousarray(self._Minv),
                 float(self._w2_lo),
                 float(self._w2_hi),
+                float(self._obs),
+                float(gn.disturbance_cap),
+                float(self.params.max_thrust),
+                np.ascontiguousarray(self._mix[0]),
             ),
         }
 
     # -- the owned realisation --------------------------------------------------------------
-    def own_input(self, x2, a, A, b, a_prev=None):
+    def thrust_limit(self, dc) -> float:
+        """The owned realisation's largest thrust [N]: the QP set's ceiling plus the
+        compensation, ``min(f_max, f_hi + m ‖d̂‖)``."""
+        return min(self.params.max_thrust, self._f_hi + self._m * math.sqrt(float(dc @ dc)))
+
+    def own_input(self, x2, a, A, b, a_prev=None, dc=None):
         """``(f_own, M_own)`` realising ``a`` (module docstring); ``a_prev``: the previous tick's
-        command, for the desired rate ``Ω_d`` (finite difference of ``R_d``'s body z axis)."""
+        command, for the desired rate ``Ω_d`` (finite difference of ``R_d``'s body z axis);
+        ``dc``: the compensated disturbance (:meth:`compensation`; default 0)."""
         a = np.asarray(a, dtype=float)
-        w = a + np.array([0.0, 0.0, self._g])
+        dc = np.zeros(3) if dc is None else np.asarray(dc, dtype=float)
+        w = a - dc
+        w[2] += self._g
         b3 = x2[[8, 11, 14]]
         f = self._m * float(w @ b3)
-        # the realised rows on f, (f/m)(A_i·b3) ≥ b_i + g A_iz, for the rows the thrust axis
-        # acts on (A_i·b3 ≥ cos 70° ‖A_i‖): the thrust that meets them at this tick
+        # the realised rows on f, (f/m)(A_i·b3) + A_i·d̂ ≥ b_i + g A_iz, for the rows the thrust
+        # axis acts on (A_i·b3 ≥ cos 70° ‖A_i‖): the thrust that meets them at this tick
         c = A @ b3
-        need = b + self._g * A[:, 2]
+        need = b + self._g * A[:, 2] - A @ dc
         act = c >= THRUST_ROW_COSINE * np.sqrt(np.einsum("ij,ij->i", A, A)) + 1e-12
         lo = self._f_lo
         if act.any():
             lo = max(lo, float((self._m * need[act] / c[act]).max()))
-        f = min(max(f, lo), self._f_hi)
+        f = min(max(f, lo), self.thrust_limit(dc))
         r = x2[6:15]
         cols = ((r[0], r[3], r[6]), (r[1], r[4], r[7]), (r[2], r[5], r[8]))
         psi = math.atan2(r[3], r[0])
@@ -396,7 +465,8 @@ class BrakingFormulation:
         eW = Om
         cap = gn.feedforward_rate
         if a_prev is not None and cap > 0.0:
-            wp = np.asarray(a_prev, dtype=float) + np.array([0.0, 0.0, self._g])
+            wp = np.asarray(a_prev, dtype=float) - dc
+            wp[2] += self._g
             nw, npv = math.sqrt(float(w @ w)), math.sqrt(float(wp @ wp))
             if nw > 0.0 and npv > 0.0:  # ω_d = z_d,prev × z_d / Δt (world), in the body frame
                 omega = np.cross(wp / npv, w / nw) / self.period
@@ -440,10 +510,12 @@ class BrakingFormulation:
         """
         lam = float(memory[0])
         a = np.asarray(a, dtype=float)
+        dh = self.observe(x2, memory)
+        dc = self.compensation(dh)
         engaged = not rows_met
         if not engaged and len(b):
             b3 = x2[[8, 11, 14]]
-            now = (float(u_nom[0]) / self._m) * b3
+            now = (float(u_nom[0]) / self._m) * b3 + dc
             now[2] -= self._g
             engaged = float((b - A @ now).max()) > 0.0
         C, d = self.envelope_rows(x2)
@@ -452,22 +524,27 @@ class BrakingFormulation:
             engaged = float((d - C @ M_nom).max()) > 0.0
         tgt = a_nom if target is None else target
         if not engaged and lam <= 0.0:
-            mem = np.concatenate([[0.0], a_nom, a])
-            return u_nom.copy(), self.error_of(x2, u_nom, a), mem, True
+            mem = self._memory(0.0, a_nom, a, x2, u_nom, dh)
+            return u_nom.copy(), self.error_of(x2, u_nom, a, dc), mem, True
         a_prev = np.asarray(memory[4:7], dtype=float) if lam > 0.0 else None
         lam = min(1.0, lam + self._rise) if engaged else max(0.0, lam - self._fall)
-        u = self.fit_rotor_box((1.0 - lam) * u_nom + lam * self.own_input(x2, a, A, b, a_prev))
+        f_hi = self.thrust_limit(dc)
+        own = self.own_input(x2, a, A, b, a_prev, dc)
+        u = self.fit_rotor_box((1.0 - lam) * u_nom + lam * own, f_hi)
         if float((d - C @ u[1:4]).max()) > 0.0:  # the envelope, inside the rotor box at f
-            base = self._Minv[:, 0] * u[0]
             Cb = np.vstack([C, self._Minv[:, 1:], -self._Minv[:, 1:]])
-            db = np.concatenate([d, self._w2_lo - base, base - self._w2_hi])
-            Mp, status = ldp.project(u[1:4], Cb, db)
-            if status == ldp.OK and np.all(np.isfinite(Mp)):
-                u[1:4] = Mp
-        mem = np.concatenate([[lam], tgt, a])
-        return u, self.error_of(x2, u, a), mem, False
+            # at f, and else at the hover thrust (module docstring: moment room)
+            for f in (u[0], min(max(u[0], self._m * self._g), f_hi)):
+                base = self._Minv[:, 0] * f
+                db = np.concatenate([d, self._w2_lo - base, base - self._w2_hi])
+                Mp, status = ldp.project(u[1:4], Cb, db)
+                if status == ldp.OK and np.all(np.isfinite(Mp)):
+                    u[0], u[1:4] = f, Mp
+                    break
+        mem = self._memory(lam, tgt, a, x2, u, dh)
+        return u, self.error_of(x2, u, a, dc), mem, False
 
-    def fit_rotor_box(self, u):
+    def fit_rotor_box(self, u, f_hi=None):
         """``u`` fitted into the rotor box ``[ω²_lo, ω²_max]`` with the priorities of a mixer
         that keeps the attitude: the thrust clipped to ``[f_lo, f_hi]``; then the yaw moment
         scaled by the largest ``s_z ∈ [0, 1]`` that fits; if roll and pitch
@@ -476,9 +553,10 @@ class BrakingFormulation:
         leaves little moment authority, and yaw, through the rotor drag, costs the most;
         measured: scaling all three moments together let a yaw command starve roll and pitch,
         and the vehicle tilted past 90°; raising the thrust for moment room instead kept the
-        vehicle from descending under an overhang)."""
+        vehicle from descending under an overhang). ``f_hi``: the thrust's upper end (default
+        the QP set's ceiling; :meth:`thrust_limit` with the compensation)."""
         Minv, lo, hi = self._Minv, self._w2_lo, self._w2_hi
-        f = min(max(float(u[0]), self._f_lo), self._f_hi)
+        f = min(max(float(u[0]), self._f_lo), self._f_hi if f_hi is None else f_hi)
         dxy = Minv[:, 1] * u[1] + Minv[:, 2] * u[2]  # ω² of roll and pitch per rotor
         base = Minv[:, 0] * f
         dz = Minv[:, 3] * u[3]

@@ -106,9 +106,9 @@ def _intent(x2, u_nom, m, g, J, Jinv, tau, cos_tilt, out):
 
 
 @_jit
-def _own_input(x2, a, A, b, a_prev, has_prev, m, g, J, kR, kW, cap, dt, f_lo, f_hi, out):
-    """:meth:`BrakingFormulation.own_input`."""
-    w0, w1, w2 = a[0], a[1], a[2] + g
+def _own_input(x2, a, A, b, a_prev, has_prev, dc, m, g, J, kR, kW, cap, dt, f_lo, f_hi, out):
+    """:meth:`BrakingFormulation.own_input` (``f_hi``: its :meth:`thrust_limit`)."""
+    w0, w1, w2 = a[0] - dc[0], a[1] - dc[1], (a[2] - dc[2]) + g
     b30, b31, b32 = x2[8], x2[11], x2[14]
     f = m * (w0 * b30 + w1 * b31 + w2 * b32)
     lo = f_lo
@@ -116,7 +116,8 @@ def _own_input(x2, a, A, b, a_prev, has_prev, m, g, J, kR, kW, cap, dt, f_lo, f_
         ci = A[i, 0] * b30 + A[i, 1] * b31 + A[i, 2] * b32
         na = math.sqrt(A[i, 0] * A[i, 0] + A[i, 1] * A[i, 1] + A[i, 2] * A[i, 2])
         if ci >= THRUST_ROW_COSINE * na + 1e-12:
-            lo = max(lo, m * (b[i] + g * A[i, 2]) / ci)
+            ad = A[i, 0] * dc[0] + A[i, 1] * dc[1] + A[i, 2] * dc[2]
+            lo = max(lo, m * ((b[i] + g * A[i, 2]) - ad) / ci)
     f = min(max(f, lo), f_hi)
     psi = math.atan2(x2[9], x2[6])
     eR = _e_R(x2[6], x2[7], x2[8], x2[9], x2[10], x2[11], x2[12], x2[13], x2[14],
@@ -124,7 +125,7 @@ def _own_input(x2, a, A, b, a_prev, has_prev, m, g, J, kR, kW, cap, dt, f_lo, f_
     om0, om1, om2 = x2[15], x2[16], x2[17]
     ew0, ew1, ew2 = om0, om1, om2
     if has_prev and cap > 0.0:
-        p0, p1, p2 = a_prev[0], a_prev[1], a_prev[2] + g
+        p0, p1, p2 = a_prev[0] - dc[0], a_prev[1] - dc[1], (a_prev[2] - dc[2]) + g
         nw = math.sqrt(w0 * w0 + w1 * w1 + w2 * w2)
         npv = math.sqrt(p0 * p0 + p1 * p1 + p2 * p2)
         if nw > 0.0 and npv > 0.0:
@@ -206,11 +207,12 @@ def _envelope(x2, J, Jinv, cos_env, rate_env, k, C, d):
 def braking_tick(
     x2, u_nom, a_in, has_a, mem, c, rho, pn, po, a_b, k, eps, sigma, G, h, center, reach, kappa,
     beta, max_step, m, g, J, Jinv, kR, kW, cap, dt, f_lo, f_hi, rise, fall, tau, cos_tilt,
-    cos_env, rate_env, k_env, Minv, w2_lo, w2_hi, tol, V, prune, full, A, b, b1, u_out, tel,
+    cos_env, rate_env, k_env, Minv, w2_lo, w2_hi, obs, d_cap, f_max, kf, tol, V, prune, full,
+    A, b, b1, u_out, tel,
 ):  # fmt: skip
     """One tick of the braking formulation's filter for the common cases (module docstring).
     Writes ``u_out`` (4) and the telemetry ``tel`` (status, slack, min_b2, active_rows,
-    intervention, u_nom (4), b2 (N), qp_solution (3), realisation_error, memory (7)) and
+    intervention, u_nom (4), b2 (N), qp_solution (3), realisation_error, memory (17)) and
     returns :data:`TICK_DONE`, or returns :data:`TICK_GENERAL`."""
     N = A.shape[0]
     u_sum = u_nom[0] + u_nom[1] + u_nom[2] + u_nom[3]
@@ -232,6 +234,23 @@ def braking_tick(
     for j in range(3):
         if abs(wn[j] - center[j]) > reach[j]:
             return TICK_GENERAL
+    # observe(): the disturbance estimate after this tick's measurement, and compensation()
+    dh = np.empty(3)
+    dh[0], dh[1], dh[2] = mem[14], mem[15], mem[16]
+    if obs != 0.0 and mem[13] > 0.0:
+        fp = mem[13] / m
+        r = np.empty(3)
+        for j in range(3):
+            r[j] = (x2[3 + j] - mem[7 + j]) / dt - fp * (0.5 * (mem[10 + j] + x2[8 + 3 * j]))
+        r[2] += g
+        if math.isfinite(r[0] + r[1] + r[2]):
+            for j in range(3):
+                dh[j] += obs * (r[j] - dh[j])
+    dc = dh.copy()
+    nd = math.sqrt(dh[0] * dh[0] + dh[1] * dh[1] + dh[2] * dh[2])
+    if nd > d_cap:
+        for j in range(3):
+            dc[j] = dh[j] * (d_cap / nd)
     feasible = True
     for i in range(N):
         if b[i] - (A[i, 0] * wn[0] + A[i, 1] * wn[1] + A[i, 2] * wn[2]) > 0.0:
@@ -254,9 +273,9 @@ def braking_tick(
             tgt[:] = wn
         if beta != 0.0:
             fm = u_nom[0] / m
-            tgt[0] = (tgt[0] + beta * (fm * x2[8])) / (1.0 + beta)
-            tgt[1] = (tgt[1] + beta * (fm * x2[11])) / (1.0 + beta)
-            tgt[2] = (tgt[2] + beta * (fm * x2[14] - g)) / (1.0 + beta)
+            tgt[0] = (tgt[0] + beta * (fm * x2[8] + dc[0])) / (1.0 + beta)
+            tgt[1] = (tgt[1] + beta * (fm * x2[11] + dc[1])) / (1.0 + beta)
+            tgt[2] = (tgt[2] + beta * ((fm * x2[14] - g) + dc[2])) / (1.0 + beta)
         if max_step > 0.0:
             s0, s1, s2 = tgt[0] - mem[1], tgt[1] - mem[2], tgt[2] - mem[3]
             n = math.sqrt(s0 * s0 + s1 * s1 + s2 * s2)
@@ -274,7 +293,7 @@ def braking_tick(
     engaged = not feasible
     if not engaged:
         fm = u_nom[0] / m
-        n0, n1, n2 = fm * x2[8], fm * x2[11], fm * x2[14] - g
+        n0, n1, n2 = fm * x2[8] + dc[0], fm * x2[11] + dc[1], (fm * x2[14] + dc[2]) - g
         for i in range(N):
             if b[i] - (A[i, 0] * n0 + A[i, 1] * n1 + A[i, 2] * n2) > 0.0:
                 engaged = True
@@ -295,32 +314,54 @@ def braking_tick(
         has_prev = lam > 0.0
         lam_new = min(1.0, lam + rise) if engaged else max(0.0, lam - fall)
         own = np.empty(4)
-        _own_input(x2, w, A, b, mem[4:7], has_prev, m, g, J, kR, kW, cap, dt, f_lo, f_hi, own)
+        f_top = min(f_max, f_hi + m * math.sqrt(dc[0] * dc[0] + dc[1] * dc[1] + dc[2] * dc[2]))
+        _own_input(x2, w, A, b, mem[4:7], has_prev, dc, m, g, J, kR, kW, cap, dt, f_lo, f_top,
+                   own)  # fmt: skip
         for j in range(4):
             u_out[j] = (1.0 - lam_new) * u_nom[j] + lam_new * own[j]
-        _fit_rotor_box(u_out, Minv, w2_lo, w2_hi, f_lo, f_hi)
+        _fit_rotor_box(u_out, Minv, w2_lo, w2_hi, f_lo, f_top)
         viol = False
         for r in range(2):
             if d[r] - (C[r, 0] * u_out[1] + C[r, 1] * u_out[2] + C[r, 2] * u_out[3]) > 0.0:
                 viol = True
-        if viol:
-            for i in range(4):
-                base = Minv[i, 0] * u_out[0]
-                for j in range(3):
-                    C[2 + i, j] = Minv[i, 1 + j]
-                    C[6 + i, j] = -Minv[i, 1 + j]
-                d[2 + i] = w2_lo - base
-                d[6 + i] = base - w2_hi
+        if viol:  # at f, and else at the hover thrust (moment room)
             Mp = np.empty(3)
-            if ldp_project(u_out[1:4].copy(), C, d, Mp) == 0:
-                if math.isfinite(Mp[0] + Mp[1] + Mp[2]):
-                    u_out[1], u_out[2], u_out[3] = Mp[0], Mp[1], Mp[2]
+            M0 = u_out[1:4].copy()
+            for attempt in range(2):
+                f = u_out[0] if attempt == 0 else min(max(u_out[0], m * g), f_top)
+                for i in range(4):
+                    base = Minv[i, 0] * f
+                    for j in range(3):
+                        C[2 + i, j] = Minv[i, 1 + j]
+                        C[6 + i, j] = -Minv[i, 1 + j]
+                    d[2 + i] = w2_lo - base
+                    d[6 + i] = base - w2_hi
+                if ldp_project(M0.copy(), C, d, Mp) == 0:
+                    if math.isfinite(Mp[0] + Mp[1] + Mp[2]):
+                        u_out[0], u_out[1], u_out[2], u_out[3] = f, Mp[0], Mp[1], Mp[2]
+                        break
         if not math.isfinite(u_out[0] + u_out[1] + u_out[2] + u_out[3]):
             return TICK_GENERAL
     acceleration_telemetry(x2, u_nom, u_out, w, A, b, b1, m, g, tol, tel)  # passed: 0 exactly
+    fm = u_out[0] / m  # the realisation error with the compensated estimate (error_of)
+    e0 = (fm * x2[8] - w[0]) + dc[0]
+    e1 = (fm * x2[11] - w[1]) + dc[1]
+    e2 = ((fm * x2[14] - w[2]) - g) + dc[2]
+    err = math.sqrt(e0 * e0 + e1 * e1 + e2 * e2)
+    tel[12 + N] = err if math.isfinite(err) else 1e300
     tel[13 + N] = lam_new
     tel[14 + N], tel[15 + N], tel[16 + N] = tgt[0], tgt[1], tgt[2]
     tel[17 + N], tel[18 + N], tel[19 + N] = w[0], w[1], w[2]
+    f_real = 0.0  # realised_thrust(u_out): the mixer's clip
+    for i in range(4):
+        w2i = Minv[i, 0] * u_out[0] + Minv[i, 1] * u_out[1] + Minv[i, 2] * u_out[2]
+        w2i = min(max(w2i + Minv[i, 3] * u_out[3], 0.0), w2_hi)
+        f_real += kf[i] * w2i
+    for j in range(3):
+        tel[20 + N + j] = x2[3 + j]
+        tel[23 + N + j] = x2[8 + 3 * j]
+        tel[27 + N + j] = dh[j]
+    tel[26 + N] = f_real
     return TICK_DONE
 
 
@@ -335,9 +376,9 @@ def warm_up() -> None:
     pn, po = np.array([[0.0, 0.0, 1.0]]), np.zeros(1)
     G, h = np.ones((2, 3)), np.ones(2)
     braking_tick(
-        x, np.ones(4), np.zeros(3), True, np.zeros(7), c, rho, pn, po, 3.0, 2.0, 1.0, 0.2, G, h,
-        np.zeros(3), np.ones(3), 0.5, 1.0, 0.1, 0.5, 9.81, J, J, 300.0, 35.0, 5.0, 0.002,
-        1.0, 40.0, 0.2, 0.01, 0.1, 0.7, 0.5, 15.0, 20.0, np.eye(4), 0.1, 2.0, 1e-6,
-        np.ones((3, 3)), True, True, np.zeros((2, 3)), np.zeros(2), np.zeros(2), np.zeros(4),
-        np.zeros(22),
+        x, np.ones(4), np.zeros(3), True, np.zeros(17), c, rho, pn, po, 3.0, 2.0, 1.0, 0.2, G,
+        h, np.zeros(3), np.ones(3), 0.5, 1.0, 0.1, 0.5, 9.81, J, J, 300.0, 35.0, 5.0, 0.002,
+        1.0, 40.0, 0.2, 0.01, 0.1, 0.7, 0.5, 15.0, 20.0, np.eye(4), 0.1, 2.0, 0.02, 19.6,
+        50.0, np.ones(4), 1e-6, np.ones((3, 3)), True, True, np.zeros((2, 3)), np.zeros(2),
+        np.zeros(2), np.zeros(4), np.zeros(32),
     )  # fmt: skip

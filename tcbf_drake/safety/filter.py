@@ -719,7 +719,8 @@ class TcbfFilter(LeafSystem):
             except (ValueError, RuntimeError, ArithmeticError, np.linalg.LinAlgError):
                 passed, owned = False, None
         if passed:  # u_nom itself, bit for bit (so the intervention is 0)
-            u, err = u_nom.copy(), form.error_of(x2, u_nom, w)
+            u = u_nom.copy()
+            err = owned[1] if owned is not None else form.error_of(x2, u_nom, w)
             if len(b) == self.N:
                 active = float(np.count_nonzero(np.abs(Aw - b) <= tol))
             else:
