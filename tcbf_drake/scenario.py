@@ -48,6 +48,7 @@ from tcbf_drake.quadrotor.params import (
 from tcbf_drake.resources import resolve_uri, scenarios_dir
 from tcbf_drake.safety.braking import BrakingGains, braking_thrust_set
 from tcbf_drake.safety.filter import ROTOR_FLOOR_FRACTION, SOLVERS, FilterConfig
+from tcbf_drake.yamlcheck import UnsafeYamlError, check_yaml_file
 from tcbf_drake.safety.formulations import (
     DEFAULT_CIRCULATION,
     DEFAULT_EPSILON,
@@ -685,26 +686,13 @@ MAX_SCENARIO_BYTES = 1_000_000
 
 
 def _check_yaml_text(p: Path) -> None:
-    """Refuse what could blow up before the YAML is built: a file over
-    :data:`MAX_SCENARIO_BYTES`, and YAML aliases (``*name``; an alias "bomb" of 1 KB expands
-    to gigabytes). Tokenizing (``yaml.scan``) is linear in the text and expands nothing."""
-    import yaml
-
-    size = p.stat().st_size
-    if size > MAX_SCENARIO_BYTES:
-        raise ScenarioError(
-            f"{p}: a scenario file is at most {MAX_SCENARIO_BYTES} bytes, got {size}"
-        )
-    text = p.read_text(encoding="utf-8", errors="replace")
+    """Refuse what could blow up before the YAML is built (:mod:`tcbf_drake.yamlcheck`): a
+    file over :data:`MAX_SCENARIO_BYTES`, nesting deeper than
+    :data:`~tcbf_drake.yamlcheck.MAX_DEPTH`, and YAML aliases; in time linear in the file."""
     try:
-        for token in yaml.scan(text):
-            if isinstance(token, yaml.AliasToken):
-                raise ScenarioError(
-                    f"{p}: YAML aliases are not accepted in scenario files (alias "
-                    f"{show('*' + str(token.value), 60)} at line {token.start_mark.line + 1})"
-                )
-    except yaml.YAMLError as e:
-        raise ScenarioError(f"{p}: malformed YAML: {cut(' '.join(str(e).split()))}") from None
+        check_yaml_file(p, max_bytes=MAX_SCENARIO_BYTES, what="scenario file")
+    except UnsafeYamlError as e:
+        raise ScenarioError(str(e)) from None
 
 
 def load_scenario(path) -> Scenario:

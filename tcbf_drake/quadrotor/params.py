@@ -5,6 +5,7 @@ units and the source of every number.
 """
 
 import dataclasses
+import functools
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -12,6 +13,7 @@ import numpy as np
 from pydrake.common.yaml import yaml_load, yaml_load_typed
 
 from tcbf_drake.resources import default_vehicle_file
+from tcbf_drake.yamlcheck import UnsafeYamlError, check_yaml_file
 
 
 class VehicleParameterError(ValueError):
@@ -158,14 +160,38 @@ def params_from_dict(data: dict, source: str = "<dict>") -> QuadrotorParams:
     return params
 
 
+#: Largest vehicle file accepted [bytes] (the shipped one is 1.3 KB).
+MAX_VEHICLE_BYTES = 65_536
+
+
 def load_vehicle(path: "str | Path | None" = None) -> QuadrotorParams:
-    """Load and validate a vehicle file (default: the shipped Hummingbird)."""
+    """Load and validate a vehicle file (default: the shipped Hummingbird).
+
+    The file passes :func:`tcbf_drake.yamlcheck.check_yaml_file` first (at most
+    :data:`MAX_VEHICLE_BYTES`, no aliases, bounded nesting); a file is parsed once per
+    content (cached on its path, size and modification time), so a scenario's
+    ``vehicle_params()`` does not re-read it on every call.
+
+    Raises:
+        FileNotFoundError: no such file.  VehicleParameterError: a refused file or bad values.
+    """
     path = Path(path) if path is not None else default_vehicle_file()
     if not path.is_file():
         raise FileNotFoundError(f"vehicle parameter file not found: {path}")
-    raw = yaml_load(filename=str(path))
-    params = params_from_dict(raw, str(path))
-    typed = yaml_load_typed(schema=QuadrotorParams, filename=str(path))  # typed check of kinds
+    st = path.stat()
+    params = _load_vehicle(str(path.resolve()), st.st_size, st.st_mtime_ns)
+    return dataclasses.replace(params, inertia=[list(row) for row in params.inertia])
+
+
+@functools.lru_cache(maxsize=32)
+def _load_vehicle(path: str, size: int, mtime_ns: int) -> QuadrotorParams:
+    try:
+        check_yaml_file(path, max_bytes=MAX_VEHICLE_BYTES, what="vehicle file")
+    except UnsafeYamlError as e:
+        raise VehicleParameterError(str(e)) from None
+    raw = yaml_load(filename=path)
+    params = params_from_dict(raw, path)
+    typed = yaml_load_typed(schema=QuadrotorParams, filename=path)  # typed check of kinds
     typed.validate()
     return params
 

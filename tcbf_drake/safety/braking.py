@@ -40,6 +40,21 @@ and the flights entered the inflated set; with them, 0.5–6 m/s²).
   ``(f/m) R e3 − g e3`` meets every row whose normal is within 70° of the body axis
   (:data:`THRUST_ROW_COSINE`), in ``[rotor_floor · m g, thrust_fraction · f_max]``.
 
+**The disturbance observer** (a disturbance-observer-based realisation; outside the paper). The
+rows ask for the *realised* acceleration ``a*``; wind, a weak rotor or a push add an unknown
+``d`` to it: ``v̇ = (f/m) R e3 − g e3 + d``. Every tick the filter compares the measured change of
+velocity with what its model predicts from the thrust it applied at the previous tick (through
+the mixer's clip, so a saturated command is not read as a disturbance),
+``r = (v − v_prev)/Δt − ((f_prev/m) ½(b̂3,prev + b̂3) − g e3)``, and low-passes it,
+``d̂ ← d̂ + (1 − e^{−Δt/τ_d}) (r − d̂)`` (``τ_d`` = ``disturbance_tau``, 0 turns it off; the
+estimate runs on every tick, engaged or not, and never changes a passed ``u_nom``). The owned
+realisation then aims at ``w = a* + g e3 − d̂`` (``‖d̂‖`` capped at ``disturbance_cap``): the
+thrust, the attitude target, the realised rows on the thrust and the engagement test all use
+it, and the owned thrust may exceed the QP set's ceiling by ``m ‖d̂‖``. What it buys: the
+realisation error ``e_a`` the rows budget as ``ε`` shrinks to ``d − d̂`` plus the attitude lag
+instead of ``d`` itself (measured: a constant 6 m/s² push down kept the inflated floor with it
+and hit the ground without it; README's severe-fault table).
+
 **Attitude envelope** (a CBF on the moments; catches a nominal whose moment command has drifted
 from the state, e.g. an LQR that was overridden for a while): the tilt barrier
 ``h_θ = e3ᵀR e3 − cos θ_env`` of relative degree 2,
