@@ -48,7 +48,6 @@ from tcbf_drake.quadrotor.params import (
 from tcbf_drake.resources import resolve_uri, scenarios_dir
 from tcbf_drake.safety.braking import BrakingGains, braking_thrust_set
 from tcbf_drake.safety.filter import ROTOR_FLOOR_FRACTION, SOLVERS, FilterConfig
-from tcbf_drake.yamlcheck import UnsafeYamlError, check_yaml_file
 from tcbf_drake.safety.formulations import (
     DEFAULT_CIRCULATION,
     DEFAULT_EPSILON,
@@ -56,6 +55,7 @@ from tcbf_drake.safety.formulations import (
     FORMULATIONS,
     ThrustVectorSet,
 )
+from tcbf_drake.yamlcheck import UnsafeYamlError, check_yaml_file
 
 
 class ScenarioError(ValueError):
@@ -343,6 +343,12 @@ def set_param(scenario: Scenario, name: str, value: str, flag: str = "--param") 
             f"{flag} {name}: unknown field {leaf!r}; valid names are {sorted(fields)}"
         )
     current = getattr(obj, leaf)
+    if dataclasses.is_dataclass(current):
+        inner = sorted(f.name for f in dataclasses.fields(current))
+        raise ScenarioError(
+            f"{flag} {name}: {leaf!r} is a section, not a number; set one of its fields, "
+            f"{name}.<field> with <field> in {inner}"
+        )
     try:
         if isinstance(current, list):
             parsed = [float(v) for v in re.split(r"[,:\s]+", value.strip()) if v]

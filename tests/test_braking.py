@@ -337,7 +337,7 @@ def _observed_flight(form, d, ticks, u_of):
     dt, m, g = form.period, form.params.mass, form.params.gravity
     x = hover([1.5, 5.0, 2.0])  # 2.35 m from the head_on sphere's inflated surface
     mem, out = None, None
-    for k in range(ticks):
+    for _ in range(ticks):
         out = filt.filter(x, u_of(x), memory=mem)
         mem = out["memory"]
         f = form.realised_thrust(out["u_safe"])

@@ -2,15 +2,24 @@
 
 from __future__ import annotations
 
+import math
+import re
 import sys
 import time
 from pathlib import Path
 
 from tcbf_drake.builder import CONTROLLERS
-from tcbf_drake.campaign.execution import CONTROLLER_PARAM, parse_params
+from tcbf_drake.campaign.execution import CONTROLLER_PARAM, CampaignError, parse_params
 from tcbf_drake.campaign.report import summarize
 from tcbf_drake.campaign.worlds import random_world
-from tcbf_drake.scenario import ScenarioError, set_param, validate_scenario
+from tcbf_drake.scenario import (
+    MAX_DURATION_S,
+    ScenarioError,
+    cut,
+    set_param,
+    show,
+    validate_scenario,
+)
 
 
 def add_campaign_arguments(p) -> None:
@@ -68,11 +77,45 @@ def campaign_params(args) -> list[str]:
     return params
 
 
+#: The most worlds one campaign generates (a world file is ~1 KB; 10⁵ flights take days).
+MAX_WORLDS = 100_000
+#: The most local worker processes.
+MAX_WORKERS = 1024
+
+
+def validate_campaign_arguments(args) -> None:
+    """Every option in its documented range (raise :class:`ScenarioError` naming it):
+    ``--worlds`` in [1, :data:`MAX_WORLDS`], ``--seed`` in [0, 2⁶³), ``--workers`` in
+    [1, :data:`MAX_WORKERS`], ``--duration`` in (0, :data:`~tcbf_drake.scenario.MAX_DURATION_S`]
+    s, ``--out`` a folder (or not yet there), ``--scheduler`` an address ``tcp://host:port``
+    (or ``tls://``, ``inproc://``, ``ucx://``)."""
+    if not 1 <= args.worlds <= MAX_WORLDS:
+        raise ScenarioError(f"--worlds: must be in [1, {MAX_WORLDS}], got {args.worlds}")
+    if not 0 <= args.seed < 2**63:
+        raise ScenarioError(f"--seed: must be an integer in [0, 2^63), got {args.seed}")
+    if args.workers is not None and not 1 <= args.workers <= MAX_WORKERS:
+        raise ScenarioError(f"--workers: must be in [1, {MAX_WORKERS}], got {args.workers}")
+    if args.duration is not None and not (
+        math.isfinite(args.duration) and 0 < args.duration <= MAX_DURATION_S
+    ):
+        raise ScenarioError(
+            f"--duration: must be in (0, {MAX_DURATION_S:g}] s, got {args.duration}"
+        )
+    out = Path(args.out)
+    if out.exists() and not out.is_dir():
+        raise ScenarioError(f"--out: expected a folder, got a file: {cut(str(out))}")
+    if args.scheduler is not None and not re.fullmatch(
+        r"(tcp|tls|inproc|ucx)://[A-Za-z0-9_.\-\[\]:]+(:\d{1,5})?", args.scheduler
+    ):
+        raise ScenarioError(
+            f"--scheduler: expected an address like tcp://host:8786, got {show(args.scheduler)}"
+        )
+
+
 def run_campaign_command(args) -> int:
     """Entry point of ``tcbf-drake campaign``; exit code 2 on bad input."""
     try:
-        if args.worlds < 1:
-            raise ScenarioError(f"--worlds: must be >= 1, got {args.worlds}")
+        validate_campaign_arguments(args)
         params = campaign_params(args)
         for combo in parse_params(params):
             probe = random_world(args.seed, 0)
@@ -102,6 +145,9 @@ def run_campaign_command(args) -> int:
             params,
             args.duration,
         )
+    except (CampaignError, ScenarioError) as e:
+        print(f"tcbf-drake campaign: error: {e}", file=sys.stderr)
+        return 2
     except KeyboardInterrupt:
         print(
             f"\n[tcbf-drake] campaign interrupted; the finished flights are in "

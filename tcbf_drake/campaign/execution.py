@@ -4,10 +4,12 @@
 from __future__ import annotations
 
 import csv
+import hashlib
 import itertools
 import json
 import math
 import os
+import re
 import sys
 import time
 from pathlib import Path
@@ -17,6 +19,19 @@ from tcbf_drake.metrics import FlightMetrics
 from tcbf_drake.scenario import ScenarioError, load_scenario, set_param
 
 RUN_KEYS = FlightMetrics.names()
+
+
+class CampaignError(RuntimeError):
+    """A campaign that cannot run as asked (the CLI: one line, exit code 2)."""
+
+
+#: The version of :func:`~tcbf_drake.campaign.worlds.random_world`'s distribution, written in
+#: every world file: a world file from another version or seed is never reused silently.
+GENERATOR_VERSION = 1
+_WORLD_HEADER = re.compile(
+    r"# tcbf-drake campaign world: seed (\d+), index (\d+), generator (\d+), "
+    r"sha256 ([0-9a-f]{64})\n"
+)
 
 
 #: Columns of an ``ok`` row that must parse as numbers, and as ``True``/``False``.
@@ -97,6 +112,58 @@ def run_flight(
         controller=controller,
     )
     return {**result.metrics.as_dict(), "attempt_pid": os.getpid()}
+
+
+def world_text(seed: int, index: int) -> str:
+    """World ``index`` of seed ``seed`` as written to ``OUT/worlds/``: a header line with the
+    seed, the index, :data:`GENERATOR_VERSION` and the SHA-256 of the YAML body, then the body."""
+    body = random_world(seed, index).to_yaml()
+    digest = hashlib.sha256(body.encode()).hexdigest()
+    return (
+        f"# tcbf-drake campaign world: seed {seed}, index {index}, generator "
+        f"{GENERATOR_VERSION}, sha256 {digest}\n{body}"
+    )
+
+
+def _atomic_write(path: Path, text: str) -> None:
+    tmp = path.with_name(path.name + f".tmp{os.getpid()}")
+    with tmp.open("w") as f:
+        f.write(text)
+        f.flush()
+        os.fsync(f.fileno())
+    os.replace(tmp, path)
+
+
+def ensure_world(path: Path, seed: int, index: int) -> None:
+    """Make ``path`` hold :func:`world_text` ``(seed, index)``: reuse it only if it is exactly
+    that text; refuse (:class:`CampaignError`) a file that another seed made (its results
+    would be merged with this seed's); regenerate, with a warning, a torn, edited or
+    older-generator file. Written atomically (temporary name, fsync, rename)."""
+    want = world_text(seed, index)
+    if path.is_file():
+        have = path.read_text(encoding="utf-8", errors="replace")
+        if have == want:
+            return
+        m = _WORLD_HEADER.match(have)
+        if m and int(m.group(1)) != seed:
+            raise CampaignError(
+                f"{path}: this folder holds the worlds of --seed {m.group(1)}, not {seed}; "
+                "use another --out (the report would merge both seeds)"
+            )
+        _warn(f"{path}: not the world seed {seed} generates (torn, edited or older): regenerated")
+    _atomic_write(path, want)
+
+
+def _check_results_seed(csv_path: Path, seed: int) -> None:
+    if not csv_path.is_file():
+        return
+    seeds = {r["world_seed"] for r in _valid_rows(csv_path)}
+    other = sorted(seeds - {str(seed)})
+    if other:
+        raise CampaignError(
+            f"{csv_path}: holds flights of --seed {', '.join(other[:3])}, not {seed}; use "
+            "another --out (the report would merge both seeds)"
+        )
 
 
 def _row(key, world, seed, params, mode, metrics=None, error=""):
@@ -180,14 +247,18 @@ def make_cluster_client(workers: int | None, scheduler: str | None):
         import dask
         from distributed import Client, LocalCluster
     except ImportError:
-        raise RuntimeError(
-            "tcbf-drake campaign needs Dask: pip install 'tcbf-drake[campaign]' "
-            "(or 'dask[distributed]')"
-        ) from None
+        hint = install_hint()
+        raise CampaignError(f"campaigns need Dask, which is not installed: {hint}") from None
 
     dask.config.set({"distributed.scheduler.allowed-failures": 1})  # a dead worker: 1 retry
     if scheduler:
-        return Client(scheduler), None
+        try:
+            return Client(scheduler, timeout=5), None
+        except (OSError, TimeoutError, ValueError, TypeError) as e:
+            raise CampaignError(
+                f"--scheduler {scheduler}: cannot connect ({type(e).__name__}: "
+                f"{' '.join(str(e).split())[:120]})"
+            ) from None
     n = workers or os.cpu_count() or 1
     cluster = LocalCluster(
         n_workers=n,
@@ -197,6 +268,15 @@ def make_cluster_client(workers: int | None, scheduler: str | None):
         silence_logs=40,
     )
     return Client(cluster), cluster
+
+
+def install_hint() -> str:
+    """The command that installs the ``campaign`` extra: ``pip install -e '<checkout>[campaign]'``
+    in a source checkout, else ``pip install 'tcbf-drake[campaign]'``."""
+    root = Path(__file__).resolve().parents[2]
+    if (root / "pyproject.toml").is_file() and (root / "tcbf_drake").is_dir():
+        return f"pip install -e '{root}[campaign]'"
+    return "pip install 'tcbf-drake[campaign]'"
 
 
 def run_campaign(
@@ -227,16 +307,16 @@ def run_campaign(
     (out / "worlds").mkdir(parents=True, exist_ok=True)
     combos = parse_params(params)
     jobs = []
+    csv_path = out / "results.csv"
+    _repair_torn_tail(csv_path)
+    _check_results_seed(csv_path, seed)
     for i in range(worlds):
         path = out / "worlds" / f"world_{i:04d}.yaml"
-        if not path.is_file():
-            path.write_text(random_world(seed, i).to_yaml())
+        ensure_world(path, seed, i)
         for combo in combos:
             for mode in MODES:
                 key = f"{seed}/{i}/{json.dumps(combo, sort_keys=True)}/{mode}"
                 jobs.append((key, i, combo, mode, str(path)))
-    csv_path = out / "results.csv"
-    _repair_torn_tail(csv_path)
     done = _read_done(csv_path)
     todo = [j for j in jobs if j[0] not in done]
     progress(0, len(todo), len(jobs) - len(todo))
