@@ -336,6 +336,12 @@ def _make_controller(controller, params, scenario):
                 "`lambda params, scenario: MyController(...)` or a registered name to fly again"
             )
         return controller
+    if isinstance(controller, type):  # a class is callable, but not a factory (params, scenario)
+        name = controller.__name__
+        raise TypeError(
+            f"controller: got the class {name}, expected a Drake system, a registered name or a "
+            f"factory; pass an instance {name}(...) or `lambda params, scenario: {name}(params)`"
+        )
     if callable(controller):
         system = controller(params, scenario)
         if not isinstance(system, LeafSystem | Diagram):

@@ -69,10 +69,13 @@ EXIT_INTERRUPTED = 130  # 128 + SIGINT, the shell's convention
 
 def add_fly_arguments(p: argparse.ArgumentParser) -> None:
     """Add the ``tcbf-drake fly`` options to the argparse parser ``p``."""
+    from tcbf_drake.resources import scenarios_dir
+
+    shipped = ", ".join(sorted(q.stem for q in scenarios_dir().glob("*.yaml")))
     p.add_argument(
         "--scenario",
         default=None,
-        help="scenario YAML (path or shipped name); default: forest_demo",
+        help=f"scenario YAML: a path or a shipped name ({shipped}); default: forest_demo",
     )
     p.add_argument("--out", default=None, help="output folder (default ./tcbf_out/<scenario>/)")
     p.add_argument(

@@ -122,6 +122,13 @@ def test_controller_instance_is_used_once_and_a_factory_any_number_of_times(scen
         MakeNavigationDiagram(scenario, controller="pid", plan=plan)
 
 
+def test_a_controller_class_is_refused_at_build_time(scenario, plan):
+    """Passing the class instead of an instance used to build and crash mid-simulation
+    (``'float' * 'Scenario'``): refused with a message that says what to pass (issue 27)."""
+    with pytest.raises(TypeError, match=r"got the class SE3Controller.*instance SE3Controller"):
+        MakeNavigationDiagram(scenario, controller=SE3Controller, plan=plan)
+
+
 class WrongSize(LeafSystem):
     """A controller whose u_nom has 3 entries instead of 4."""
 

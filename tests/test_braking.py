@@ -191,8 +191,11 @@ def test_engaging_owns_the_realisation_and_hands_back_continuously(head_on):
     # reads as an enormous disturbance (tested on its own below)
     sc = dataclasses.replace(head_on)
     sc.filter = dataclasses.replace(
-        head_on.filter, braking=dataclasses.replace(head_on.filter.braking, disturbance_tau=0.0)
-    )
+        head_on.filter,
+        braking=dataclasses.replace(
+            head_on.filter.braking, disturbance_tau=0.0, feedforward_tau=0.0
+        ),
+    )  # and the feed-forward unfiltered: the jump of the command is fed forward in one tick
     form = make_braking(sc, sc.vehicle_params())
     filt = TcbfFilter(form)
     m, g = form.params.mass, form.params.gravity
@@ -328,6 +331,31 @@ def test_the_compiled_tick_equals_the_reference_tick(form):
         code = fused._run_fused(x, u_nom, a, mem)
         taken += code is not None
     assert taken > 300
+
+
+def test_the_fed_forward_rate_follows_the_low_passed_command(head_on):
+    """A command that jitters by ±0.2 m/s² per tick (velocity noise through the rows) moves the
+    raw feed-forward by rad/s per tick; low-passed with τ_ff it moves by ~Δt/τ_ff of that."""
+    x = hover([1.5, 5.0, 2.0])
+    spread = {}
+    for tau in (0.0, 0.05):
+        sc = dataclasses.replace(head_on)
+        sc.filter = dataclasses.replace(
+            head_on.filter,
+            braking=dataclasses.replace(head_on.filter.braking, feedforward_tau=tau),
+        )
+        form = make_braking(sc, sc.vehicle_params())
+        A, b, _ = form.rows(x)
+        a_ff, moments = np.zeros(3), []
+        for k in range(200):
+            a = np.array([0.2 * (-1) ** k, 0.0, 0.0])
+            moments.append(form.own_input(x, a, A, b, a_ff)[1:3])
+            a_ff = form.smoothed_command(a, a_ff)
+        spread[tau] = np.ptp(np.array(moments[100:]), axis=0).max()
+        if tau:  # the closed form of the filter: a_ff ← a_ff + β (a − a_ff)
+            beta = 1 - math.exp(-form.period / tau)
+            np.testing.assert_allclose(form.smoothed_command([1, 0, 0], [0, 0, 0]), [beta, 0, 0])
+    assert spread[0.05] < 0.2 * spread[0.0]
 
 
 def _observed_flight(form, d, ticks, u_of):

@@ -59,3 +59,32 @@ def test_every_subpackage_is_listed_for_the_wheel():
     assert found <= listed, (
         f"not listed in pyproject.toml [tool.setuptools] packages: {found - listed}"
     )
+
+
+def test_the_drake_pins_choose_per_python_version():
+    """pyproject and constraints.txt agree, per Python version: Drake 1.51 on 3.11 (its newest
+    wheel there), the newest tested Drake (1.58) on 3.12 and 3.13 (issue 27)."""
+    tomllib = pytest.importorskip("tomllib")
+    from packaging.requirements import Requirement
+
+    root = Path(__file__).resolve().parents[1]
+    deps = tomllib.loads((root / "pyproject.toml").read_text())["project"]["dependencies"]
+    pins = [
+        Requirement(line)
+        for line in (root / "constraints.txt").read_text().splitlines()
+        if line.startswith("drake==")
+    ]
+    drake = [Requirement(d) for d in deps if d.startswith("drake")]
+    for python, want in (("3.11", "1.51.1"), ("3.12", "1.58.0"), ("3.13", "1.58.0")):
+        env = {"python_version": python, "python_full_version": python + ".0"}
+        chosen = [str(p.specifier) for p in pins if p.marker.evaluate(env)]
+        assert chosen == [f"=={want}"], python
+        allowed = [r for r in drake if r.marker is None or r.marker.evaluate(env)]
+        assert len(allowed) == 1 and allowed[0].specifier.contains(want), python
+
+
+def test_the_installed_drake_is_the_pinned_one():
+    from importlib.metadata import version
+
+    want = "1.51.1" if sys.version_info < (3, 12) else "1.58.0"
+    assert version("drake") == want

@@ -467,6 +467,9 @@ def test_cli_help(capsys, argv):
     if argv[0] == "fly":
         for option in ("--scenario", "--out", "--no-filter", "--duration", "--controller"):
             assert option in out
+        flat = " ".join(out.split())
+        for name in ("forest_demo", "head_on", "straight_wall"):  # the shipped scenarios
+            assert name in flat
 
 
 def test_cli_version(capsys):

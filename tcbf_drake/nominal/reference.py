@@ -41,8 +41,9 @@ that implements ``compute(x, r)`` (and the optional ``a_nom`` port when it also 
 from __future__ import annotations
 
 import numpy as np
-from pydrake.common.value import Value
 from pydrake.systems.framework import BasicVector, LeafSystem, ValueProducer
+
+from tcbf_drake.drake_compat import object_value
 
 REFERENCE_SIZE = 17
 P_D, V_D, A_D, J_D, S_D = slice(0, 3), slice(3, 6), slice(6, 9), slice(9, 12), slice(12, 15)
@@ -66,7 +67,7 @@ class NominalController(LeafSystem):
         inputs = {self._state.ticket(), self._ref.ticket()}
         self._both = self.DeclareCacheEntry(
             "u_nom_and_a_nom",
-            ValueProducer(allocate=lambda: Value[object](None), calc=self._calc_both),
+            ValueProducer(allocate=object_value, calc=self._calc_both),
             prerequisites_of_calc=inputs,
         )
         only_cache = {self._both.ticket()}

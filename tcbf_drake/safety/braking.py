@@ -35,7 +35,9 @@ and the flights entered the inflated set; with them, 0.5–6 m/s²).
 * moments: the geometric attitude law toward ``R_d(w)`` (body z along ``w``, the vehicle's own
   heading), ``M_own = J(−k_R e_R(R_d) − k_Ω (Ω − Rᵀω_d)) + Ω × JΩ`` (Lee et al.'s law), with the
   desired rate fed forward from the change of the command between ticks,
-  ``ω_d = z_d,prev × z_d / Δt`` (world frame, capped at ``feedforward_rate``);
+  ``ω_d = z_d,prev × z_d / Δt`` (world frame, capped at ``feedforward_rate``) of the command
+  low-passed with ``τ_ff`` (``feedforward_tau``: the raw command carries the sensor noise,
+  differentiated at 500 Hz);
 * thrust: ``f_own = m w·R e3``, raised where needed so that the *realised* acceleration
   ``(f/m) R e3 − g e3`` meets every row whose normal is within 70° of the body axis
   (:data:`THRUST_ROW_COSINE`), in ``[rotor_floor · m g, thrust_fraction · f_max]``.
@@ -148,6 +150,11 @@ class BrakingGains:
         target_rate: [m/s³] the fastest the QP's target moves while engaged (0: no limit).
         feedforward_rate: [rad/s] the cap on the desired body rate fed forward from the change
             of the command between ticks (0: no feed-forward).
+        feedforward_tau: ``τ_ff`` [s] of the low-pass filter on the command whose rate is fed
+            forward (0: the raw command; measured: with the raw command, 5 cm/s of velocity
+            noise made the fed-forward rate jump by several rad/s per tick and 4 of 6
+            straight-line flights collided; with 0.01 s, none; 0.05 s lagged the command
+            enough that a forest_d flight touched a sphere).
         thrust_floor: the lowest vertical specific thrust of the QP's thrust-vector set and the
             lowest thrust of the owned realisation, as a fraction of ``g`` (resp. ``m g``); above
             the rotor floor so that the rotors keep moment authority (at the rotor floor's
@@ -179,6 +186,7 @@ class BrakingGains:
     realisable_weight: float = 1.0
     target_rate: float = 60.0
     feedforward_rate: float = 5.0
+    feedforward_tau: float = 0.01
     thrust_floor: float = 0.5
     speed_smoothing: float = 0.2
     thrust_ceiling: float = 2.0
@@ -208,6 +216,7 @@ class BrakingGains:
             "realisable_weight",
             "target_rate",
             "feedforward_rate",
+            "feedforward_tau",
             "disturbance_tau",
             "disturbance_cap",
         ):
@@ -282,6 +291,8 @@ class BrakingFormulation:
         self._max_step = gn.target_rate * self.period
         # the observer's low-pass weight per tick (0: off)
         self._obs = 1.0 - math.exp(-self.period / gn.disturbance_tau) if gn.disturbance_tau else 0.0
+        # the feed-forward command's low-pass weight per tick (1: unfiltered)
+        self._ff = 1.0 - math.exp(-self.period / gn.feedforward_tau) if gn.feedforward_tau else 1.0
         self._mix = np.asarray(mixer_matrix(params), dtype=float)
         self._cos_env = math.cos(math.radians(gn.tilt_envelope_deg))
         self._cos_tilt = math.cos(math.radians(self.thrust_set.max_tilt_deg))
@@ -426,6 +437,7 @@ class BrakingFormulation:
                 float(gn.k_R),
                 float(gn.k_Omega),
                 float(gn.feedforward_rate),
+                float(self._ff),
                 self.period,
                 self._f_lo,
                 self._f_hi,
@@ -452,9 +464,16 @@ class BrakingFormulation:
         compensation, ``min(f_max, f_hi + m ‖d̂‖)``."""
         return min(self.params.max_thrust, self._f_hi + self._m * math.sqrt(float(dc @ dc)))
 
+    def smoothed_command(self, a, a_prev):
+        """The feed-forward's low-passed command ``a_ff ← a_ff + (1 − e^{−Δt/τ_ff}) (a − a_ff)``
+        (``a_prev``: the previous ``a_ff``, kept in the memory)."""
+        a_prev = np.asarray(a_prev, dtype=float)
+        return a_prev + self._ff * (np.asarray(a, dtype=float) - a_prev)
+
     def own_input(self, x2, a, A, b, a_prev=None, dc=None):
         """``(f_own, M_own)`` realising ``a`` (module docstring); ``a_prev``: the previous tick's
-        command, for the desired rate ``Ω_d`` (finite difference of ``R_d``'s body z axis);
+        low-passed command (:meth:`smoothed_command`), for the desired rate ``Ω_d`` (finite
+        difference of ``R_d``'s body z axis along the low-passed command);
         ``dc``: the compensated disturbance (:meth:`compensation`; default 0)."""
         a = np.asarray(a, dtype=float)
         dc = np.zeros(3) if dc is None else np.asarray(dc, dtype=float)
@@ -482,9 +501,11 @@ class BrakingFormulation:
         if a_prev is not None and cap > 0.0:
             wp = np.asarray(a_prev, dtype=float) - dc
             wp[2] += self._g
-            nw, npv = math.sqrt(float(w @ w)), math.sqrt(float(wp @ wp))
+            wf = self.smoothed_command(a, a_prev) - dc
+            wf[2] += self._g
+            nw, npv = math.sqrt(float(wf @ wf)), math.sqrt(float(wp @ wp))
             if nw > 0.0 and npv > 0.0:  # ω_d = z_d,prev × z_d / Δt (world), in the body frame
-                omega = np.cross(wp / npv, w / nw) / self.period
+                omega = np.cross(wp / npv, wf / nw) / self.period
                 no = math.sqrt(float(omega @ omega))
                 if no > cap:
                     omega *= cap / no
@@ -556,7 +577,8 @@ class BrakingFormulation:
                 if status == ldp.OK and np.all(np.isfinite(Mp)):
                     u[0], u[1:4] = f, Mp
                     break
-        mem = self._memory(lam, tgt, a, x2, u, dh)
+        a_ff = a if a_prev is None else self.smoothed_command(a, a_prev)
+        mem = self._memory(lam, tgt, a_ff, x2, u, dh)
         return u, self.error_of(x2, u, a, dc), mem, False
 
     def fit_rotor_box(self, u, f_hi=None):

@@ -106,8 +106,9 @@ def _intent(x2, u_nom, m, g, J, Jinv, tau, cos_tilt, out):
 
 
 @_jit
-def _own_input(x2, a, A, b, a_prev, has_prev, dc, m, g, J, kR, kW, cap, dt, f_lo, f_hi, out):
-    """:meth:`BrakingFormulation.own_input` (``f_hi``: its :meth:`thrust_limit`)."""
+def _own_input(x2, a, A, b, a_prev, has_prev, dc, m, g, J, kR, kW, cap, ff, dt, f_lo, f_hi, out):
+    """:meth:`BrakingFormulation.own_input` (``f_hi``: its :meth:`thrust_limit`; ``ff``: the
+    feed-forward command's low-pass weight)."""
     w0, w1, w2 = a[0] - dc[0], a[1] - dc[1], (a[2] - dc[2]) + g
     b30, b31, b32 = x2[8], x2[11], x2[14]
     f = m * (w0 * b30 + w1 * b31 + w2 * b32)
@@ -126,6 +127,9 @@ def _own_input(x2, a, A, b, a_prev, has_prev, dc, m, g, J, kR, kW, cap, dt, f_lo
     ew0, ew1, ew2 = om0, om1, om2
     if has_prev and cap > 0.0:
         p0, p1, p2 = a_prev[0] - dc[0], a_prev[1] - dc[1], (a_prev[2] - dc[2]) + g
+        w0 = (a_prev[0] + ff * (a[0] - a_prev[0])) - dc[0]  # smoothed_command() - d̂ (+ g)
+        w1 = (a_prev[1] + ff * (a[1] - a_prev[1])) - dc[1]
+        w2 = ((a_prev[2] + ff * (a[2] - a_prev[2])) - dc[2]) + g
         nw = math.sqrt(w0 * w0 + w1 * w1 + w2 * w2)
         npv = math.sqrt(p0 * p0 + p1 * p1 + p2 * p2)
         if nw > 0.0 and npv > 0.0:
@@ -206,7 +210,7 @@ def _envelope(x2, J, Jinv, cos_env, rate_env, k, C, d):
 @_jit
 def braking_tick(
     x2, u_nom, a_in, has_a, mem, c, rho, pn, po, a_b, k, eps, sigma, G, h, center, reach, kappa,
-    beta, max_step, m, g, J, Jinv, kR, kW, cap, dt, f_lo, f_hi, rise, fall, tau, cos_tilt,
+    beta, max_step, m, g, J, Jinv, kR, kW, cap, ff, dt, f_lo, f_hi, rise, fall, tau, cos_tilt,
     cos_env, rate_env, k_env, Minv, w2_lo, w2_hi, obs, d_cap, f_max, kf, tol, V, prune, full,
     A, b, b1, u_out, tel,
 ):  # fmt: skip
@@ -306,6 +310,7 @@ def braking_tick(
             if d[r] - (C[r, 0] * u_nom[1] + C[r, 1] * u_nom[2] + C[r, 2] * u_nom[3]) > 0.0:
                 engaged = True
     passed = (not engaged) and lam <= 0.0
+    has_prev = False
     if passed:
         for j in range(4):
             u_out[j] = u_nom[j]
@@ -315,8 +320,8 @@ def braking_tick(
         lam_new = min(1.0, lam + rise) if engaged else max(0.0, lam - fall)
         own = np.empty(4)
         f_top = min(f_max, f_hi + m * math.sqrt(dc[0] * dc[0] + dc[1] * dc[1] + dc[2] * dc[2]))
-        _own_input(x2, w, A, b, mem[4:7], has_prev, dc, m, g, J, kR, kW, cap, dt, f_lo, f_top,
-                   own)  # fmt: skip
+        _own_input(x2, w, A, b, mem[4:7], has_prev, dc, m, g, J, kR, kW, cap, ff, dt, f_lo,
+                   f_top, own)  # fmt: skip
         for j in range(4):
             u_out[j] = (1.0 - lam_new) * u_nom[j] + lam_new * own[j]
         _fit_rotor_box(u_out, Minv, w2_lo, w2_hi, f_lo, f_top)
@@ -352,6 +357,9 @@ def braking_tick(
     tel[13 + N] = lam_new
     tel[14 + N], tel[15 + N], tel[16 + N] = tgt[0], tgt[1], tgt[2]
     tel[17 + N], tel[18 + N], tel[19 + N] = w[0], w[1], w[2]
+    if not passed and has_prev:  # the feed-forward's low-passed command (smoothed_command)
+        for j in range(3):
+            tel[17 + N + j] = mem[4 + j] + ff * (w[j] - mem[4 + j])
     f_real = 0.0  # realised_thrust(u_out): the mixer's clip
     for i in range(4):
         w2i = Minv[i, 0] * u_out[0] + Minv[i, 1] * u_out[1] + Minv[i, 2] * u_out[2]
@@ -377,7 +385,7 @@ def warm_up() -> None:
     G, h = np.ones((2, 3)), np.ones(2)
     braking_tick(
         x, np.ones(4), np.zeros(3), True, np.zeros(17), c, rho, pn, po, 3.0, 2.0, 1.0, 0.2, G,
-        h, np.zeros(3), np.ones(3), 0.5, 1.0, 0.1, 0.5, 9.81, J, J, 300.0, 35.0, 5.0, 0.002,
+        h, np.zeros(3), np.ones(3), 0.5, 1.0, 0.1, 0.5, 9.81, J, J, 300.0, 35.0, 5.0, 0.04, 0.002,
         1.0, 40.0, 0.2, 0.01, 0.1, 0.7, 0.5, 15.0, 20.0, np.eye(4), 0.1, 2.0, 0.02, 19.6,
         50.0, np.ones(4), 1e-6, np.ones((3, 3)), True, True, np.zeros((2, 3)), np.zeros(2),
         np.zeros(2), np.zeros(4), np.zeros(32),

@@ -7,10 +7,10 @@ evaluates the witness *map* ``Π`` of eq. (4) and the simulation function at ``(
 from __future__ import annotations
 
 import numpy as np
-from pydrake.common.value import Value
 from pydrake.systems.framework import LeafSystem, ValueProducer
 
 from tcbf_drake.core.transfer import TransferEvaluation, TransferredBarrier
+from tcbf_drake.drake_compat import object_value
 
 
 class WitnessMapBlock(LeafSystem):
@@ -48,7 +48,7 @@ class WitnessMapBlock(LeafSystem):
         self._state = self.DeclareVectorInputPort("state", n2)
         self._cache = self.DeclareCacheEntry(
             "evaluation",
-            ValueProducer(allocate=lambda: Value[object](None), calc=self._calc_eval),
+            ValueProducer(allocate=object_value, calc=self._calc_eval),
             prerequisites_of_calc={self._state.ticket()},
         )
         self._ports = {}
@@ -70,7 +70,7 @@ class WitnessMapBlock(LeafSystem):
         )
         self._ports["evaluation"] = self.DeclareAbstractOutputPort(
             "evaluation",
-            lambda: Value[object](None),
+            object_value,
             lambda ctx, out: out.set_value(self._evaluation(ctx)),
             prerequisites_of_calc={self._cache.ticket()},
         )
