@@ -405,18 +405,46 @@ def acceleration_push(a_nom, v, A, b, k_b1, kappa, out):
 _WARM = False
 
 
-def warm_up() -> None:
+#: [s] How long :func:`warm_up` runs before it says it is compiling (a load from Numba's disk
+#: cache takes well under this; compiling on a new machine takes ~20 s).
+NOTICE_AFTER_S = 1.0
+
+
+def _notice() -> None:
+    import sys
+
+    print(
+        "[tcbf-drake] compiling the filter's kernels (once per machine: Numba caches them in "
+        f"{os.environ.get('NUMBA_CACHE_DIR', 'its cache')}; about 20 s) ...",
+        file=sys.stderr,
+        flush=True,
+    )
+
+
+def warm_up(notice=_notice) -> None:
     """Compile (or load from the cache) every kernel now, on representative arguments; once
     per process (:func:`tcbf_drake.simulate.simulate` calls it before its clock starts, so a
-    flight's real-time factor does not include compilation)."""
+    flight's real-time factor does not include compilation). If that takes longer than
+    :data:`NOTICE_AFTER_S` (a compile, not a cache load), ``notice()`` is called once, while
+    it runs (default: one line on stderr; ``None``: silent)."""
     global _WARM
     if not ENABLED or _WARM:
         return
-    _warm_up()
-    _warm_up_ticks()
-    from tcbf_drake.safety import braking_tick  # the braking formulation's tick, beside it
+    import threading
 
-    braking_tick.warm_up()
+    timer = threading.Timer(NOTICE_AFTER_S, notice) if notice is not None else None
+    if timer is not None:
+        timer.daemon = True
+        timer.start()
+    try:
+        _warm_up()
+        _warm_up_ticks()
+        from tcbf_drake.safety import braking_tick  # the braking formulation's tick, beside it
+
+        braking_tick.warm_up()
+    finally:
+        if timer is not None:
+            timer.cancel()
     _WARM = True
 
 

@@ -328,12 +328,35 @@ SUMMARY_FIELDS = (
 )
 
 
+#: Units of the summary's numbers (``b``: the barrier's own unit, which depends on the
+#: formulation: m for ``braking``, m²/s for the sphere barriers of Sec. 4.2).
+SUMMARY_UNITS = {
+    "min_ground_clearance": "m",
+    "max_rate": "rad/s",
+    "max_tilt_deg": "deg",
+    "min_clearance_true": "m",
+    "min_clearance_inflated": "m",
+    "min_b2": "b",
+    "min_kept_barrier": "b",
+    "final_goal_error": "m",
+    "max_intervention": "N,Nm",
+    "intervention_fraction": "ticks/N",
+    "qp_failures": "ticks",
+    "slack_ticks": "ticks",
+    "slack_max": "row",
+    "rotor_saturation_fraction": "t/T",
+    "so3_error_max": "-",
+    "real_time_factor": "x",
+}
+
+
 def summary_table(runs: dict[str, FlightMetrics]) -> str:
-    """A fixed-width table of :data:`SUMMARY_FIELDS`, one column per run in ``runs``."""
+    """A fixed-width table of :data:`SUMMARY_FIELDS` with their units
+    (:data:`SUMMARY_UNITS`), one column per run in ``runs``."""
     names = list(runs)
-    lines = [f"{'metric':28s}" + "".join(f"{n:>14s}" for n in names)]
+    lines = [f"{'metric':28s}{'unit':>10s}" + "".join(f"{n:>14s}" for n in names)]
     for k in SUMMARY_FIELDS:
-        row = f"{k:28s}"
+        row = f"{k:28s}{SUMMARY_UNITS.get(k, ''):>10s}"
         for n in names:
             v = getattr(runs[n], k)
             if isinstance(v, str):

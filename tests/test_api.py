@@ -201,3 +201,19 @@ def test_fly_returns_typed_logs_with_units(scenario, plan):
     assert "status" in logs and "nonsense" not in logs
     units = logs.units()
     assert units["u_applied"] == "N, N m" and units["state"].startswith("m")
+
+
+def test_the_summary_table_has_units_and_the_safety_rows():
+    """Issue 27: the summary says the unit of every number, and shows ``safe``,
+    ``out_of_bounds``, ``slack_ticks`` and ``reached_goal``."""
+    from tcbf_drake.metrics import SUMMARY_UNITS, summary_table
+
+    m = FlightMetrics(**{k: 0.0 for k in FlightMetrics.names()})
+    lines = summary_table({"filtered": m}).splitlines()
+    assert lines[0].split()[:2] == ["metric", "unit"]
+    rows = {line.split()[0]: line for line in lines[1:]}
+    for name in ("safe", "out_of_bounds", "slack_ticks", "reached_goal"):
+        assert name in rows
+    for name, unit in SUMMARY_UNITS.items():
+        assert rows[name].split()[1] == unit, name
+    assert rows["min_clearance_true"].split()[1] == "m"

@@ -578,3 +578,33 @@ def test_flight_without_the_compiled_kernels_is_the_same_flight(tmp_path):
         out[jit] = np.load(path)
     assert out["0"].shape == out["1"].shape
     assert np.abs(out["0"][0:3] - out["1"][0:3]).max() <= 1e-9
+
+
+def test_a_slow_kernel_warm_up_says_it_is_compiling(monkeypatch):
+    """The first run on a machine compiles for ~20 s: a line says so while it runs (issue 27);
+    a warm-up from the disk cache (fast) says nothing."""
+    import time
+
+    from tcbf_drake import kernels
+
+    if not kernels.ENABLED:
+        pytest.skip("kernels disabled")
+    said = []
+    monkeypatch.setattr(kernels, "_WARM", False)
+    monkeypatch.setattr(kernels, "NOTICE_AFTER_S", 0.05)
+    monkeypatch.setattr(kernels, "_warm_up", lambda: time.sleep(0.3))  # a slow compile
+    kernels.warm_up(notice=lambda: said.append(time.monotonic()))
+    assert len(said) == 1 and kernels._WARM
+    monkeypatch.setattr(kernels, "_WARM", False)
+    monkeypatch.setattr(kernels, "_warm_up", lambda: None)  # cached: fast
+    monkeypatch.setattr(kernels, "NOTICE_AFTER_S", 5.0)
+    kernels.warm_up(notice=lambda: said.append(0))
+    assert len(said) == 1
+
+
+def test_the_default_compile_notice_names_the_cache(capsys):
+    from tcbf_drake import kernels
+
+    kernels._notice()
+    err = capsys.readouterr().err
+    assert "compiling the filter's kernels" in err and "once per machine" in err
