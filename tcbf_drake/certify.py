@@ -723,6 +723,9 @@ def braking_rows(scenario: Scenario, params: QuadrotorParams, input_set: str, *,
                           notes=notes)  # fmt: skip
 
 
+#: The most sampled states of one ``certify`` run (10⁷ states take ~1 GB and minutes).
+MAX_SAMPLES = 10_000_000
+
 #: Registered formulations: name -> factory(scenario, params, input_set, *, rotor_floor=None)
 #: returning ``(rows(x2) -> (A, b), G, h)`` (``G, h`` None for ``U = R^m``) or a
 #: :class:`CertifyProblem`.
@@ -980,7 +983,12 @@ def add_certify_arguments(p: argparse.ArgumentParser) -> None:
         required=True,
         help=f"rows to certify: one of {sorted(CERTIFY_FORMULATIONS)}",
     )
-    p.add_argument("--samples", type=int, default=20000, help="sampled states (default 20000)")
+    p.add_argument(
+        "--samples",
+        type=int,
+        default=20000,
+        help=f"sampled states, at most {MAX_SAMPLES} (default 20000)",
+    )
     p.add_argument("--seed", type=int, default=0, help="sampling seed (default 0)")
     p.add_argument(
         "--input-set",
@@ -1037,7 +1045,11 @@ def add_certify_arguments(p: argparse.ArgumentParser) -> None:
 def run_certify_command(args) -> int:
     """Entry point of ``tcbf-drake certify``: 0 no violation, 1 violation, 2 bad input."""
     try:
-        scenario = load_scenario(args.scenario or default_scenario_path())
+        scenario = load_scenario(
+            default_scenario_path() if args.scenario is None else args.scenario
+        )
+        if not 1 <= args.samples <= MAX_SAMPLES:
+            raise ValueError(f"--samples must be in [1, {MAX_SAMPLES}], got {args.samples}")
         if args.falsify_starts < 0 or args.falsify_evals < 1:
             raise ValueError(
                 "--falsify-starts must be >= 0 and --falsify-evals >= 1, got "

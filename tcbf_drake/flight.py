@@ -251,7 +251,9 @@ def run_fly_command(args) -> int:
 
     progress = Progress()
     try:
-        scenario = load_scenario(args.scenario or default_scenario_path())
+        scenario = load_scenario(
+            default_scenario_path() if args.scenario is None else args.scenario
+        )
         if args.seed is not None:
             scenario.seed = int(args.seed)
         if args.formulation is not None:

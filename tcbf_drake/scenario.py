@@ -355,7 +355,10 @@ def set_param(scenario: Scenario, name: str, value: str, flag: str = "--param") 
             if len(parsed) != len(current):
                 raise ValueError
         elif isinstance(current, bool):
-            parsed = value.lower() in ("1", "true", "yes")
+            word = value.strip().lower()
+            if word not in ("1", "true", "yes", "0", "false", "no"):
+                raise ValueError
+            parsed = word in ("1", "true", "yes")
         elif isinstance(current, int):
             parsed = int(value)
         elif isinstance(current, float) or current is None:
@@ -460,6 +463,9 @@ def validate_scenario(s: Scenario) -> Scenario:
     _finite_in(s.filter.slack_penalty, "filter.slack_penalty", 0.0, 1e12)
     _finite_in(s.filter.residual_tol, "filter.residual_tol", 0.0, 1e-1)
     _finite_in(s.planner.goal_bias, "planner.goal_bias", 0.0, 1.0, lo_open=False)
+    _finite_in(s.planner.range, "planner.range", 0.0, MAX_COORDINATE_M, lo_open=False, unit=" m")
+    if isinstance(s.seed, bool) or not isinstance(s.seed, int) or not 0 <= s.seed < 2**63:
+        raise ScenarioError(f"seed: must be an integer in [0, 2^63), got {show(s.seed)}")
     for key, value in (
         ("filter.prune_rows", s.filter.prune_rows),
         ("filter.fast_paths", s.filter.fast_paths),
@@ -706,6 +712,8 @@ def load_scenario(path) -> Scenario:
 
     A bare name such as ``forest_demo`` loads a shipped scenario.
     """
+    if not str(path).strip():
+        raise ScenarioError("scenario: expected a path or a shipped name, got an empty string")
     p = Path(resolve_uri(str(path)))
     if not p.is_file() and (scenarios_dir() / f"{path}.yaml").is_file():
         p = scenarios_dir() / f"{path}.yaml"

@@ -245,6 +245,11 @@ BAD = {
     ),
     "zero_rate": (SPEC + "filter: {rate: 0.0}\n", r"filter\.rate.*0\.0"),
     "empty_file": ("", r"mapping"),
+    # issue 28: no silent failure
+    "seed_2_to_the_64": (SPEC + "seed: 18446744073709551616\n", r"seed"),
+    "negative_seed": (SPEC + "seed: -1\n", r"seed: must be an integer in \[0, 2\^63\)"),
+    "nan_planner_range": (SPEC + "planner: {range: .nan}\n", r"planner\.range.*nan"),
+    "negative_infinite_planner_range": (SPEC + "planner: {range: -.inf}\n", r"planner\.range"),
     "top_level_list": ("- 1\n- 2\n", r"mapping.*list"),
     "bad_vehicle_mass": (SPEC + "vehicle: {mass: -0.5}\n", r"vehicle.*mass.*-0\.5"),
     # issue 17: a scenario must not be able to switch the filter off or run forever
@@ -524,3 +529,26 @@ def test_sections_are_the_config_classes(tmp_path):
     bad = text.replace("goal_bias: 0.2", "goal_bias: 1.5")
     with pytest.raises(ScenarioError, match="planner.goal_bias"):
         load_scenario(write(tmp_path, bad))
+
+
+@pytest.mark.parametrize(
+    "argv, message",
+    [
+        (["fly", "--scenario", ""], r"scenario: expected a path or a shipped name, got an empty"),
+        (["fly", "--disturbance", "monitor=maybe"], r"disturbances\.monitor: cannot parse 'maybe'"),
+        (["fly", "--disturbance", "wind=3"], r"'wind' is a section"),
+        (
+            ["certify", "--formulation", "braking", "--samples", "1000000000"],
+            r"--samples must be in \[1, 10000000\]",
+        ),
+    ],
+)
+def test_inputs_that_used_to_pass_silently_are_refused(tmp_path, capsys, argv, message):
+    """Issue 28, item 6: an empty scenario name flew the default, ``maybe`` read as false, a
+    section name as a key and 10⁹ certify samples gave tracebacks; now exit 2, one line."""
+    if argv[0] == "fly":
+        argv = [*argv, "--out", str(tmp_path / "o"), "--duration", "0.1"]
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert re.search(message, err) and "Traceback" not in err and len(err) < 500
+    assert not (tmp_path / "o").exists()
