@@ -1049,7 +1049,10 @@ def run_certify_command(args) -> int:
             default_scenario_path() if args.scenario is None else args.scenario
         )
         if not 1 <= args.samples <= MAX_SAMPLES:
-            raise ValueError(f"--samples must be in [1, {MAX_SAMPLES}], got {args.samples}")
+            raise ValueError(
+                f"--samples: samples must be an integer >= 1 and at most {MAX_SAMPLES}, got "
+                f"{args.samples}"
+            )
         if args.falsify_starts < 0 or args.falsify_evals < 1:
             raise ValueError(
                 "--falsify-starts must be >= 0 and --falsify-evals >= 1, got "

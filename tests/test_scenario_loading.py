@@ -539,7 +539,7 @@ def test_sections_are_the_config_classes(tmp_path):
         (["fly", "--disturbance", "wind=3"], r"'wind' is a section"),
         (
             ["certify", "--formulation", "braking", "--samples", "1000000000"],
-            r"--samples must be in \[1, 10000000\]",
+            r"samples must be an integer >= 1 and at most 10000000, got 1000000000",
         ),
     ],
 )

@@ -381,9 +381,8 @@ class BrakingFormulation:
             f_prev / self._m
         ) * bz
         r[2] += self._g
-        if math.isfinite(float(r.sum())):
-            d += self._obs * (r - d)
-        return d
+        new = d + self._obs * (r - d)
+        return new if math.isfinite(float(new.sum())) else d
 
     def compensation(self, d):
         """``d̂`` capped at ``disturbance_cap`` in norm: what the realisation cancels."""
@@ -394,8 +393,10 @@ class BrakingFormulation:
     def realised_thrust(self, u) -> float:
         """The thrust ``k_f Σ ω²`` [N] the mixer realises for ``u = (f, M)``: ``ω² = mixer⁻¹ u``
         clipped to ``[0, ω²_max]`` as the mixer does (what the observer's model uses)."""
-        w2 = np.clip(self._Minv @ np.asarray(u, dtype=float), 0.0, self._w2_hi)
-        return float(self._mix[0] @ w2)
+        with np.errstate(all="ignore"):
+            w2 = np.clip(self._Minv @ np.asarray(u, dtype=float), 0.0, self._w2_hi)
+            f = float(self._mix[0] @ w2)
+        return f if math.isfinite(f) else 0.0  # 0: the observer skips its next tick
 
     def _memory(self, lam, target, a, x2, u, d):
         return np.concatenate(

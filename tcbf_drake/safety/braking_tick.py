@@ -247,9 +247,11 @@ def braking_tick(
         for j in range(3):
             r[j] = (x2[3 + j] - mem[7 + j]) / dt - fp * (0.5 * (mem[10 + j] + x2[8 + 3 * j]))
         r[2] += g
-        if math.isfinite(r[0] + r[1] + r[2]):
-            for j in range(3):
-                dh[j] += obs * (r[j] - dh[j])
+        n0 = dh[0] + obs * (r[0] - dh[0])
+        n1 = dh[1] + obs * (r[1] - dh[1])
+        n2 = dh[2] + obs * (r[2] - dh[2])
+        if math.isfinite(n0 + n1 + n2):
+            dh[0], dh[1], dh[2] = n0, n1, n2
     dc = dh.copy()
     nd = math.sqrt(dh[0] * dh[0] + dh[1] * dh[1] + dh[2] * dh[2])
     if nd > d_cap:
@@ -369,7 +371,7 @@ def braking_tick(
         tel[20 + N + j] = x2[3 + j]
         tel[23 + N + j] = x2[8 + 3 * j]
         tel[27 + N + j] = dh[j]
-    tel[26 + N] = f_real
+    tel[26 + N] = f_real if math.isfinite(f_real) else 0.0  # 0: the observer skips a tick
     return TICK_DONE
 
 
