@@ -1,5 +1,6 @@
-"""Closed-loop flights of every shipped scenario in the ``backstep`` formulation
-(:mod:`tcbf_drake.core.backstep`), both planners: no collision and no QP failure anywhere, the
+"""Closed-loop flights of the shipped scenarios in the ``backstep`` formulation
+(:mod:`tcbf_drake.core.backstep`; the five densest straight forests are flown by the
+formulations benchmark, :data:`BENCHMARK_ONLY`), both planners: no collision and no QP failure anywhere, the
 goal reached except in the two documented known limitations (strict xfails, with their
 numbers in README), ``b3`` along the flight recomputed here from the logged states and the
 applied thrust, and the filter's pass-through checked tick by tick against rows recomputed
@@ -45,12 +46,20 @@ def flown(name):
     return _CACHE[name]
 
 
+#: The five densest straight forests take 15–40 s each in the backstep formulation (its tick is
+#: the Python path): flown by ``python -m benchmarks.formulations`` (README's formulations
+#: table, every shipped scenario × formulation), not by the test command, to keep it under
+#: 15 minutes. The other dense worlds (forest_b–e, straight_wall, ...) stay here.
+BENCHMARK_ONLY = frozenset(f"straight_forest_{k}" for k in ("10", "20", "30", "40", "tight"))
+
+
 def test_every_shipped_scenario_is_covered():
     assert len(SCENARIOS) >= 18
     assert STOPS_SHORT <= set(SCENARIOS)
+    assert BENCHMARK_ONLY <= set(SCENARIOS) and not BENCHMARK_ONLY & STOPS_SHORT
 
 
-@pytest.mark.parametrize("name", SCENARIOS)
+@pytest.mark.parametrize("name", [n for n in SCENARIOS if n not in BENCHMARK_ONLY])
 def test_backstep_is_safe_everywhere(name):
     scenario, result, nav = flown(name)
     assert nav.filter.formulation.name == "backstep"
