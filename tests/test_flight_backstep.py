@@ -1,10 +1,10 @@
 """Closed-loop flights of the shipped scenarios in the ``backstep`` formulation
 (:mod:`tcbf_drake.core.backstep`; the five densest straight forests are flown by the
-formulations benchmark, :data:`BENCHMARK_ONLY`), both planners: no collision and no QP failure anywhere, the
-goal reached except in the two documented known limitations (strict xfails, with their
-numbers in README), ``b3`` along the flight recomputed here from the logged states and the
-applied thrust, and the filter's pass-through checked tick by tick against rows recomputed
-here.
+formulations benchmark, :data:`BENCHMARK_ONLY`), both planners: no collision and no QP
+failure anywhere, the goal reached except in the two documented known limitations (strict
+xfails, with their numbers in README), ``b3`` along the flight recomputed here from the
+logged states and the applied thrust, and the filter's pass-through checked tick by tick
+against rows recomputed here.
 
 Log convention (Drake): the filter outputs logged at index k were computed from the state
 logged at index k − 1, and the thrust applied over that tick is ``u_applied[:, k]``.
