@@ -38,7 +38,7 @@ from tcbf_drake.simulate import fly
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
 from pd_controller import CascadedPd  # noqa: E402  (the test suite's controller)
 
-from benchmarks.__main__ import machine, world_with_obstacles  # noqa: E402
+from benchmarks.common import machine, world_with_obstacles  # noqa: E402
 
 CONTROLLERS = {"se3": "se3", "lqr": "lqr", "pd": lambda params, sc: CascadedPd(params)}
 FORMULATIONS = ("braking", "acceleration", "paper", "backstep")

@@ -41,7 +41,7 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 import numpy as np  # noqa: E402
 
-from benchmarks.__main__ import machine, recorded_ticks, stats  # noqa: E402
+from benchmarks.common import machine, recorded_ticks, stats  # noqa: E402
 
 MISSING_HINT = 'the peers are an optional extra: pip install -e ".[bench]"'
 

@@ -13,16 +13,7 @@ import argparse
 import sys
 
 from tcbf_drake import __version__
-
-
-def installed_version(dist: str) -> str | None:
-    """The installed version of the distribution ``dist`` (``None`` if it is not installed)."""
-    from importlib import metadata
-
-    try:
-        return metadata.version(dist)
-    except metadata.PackageNotFoundError:
-        return None
+from tcbf_drake.resources import installed_version
 
 
 def version_text() -> str:

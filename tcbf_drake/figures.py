@@ -21,9 +21,8 @@ from pathlib import Path
 
 import numpy as np
 
-from tcbf_drake.metrics import clearances
+from tcbf_drake.metrics import STATUS_NAMES, clearances, tick_status
 from tcbf_drake.quadrotor import state as qs
-from tcbf_drake.viz import STATUS_NAMES, tick_status
 
 #: Shading of the status spans: status name -> (colour, alpha). "nominal" is not shaded.
 SHADES = {"active": ("tab:blue", 0.12), "slack": ("gold", 0.45), "fallback": ("black", 0.35)}

@@ -153,7 +153,7 @@ def provenance(scenario, seed: int | None = None) -> dict:
     import platform
 
     from tcbf_drake import __version__
-    from tcbf_drake.cli import installed_version
+    from tcbf_drake.resources import installed_version
 
     return {
         "tcbf_drake": __version__,
@@ -248,6 +248,7 @@ def _quiet_meshcat(serve: bool):
 def run_fly_command(args) -> int:
     """Entry point of ``tcbf-drake fly``: 0 done, 2 bad input, 130 interrupted (Ctrl-C)."""
     from tcbf_drake import viz
+    from tcbf_drake.figures import save_figures
 
     progress = Progress()
     try:
@@ -318,7 +319,7 @@ def run_fly_command(args) -> int:
     title = f"tcbf-drake: {scenario.name} ({scenario.filter.formulation} formulation)"
     if nav.visualizer is not None:
         (out / "replay.html").write_text(viz.publish_replay(meshcat, scenario, nav, runs, title))
-    viz.save_plots(out, scenario, nav, runs)
+    save_figures(out, scenario, nav, runs)
     print(f"scenario {scenario.name}, formulation {scenario.filter.formulation}")
     print(summary_table({k: r.metrics for k, r in runs.items()}))
     filtered = runs.get("filtered")

@@ -421,14 +421,31 @@ def _notice() -> None:
     )
 
 
+#: Warm-ups of compiled ticks that live beside their owners (the braking formulation's,
+#: :mod:`tcbf_drake.safety.braking_tick`), registered when their module is imported; this
+#: module imports none of them (it is the ground floor).
+_OWNER_WARM_UPS: list = []
+_OWNERS_WARM: set = set()
+
+
+def register_warm_up(fn) -> None:
+    """Have :func:`warm_up` also run ``fn()`` (once per process): for a compiled tick defined
+    beside its owner, which calls this at its import."""
+    if fn not in _OWNER_WARM_UPS:
+        _OWNER_WARM_UPS.append(fn)
+
+
 def warm_up(notice=_notice) -> None:
     """Compile (or load from the cache) every kernel now, on representative arguments; once
     per process (:func:`tcbf_drake.simulate.simulate` calls it before its clock starts, so a
-    flight's real-time factor does not include compilation). If that takes longer than
-    :data:`NOTICE_AFTER_S` (a compile, not a cache load), ``notice()`` is called once, while
-    it runs (default: one line on stderr; ``None``: silent)."""
+    flight's real-time factor does not include compilation), and each registered owner's
+    kernel (:func:`register_warm_up`) once, even if it was imported after a first call. If
+    that takes longer than :data:`NOTICE_AFTER_S` (a compile, not a cache load),
+    ``notice()`` is called once, while it runs (default: one line on stderr; ``None``:
+    silent)."""
     global _WARM
-    if not ENABLED or _WARM:
+    pending = [fn for fn in _OWNER_WARM_UPS if fn not in _OWNERS_WARM]
+    if not ENABLED or (_WARM and not pending):
         return
     import threading
 
@@ -437,15 +454,16 @@ def warm_up(notice=_notice) -> None:
         timer.daemon = True
         timer.start()
     try:
-        _warm_up()
-        _warm_up_ticks()
-        from tcbf_drake.safety import braking_tick  # the braking formulation's tick, beside it
-
-        braking_tick.warm_up()
+        if not _WARM:
+            _warm_up()
+            _warm_up_ticks()
+            _WARM = True
+        for fn in pending:
+            fn()
+            _OWNERS_WARM.add(fn)
     finally:
         if timer is not None:
             timer.cancel()
-    _WARM = True
 
 
 def _warm_up() -> None:

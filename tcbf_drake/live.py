@@ -84,7 +84,7 @@ class LiveSession:
     Args:
         meshcat: a ``pydrake.geometry.Meshcat`` (localhost).
         scenario: the validated scenario to start from (not modified).
-        controller: nominal controller name or instance (as :func:`tcbf_drake.flight.fly`).
+        controller: nominal controller name or instance (as :func:`tcbf_drake.simulate.fly`).
         duration: simulated time [s] (default: the scenario's).
         settle: [s] a slider must stay unchanged before its value is flown.
         report: called with one line after each flight (default: print to stderr).
@@ -124,7 +124,7 @@ class LiveSession:
         """Plan (or reuse ``plan``), fly the nominal flight (or reuse ``nominal``, a
         ``FlightResult`` on that plan), fly the filtered one, publish, add the sliders."""
         from tcbf_drake.builder import plan_nominal
-        from tcbf_drake.flight import fly
+        from tcbf_drake.simulate import fly
 
         self.plan = plan or plan_nominal(self.scenario)
         if nominal is None:
@@ -202,7 +202,7 @@ class LiveSession:
     # -- internals ------------------------------------------------------------------------------
     def _fly_filtered(self, scenario: Scenario) -> None:
         from tcbf_drake import viz
-        from tcbf_drake.flight import fly
+        from tcbf_drake.simulate import fly
 
         self.meshcat.DeleteRecording()
         filtered, nav = fly(

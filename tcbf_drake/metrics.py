@@ -365,3 +365,21 @@ def summary_table(runs: dict[str, FlightMetrics]) -> str:
                 row += f"{str(v):>14s}" if isinstance(v, bool) else f"{v:14.4g}"
         lines.append(row)
     return "\n".join(lines)
+
+
+#: The filter's status per tick, as :func:`tick_status` numbers it (and the replay and the
+#: figures colour it).
+STATUS_NAMES = ("nominal", "active", "slack", "fallback")
+
+
+def tick_status(logs: dict, eps: float = 1e-9) -> tuple[np.ndarray, np.ndarray]:
+    """``(t, s)``: the filter's status per logged tick as an index into :data:`STATUS_NAMES`
+    (0 nominal: ``u_safe = u_nom``; 1 active: the hard QP moved the input; 2 slack; 3
+    fallback), from the ``status`` and ``intervention`` logs of a filtered flight."""
+    t = np.asarray(logs["status_t"], float)
+    status = np.asarray(logs["status"], float).reshape(-1)
+    interv = np.asarray(logs["intervention"], float).reshape(-1)
+    s = np.where(interv > eps, 1, 0)
+    s = np.where(status == 1, 2, s)
+    s = np.where(status >= 2, 3, s)
+    return t, s.astype(int)

@@ -15,6 +15,16 @@ from pydrake.multibody.parsing import PackageMap, Parser
 PACKAGE_NAME = "tcbf_drake"
 
 
+def installed_version(dist: str) -> str | None:
+    """The installed version of the distribution ``dist`` (``None`` if it is not installed)."""
+    from importlib import metadata
+
+    try:
+        return metadata.version(dist)
+    except metadata.PackageNotFoundError:
+        return None
+
+
 def models_dir() -> Path:
     """Return the folder holding ``package.xml``, ``vehicles/`` and ``scenarios/``.
 

@@ -36,6 +36,7 @@ import numpy as np
 from pydrake.geometry import Box, Cylinder, Meshcat, MeshcatParams, Rgba, Sphere
 from pydrake.math import RigidTransform, RotationMatrix
 
+from tcbf_drake.metrics import STATUS_NAMES, tick_status
 from tcbf_drake.quadrotor import state as qs
 
 RED = Rgba(0.85, 0.1, 0.1, 0.6)  # translucent: the flights inside the forest stay visible
@@ -53,13 +54,18 @@ REALISED = Rgba(0.05, 0.05, 0.05, 1.0)
 ABSTRACT = Rgba(1.0, 1.0, 1.0, 1.0)
 
 #: The filter's status per tick, as drawn on the filtered trail: name -> colour.
-STATUS_COLOURS = {
-    "nominal": Rgba(0.55, 0.0, 0.85, 1.0),  # u_safe = u_nom
-    "active": Rgba(0.1, 0.3, 1.0, 1.0),  # the QP moved the input (hard stage)
-    "slack": Rgba(1.0, 0.8, 0.0, 1.0),  # stage 1: a row needed slack
-    "fallback": Rgba(0.0, 0.0, 0.0, 1.0),  # stage 2: no QP solution
-}
-STATUS_NAMES = tuple(STATUS_COLOURS)
+STATUS_COLOURS = dict(
+    zip(
+        STATUS_NAMES,
+        (
+            Rgba(0.55, 0.0, 0.85, 1.0),  # nominal: u_safe = u_nom
+            Rgba(0.1, 0.3, 1.0, 1.0),  # active: the QP moved the input (hard stage)
+            Rgba(1.0, 0.8, 0.0, 1.0),  # slack: stage 1, a row needed slack
+            Rgba(0.0, 0.0, 0.0, 1.0),  # fallback: stage 2, no QP solution
+        ),
+        strict=True,
+    )
+)
 
 ROOT = "/tcbf"
 #: Scene-tree paths (under ``/drake``); their last names are the legend of the controls panel.
@@ -282,19 +288,6 @@ class _Mark:
     rgba: Rgba
     position: np.ndarray
     time: float
-
-
-def tick_status(logs: dict, eps: float = 1e-9) -> tuple[np.ndarray, np.ndarray]:
-    """``(t, s)``: the filter's status per logged tick as an index into :data:`STATUS_NAMES`
-    (0 nominal: ``u_safe = u_nom``; 1 active: the hard QP moved the input; 2 slack; 3
-    fallback), from the ``status`` and ``intervention`` logs of a filtered flight."""
-    t = np.asarray(logs["status_t"], float)
-    status = np.asarray(logs["status"], float).reshape(-1)
-    interv = np.asarray(logs["intervention"], float).reshape(-1)
-    s = np.where(interv > eps, 1, 0)
-    s = np.where(status == 1, 2, s)
-    s = np.where(status >= 2, 3, s)
-    return t, s.astype(int)
 
 
 def first_collision(scenario, params, logs: dict):
@@ -556,10 +549,3 @@ def headless_screenshot(
         except subprocess.TimeoutExpired:
             if attempt == 1:
                 raise
-
-
-def save_plots(out: Path, scenario, nav, runs: dict) -> list[Path]:
-    """The figures of ``tcbf-drake fly`` (see :func:`tcbf_drake.figures.save_figures`)."""
-    from tcbf_drake.figures import save_figures
-
-    return save_figures(out, scenario, nav, runs)

@@ -256,7 +256,7 @@ def test_ctrl_c_ends_cleanly_and_says_how_to_resume(tmp_path, capsys, monkeypatc
     def interrupted(*args, **kwargs):
         raise KeyboardInterrupt
 
-    monkeypatch.setattr(C, "run_campaign", interrupted)
+    monkeypatch.setattr(C.execution, "run_campaign", interrupted)
     code = main(["campaign", "--worlds", "1", "--out", str(tmp_path / "c")])
     err = capsys.readouterr().err
     assert code == 130 and "Traceback" not in err

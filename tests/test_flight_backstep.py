@@ -86,6 +86,7 @@ def test_backstep_is_safe_everywhere(name):
         if n in STOPS_SHORT
         else n
         for n in SCENARIOS
+        if n not in BENCHMARK_ONLY
     ],
 )
 def test_backstep_reaches_the_goal(name):
@@ -95,7 +96,7 @@ def test_backstep_reaches_the_goal(name):
     assert err <= GOAL_TOLERANCE, f"{name}: stopped {err:.2f} m short of the goal"
 
 
-@pytest.mark.parametrize("name", ("forest_demo", "straight_forest_20", "head_on"))
+@pytest.mark.parametrize("name", ("forest_demo", "straight_wall", "head_on"))
 def test_logged_b3_and_pass_through(name):
     """The filter's ``b2`` output is ``b3`` at (state, previous applied thrust), recomputed
     here (ticks whose logged state the SO(3) projection moved are skipped); where ``u_nom``

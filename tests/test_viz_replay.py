@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 from pydrake.geometry import MeshcatAnimation
 
-from tcbf_drake import viz
+from tcbf_drake import metrics, viz
 from tcbf_drake.flight import fly_both
 from tcbf_drake.quadrotor import state as qs
 from tcbf_drake.scenario import load_scenario
@@ -121,7 +121,7 @@ def test_trail_grows_with_time_and_carries_the_status(flown):
         if path.startswith(viz.LEGEND["filtered_trail"] + "/") and prop == "visible"
     )
     assert shown[0] <= 1 and shown[-1] >= anim.frame(DURATION - 2 * style.trail_period)
-    t, s = viz.tick_status(runs["filtered"].logs)
+    t, s = metrics.tick_status(runs["filtered"].logs)
     assert {0, 1} <= set(s)  # the filter passed u_nom through and acted on this flight
 
 
@@ -131,9 +131,15 @@ def test_tick_status_codes():
         "status": np.array([[0.0, 0.0, 1.0, 2.0, 0.0]]),
         "intervention": np.array([[0.0, 0.3, 0.2, 0.1, 1e-12]]),
     }
-    t, s = viz.tick_status(logs)
+    t, s = metrics.tick_status(logs)
     assert s.tolist() == [0, 1, 2, 3, 0]
-    assert [viz.STATUS_NAMES[k] for k in s] == ["nominal", "active", "slack", "fallback", "nominal"]
+    assert [metrics.STATUS_NAMES[k] for k in s] == [
+        "nominal",
+        "active",
+        "slack",
+        "fallback",
+        "nominal",
+    ]
 
 
 def test_thrust_vectors_against_the_logs(flown):

@@ -9,6 +9,7 @@ import time
 from pathlib import Path
 
 from tcbf_drake.builder import CONTROLLERS
+from tcbf_drake.campaign import execution
 from tcbf_drake.campaign.execution import CONTROLLER_PARAM, CampaignError, parse_params
 from tcbf_drake.campaign.report import summarize
 from tcbf_drake.campaign.worlds import random_world
@@ -134,9 +135,7 @@ def run_campaign_command(args) -> int:
         return 2
     t0 = time.monotonic()
     try:
-        import tcbf_drake.campaign as campaign  # the public entry point (patchable in tests)
-
-        csv_path = campaign.run_campaign(
+        csv_path = execution.run_campaign(  # looked up at call time (patchable in tests)
             args.worlds,
             args.seed,
             Path(args.out),

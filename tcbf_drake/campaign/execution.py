@@ -85,7 +85,7 @@ def run_flight(
     import tempfile
 
     from tcbf_drake.builder import plan_nominal
-    from tcbf_drake.flight import fly
+    from tcbf_drake.simulate import fly
 
     hook = os.environ.get("TCBF_CAMPAIGN_TEST_KILL")  # test hook: die once on this flight
     if hook:

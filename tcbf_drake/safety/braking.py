@@ -99,7 +99,7 @@ import numpy as np
 
 from tcbf_drake.core.braking import BrakingBarrier
 from tcbf_drake.quadrotor.params import mixer_matrix
-from tcbf_drake.safety import ldp
+from tcbf_drake.safety import braking_tick, ldp  # noqa: F401 (registers its warm-up)
 from tcbf_drake.safety.formulations import ThrustVectorSet, _e_R, push_on_violated_rows
 
 #: The thrust alone is made to meet a row at the tick only where the body axis is within
@@ -456,6 +456,7 @@ class BrakingFormulation:
                 float(gn.disturbance_cap),
                 float(self.params.max_thrust),
                 np.ascontiguousarray(self._mix[0]),
+                THRUST_ROW_COSINE,
             ),
         }
 

@@ -28,7 +28,6 @@ from tcbf_drake.kernels import (
     ldp_project,
     one_row,
 )
-from tcbf_drake.safety.braking import THRUST_ROW_COSINE
 
 
 @_jit
@@ -106,9 +105,13 @@ def _intent(x2, u_nom, m, g, J, Jinv, tau, cos_tilt, out):
 
 
 @_jit
-def _own_input(x2, a, A, b, a_prev, has_prev, dc, m, g, J, kR, kW, cap, ff, dt, f_lo, f_hi, out):
+def _own_input(
+    x2, a, A, b, a_prev, has_prev, dc, m, g, J, kR, kW, cap, ff, dt, f_lo, f_hi, row_cos, out
+):
     """:meth:`BrakingFormulation.own_input` (``f_hi``: its :meth:`thrust_limit`; ``ff``: the
-    feed-forward command's low-pass weight)."""
+    feed-forward command's low-pass weight; ``row_cos``: :data:`~tcbf_drake.safety.braking.
+    THRUST_ROW_COSINE`, an argument, not a global, so that Numba's cache never holds a stale
+    value)."""
     w0, w1, w2 = a[0] - dc[0], a[1] - dc[1], (a[2] - dc[2]) + g
     b30, b31, b32 = x2[8], x2[11], x2[14]
     f = m * (w0 * b30 + w1 * b31 + w2 * b32)
@@ -116,7 +119,7 @@ def _own_input(x2, a, A, b, a_prev, has_prev, dc, m, g, J, kR, kW, cap, ff, dt, 
     for i in range(A.shape[0]):
         ci = A[i, 0] * b30 + A[i, 1] * b31 + A[i, 2] * b32
         na = math.sqrt(A[i, 0] * A[i, 0] + A[i, 1] * A[i, 1] + A[i, 2] * A[i, 2])
-        if ci >= THRUST_ROW_COSINE * na + 1e-12:
+        if ci >= row_cos * na + 1e-12:
             ad = A[i, 0] * dc[0] + A[i, 1] * dc[1] + A[i, 2] * dc[2]
             lo = max(lo, m * ((b[i] + g * A[i, 2]) - ad) / ci)
     f = min(max(f, lo), f_hi)
@@ -211,7 +214,8 @@ def _envelope(x2, J, Jinv, cos_env, rate_env, k, C, d):
 def braking_tick(
     x2, u_nom, a_in, has_a, mem, c, rho, pn, po, a_b, k, eps, sigma, G, h, center, reach, kappa,
     beta, max_step, m, g, J, Jinv, kR, kW, cap, ff, dt, f_lo, f_hi, rise, fall, tau, cos_tilt,
-    cos_env, rate_env, k_env, Minv, w2_lo, w2_hi, obs, d_cap, f_max, kf, tol, V, prune, full,
+    cos_env, rate_env, k_env, Minv, w2_lo, w2_hi, obs, d_cap, f_max, kf, row_cos, tol, V, prune,
+    full,
     A, b, b1, u_out, tel,
 ):  # fmt: skip
     """One tick of the braking formulation's filter for the common cases (module docstring).
@@ -323,7 +327,7 @@ def braking_tick(
         own = np.empty(4)
         f_top = min(f_max, f_hi + m * math.sqrt(dc[0] * dc[0] + dc[1] * dc[1] + dc[2] * dc[2]))
         _own_input(x2, w, A, b, mem[4:7], has_prev, dc, m, g, J, kR, kW, cap, ff, dt, f_lo,
-                   f_top, own)  # fmt: skip
+                   f_top, row_cos, own)  # fmt: skip
         for j in range(4):
             u_out[j] = (1.0 - lam_new) * u_nom[j] + lam_new * own[j]
         _fit_rotor_box(u_out, Minv, w2_lo, w2_hi, f_lo, f_top)
@@ -376,7 +380,9 @@ def braking_tick(
 
 
 def warm_up() -> None:
-    """Compile (or load from the cache) :func:`braking_tick` on representative arguments."""
+    """Compile (or load from the cache) :func:`braking_tick` on representative arguments
+    (registered with :func:`tcbf_drake.kernels.register_warm_up` below, so that
+    :func:`tcbf_drake.kernels.warm_up` runs it without importing this module)."""
     if not kernels.ENABLED:
         return
     x = np.zeros(18)
@@ -389,6 +395,9 @@ def warm_up() -> None:
         x, np.ones(4), np.zeros(3), True, np.zeros(17), c, rho, pn, po, 3.0, 2.0, 1.0, 0.2, G,
         h, np.zeros(3), np.ones(3), 0.5, 1.0, 0.1, 0.5, 9.81, J, J, 300.0, 35.0, 5.0, 0.04, 0.002,
         1.0, 40.0, 0.2, 0.01, 0.1, 0.7, 0.5, 15.0, 20.0, np.eye(4), 0.1, 2.0, 0.02, 19.6,
-        50.0, np.ones(4), 1e-6, np.ones((3, 3)), True, True, np.zeros((2, 3)), np.zeros(2),
+        50.0, np.ones(4), 0.34, 1e-6, np.ones((3, 3)), True, True, np.zeros((2, 3)), np.zeros(2),
         np.zeros(2), np.zeros(4), np.zeros(32),
     )  # fmt: skip
+
+
+kernels.register_warm_up(warm_up)
