@@ -289,17 +289,33 @@ FIGURES = {
 }
 
 
+def figure_files(scenario) -> list[str]:
+    """The names :func:`save_figures` writes for ``scenario``, in order (Figure 2 only when
+    there are obstacles)."""
+    return [
+        name
+        for name, make in FIGURES.items()
+        if not (make is figure_barriers and not len(scenario.centers))
+    ]
+
+
 def save_figures(out: Path, scenario, nav, runs: dict, dpi: int = 110) -> list[Path]:
-    """Write :data:`FIGURES` into the folder ``out``; Figure 2 only when there are obstacles.
-    Returns the paths written."""
+    """Write :func:`figure_files` into the folder ``out``, each file atomically
+    (:func:`tcbf_drake.outputs.write_atomic`). Returns the paths written."""
+    import io
+
+    from tcbf_drake.outputs import write_atomic
+
     plt = _plt()
     out = Path(out)
     files = []
-    for name, make in FIGURES.items():
-        if make is figure_barriers and not len(scenario.centers):
-            continue
-        fig = make(scenario, nav, runs)
+    for name in figure_files(scenario):
+        fig = FIGURES[name](scenario, nav, runs)
+        buf = io.BytesIO()
+        try:
+            fig.savefig(buf, dpi=dpi, format="png")
+        finally:
+            plt.close(fig)
+        write_atomic(out / name, buf.getvalue())
         files.append(out / name)
-        fig.savefig(files[-1], dpi=dpi)
-        plt.close(fig)
     return files

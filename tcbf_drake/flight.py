@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import io
 import json
 import logging
 import shutil
@@ -36,6 +37,7 @@ from tcbf_drake.metrics import (
     summary_table,
 )
 from tcbf_drake.nominal.planner import PlanningError
+from tcbf_drake.outputs import FolderLock, OutputError, contents, write_atomic
 from tcbf_drake.safety.formulations import DEFAULT_FORMULATION, FORMULATIONS
 from tcbf_drake.scenario import (
     MAX_DURATION_S,
@@ -65,6 +67,7 @@ __all__ = [
 #: Keys of a RUN record of metrics.json, in order (:class:`FlightMetrics`' fields).
 RUN_KEYS = FlightMetrics.names()
 EXIT_INTERRUPTED = 130  # 128 + SIGINT, the shell's convention
+EXIT_WRITE_FAILED = 1  # the flights ran, the outputs could not all be written (e.g. disk full)
 
 
 def add_fly_arguments(p: argparse.ArgumentParser) -> None:
@@ -115,16 +118,25 @@ def add_fly_arguments(p: argparse.ArgumentParser) -> None:
     )
 
 
-def _prepare_out(out: Path, overwrite: bool) -> None:
-    """Create ``out`` and check that it can be written; raise :class:`ScenarioError` if not,
-    or if it holds files and ``overwrite`` is false (with ``overwrite`` they are removed)."""
+def _prepare_out(out: Path, overwrite: bool) -> FolderLock:
+    """Create ``out``, lock it (:class:`~tcbf_drake.outputs.FolderLock`: no second command
+    writes there meanwhile) and check that it can be written; return the held lock. Raise
+    :class:`ScenarioError` if ``out`` is not a folder, is locked, cannot be written, or holds
+    files and ``overwrite`` is false (with ``overwrite`` they are removed; a symlinked ``out``
+    is then refused, so nothing is cleared through a link)."""
     if out.exists() and not out.is_dir():
         raise ScenarioError(f"--out: {cut(str(out))} exists and is not a folder")
-    if out.is_dir() and any(out.iterdir()):
+    occupied = out.is_dir() and bool(contents(out))
+    if occupied:
         if not overwrite:
             raise ScenarioError(
                 f"--out: {cut(str(out))} exists and is not empty; choose another folder or "
                 "pass --overwrite to clear it first"
+            )
+        if out.is_symlink():
+            raise ScenarioError(
+                f"--out: {cut(str(out))} is a symlink; --overwrite does not clear a folder "
+                "through a link (pass the folder itself)"
             )
         resolved = out.resolve()
         protected = {Path("/").resolve(), Path.home().resolve(), Path.cwd().resolve()}
@@ -133,18 +145,31 @@ def _prepare_out(out: Path, overwrite: bool) -> None:
                 f"--out: refusing to clear {cut(str(resolved))} (the root, home or working "
                 "folder, or a parent of one)"
             )
-        for child in out.iterdir():
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        lock = FolderLock(out).acquire()
+    except OutputError as e:
+        raise ScenarioError(cut(str(e))) from None
+    except OSError as e:
+        raise ScenarioError(f"--out: cannot write to {cut(str(out))}: {e.strerror or e}") from None
+    try:
+        if contents(out) and not overwrite:  # filled since the check above
+            raise ScenarioError(f"--out: {cut(str(out))} is not empty")
+        for child in contents(out):
             if child.is_dir() and not child.is_symlink():
                 shutil.rmtree(child)
             else:
                 child.unlink()
-    try:
-        out.mkdir(parents=True, exist_ok=True)
         probe = out / ".tcbf_write_test"
         probe.write_text("")
         probe.unlink()
     except OSError as e:
+        lock.release()
         raise ScenarioError(f"--out: cannot write to {cut(str(out))}: {e.strerror or e}") from None
+    except BaseException:
+        lock.release()
+        raise
+    return lock
 
 
 def provenance(scenario, seed: int | None = None) -> dict:
@@ -195,7 +220,41 @@ def write_signals(path: Path, runs: dict) -> None:
         arrays.update(result.logs.npz_items(label))
     names = sorted({n for r in runs.values() for n in r.logs.signals})
     table = {n: list(SIGNALS.get(n, ("?", ""))) for n in names}
-    np.savez_compressed(path, **arrays, **{"signals.json": np.array(json.dumps(table))})
+    buf = io.BytesIO()
+    np.savez_compressed(buf, **arrays, **{"signals.json": np.array(json.dumps(table))})
+    write_atomic(path, buf.getvalue())
+
+
+def write_outputs(out: Path, scenario, controller: str, runs: dict, nav, meshcat, flown: bool):
+    """Write the folder ``out`` of ``tcbf-drake fly``, every file atomically: metrics.json
+    first with ``"complete": false`` and ``outputs_missing`` (every file still to come), then
+    signals.npz, replay.html and the figures, then metrics.json again, ``complete`` true only
+    if the flights were ``flown`` to the end. An error or an interrupt on the way propagates
+    and leaves the first metrics.json in place: the folder says it is incomplete and what is
+    missing."""
+    from tcbf_drake import viz
+    from tcbf_drake.figures import figure_files, save_figures
+
+    missing = ["signals.npz"]
+    if nav.visualizer is not None:
+        missing.append("replay.html")
+    missing += figure_files(scenario)
+
+    def metrics(done: bool) -> str:
+        doc = metrics_document(scenario, controller, runs, done and flown)
+        doc["outputs_missing"] = [] if done else list(missing)
+        return json.dumps(doc, indent=2, allow_nan=False)
+
+    write_atomic(out / "metrics.json", metrics(False))
+    write_signals(out / "signals.npz", runs)
+    missing.remove("signals.npz")
+    if nav.visualizer is not None:
+        title = f"tcbf-drake: {scenario.name} ({scenario.filter.formulation} formulation)"
+        write_atomic(out / "replay.html", viz.publish_replay(meshcat, scenario, nav, runs, title))
+        missing.remove("replay.html")
+    for path in save_figures(out, scenario, nav, runs):
+        missing.remove(path.name)
+    write_atomic(out / "metrics.json", metrics(True))
 
 
 class Progress:
@@ -245,37 +304,9 @@ def _quiet_meshcat(serve: bool):
         logger.setLevel(level)
 
 
-def run_fly_command(args) -> int:
-    """Entry point of ``tcbf-drake fly``: 0 done, 2 bad input, 130 interrupted (Ctrl-C)."""
-    from tcbf_drake import viz
-    from tcbf_drake.figures import save_figures
-
-    progress = Progress()
-    try:
-        scenario = load_scenario(
-            default_scenario_path() if args.scenario is None else args.scenario
-        )
-        if args.seed is not None:
-            scenario.seed = int(args.seed)
-        if args.formulation is not None:
-            scenario.filter.formulation = args.formulation
-        for spec in getattr(args, "disturbance", []) or []:
-            key, sep, value = spec.partition("=")
-            if not sep or not key:
-                raise ScenarioError(f"--disturbance: expected KEY=VALUE, got {cut(spec)!r}")
-            set_param(scenario, f"disturbances.{key}", value, flag="--disturbance")
-        if args.formulation is not None or getattr(args, "disturbance", None):
-            validate_scenario(scenario)
-        if args.duration is not None and not (0 < args.duration <= MAX_DURATION_S):
-            raise ScenarioError(
-                f"--duration: must be a finite number in (0, {MAX_DURATION_S:g}] seconds, "
-                f"got {args.duration}"
-            )
-        out = Path(args.out) if args.out else Path("tcbf_out") / scenario.name
-        _prepare_out(out, getattr(args, "overwrite", False))  # before flying
-    except ScenarioError as e:
-        print(f"tcbf-drake fly: error: {e}", file=sys.stderr)
-        return 2
+def _fly_and_write(args, scenario, out: Path, progress: Progress):
+    """Fly, write ``out`` and print the summary: ``(exit code, (meshcat, runs, nav) or
+    None)``; the caller holds ``out``'s lock."""
     try:
         meshcat = _quiet_meshcat(args.serve)
         if args.no_filter:
@@ -307,19 +338,29 @@ def run_fly_command(args) -> int:
                 runs["filtered"] = filtered
     except PlanningError as e:
         print(f"tcbf-drake fly: error: {e}", file=sys.stderr)
-        return 2
+        return 2, None
     except KeyboardInterrupt:  # during planning or before a flight had two samples
         print("\n[tcbf-drake] interrupted before anything was flown", file=sys.stderr)
-        return EXIT_INTERRUPTED
+        return EXIT_INTERRUPTED, None
     complete = all(r.complete for r in runs.values()) and (args.no_filter or "filtered" in runs)
     progress("writing outputs" if complete else "interrupted: writing what was flown")
-    doc = metrics_document(scenario, args.controller, runs, complete)
-    (out / "metrics.json").write_text(json.dumps(doc, indent=2, allow_nan=False))
-    write_signals(out / "signals.npz", runs)
-    title = f"tcbf-drake: {scenario.name} ({scenario.filter.formulation} formulation)"
-    if nav.visualizer is not None:
-        (out / "replay.html").write_text(viz.publish_replay(meshcat, scenario, nav, runs, title))
-    save_figures(out, scenario, nav, runs)
+    try:
+        write_outputs(out, scenario, args.controller, runs, nav, meshcat, complete)
+    except KeyboardInterrupt:
+        print(
+            f"\n[tcbf-drake] interrupted while writing the outputs: {out} is incomplete "
+            '(metrics.json, if written, says "complete": false and lists what is missing)',
+            file=sys.stderr,
+        )
+        return EXIT_INTERRUPTED, None
+    except OSError as e:
+        print(
+            f"tcbf-drake fly: error: could not write the outputs to {cut(str(out))}: "
+            f"{cut(e.strerror or str(e))}; the folder is incomplete (metrics.json, if written, "
+            'says "complete": false)',
+            file=sys.stderr,
+        )
+        return EXIT_WRITE_FAILED, None
     print(f"scenario {scenario.name}, formulation {scenario.filter.formulation}")
     print(summary_table({k: r.metrics for k, r in runs.items()}))
     filtered = runs.get("filtered")
@@ -340,7 +381,46 @@ def run_fly_command(args) -> int:
     written = "metrics.json, replay.html, signals.npz, *.png"
     print(f"wrote {out}/ ({written})" + ("" if complete else ", INCOMPLETE (interrupted)"))
     if not complete:
-        return EXIT_INTERRUPTED
+        return EXIT_INTERRUPTED, None
+    return 0, (meshcat, runs, nav)
+
+
+def run_fly_command(args) -> int:
+    """Entry point of ``tcbf-drake fly``: 0 done, 1 the outputs could not all be written (e.g.
+    a full disk), 2 bad input (a locked ``--out`` included), 130 interrupted (Ctrl-C)."""
+    progress = Progress()
+    try:
+        scenario = load_scenario(
+            default_scenario_path() if args.scenario is None else args.scenario
+        )
+        if args.seed is not None:
+            scenario.seed = int(args.seed)
+        if args.formulation is not None:
+            scenario.filter.formulation = args.formulation
+        for spec in getattr(args, "disturbance", []) or []:
+            key, sep, value = spec.partition("=")
+            if not sep or not key:
+                raise ScenarioError(f"--disturbance: expected KEY=VALUE, got {cut(spec)!r}")
+            set_param(scenario, f"disturbances.{key}", value, flag="--disturbance")
+        if args.formulation is not None or getattr(args, "disturbance", None):
+            validate_scenario(scenario)
+        if args.duration is not None and not (0 < args.duration <= MAX_DURATION_S):
+            raise ScenarioError(
+                f"--duration: must be a finite number in (0, {MAX_DURATION_S:g}] seconds, "
+                f"got {args.duration}"
+            )
+        out = Path(args.out) if args.out else Path("tcbf_out") / scenario.name
+        lock = _prepare_out(out, getattr(args, "overwrite", False))  # before flying
+    except ScenarioError as e:
+        print(f"tcbf-drake fly: error: {e}", file=sys.stderr)
+        return 2
+    try:
+        code, served = _fly_and_write(args, scenario, out, progress)
+    finally:
+        lock.release()  # the folder is complete (or says it is not); --serve writes nothing
+    if served is None:
+        return code
+    meshcat, runs, nav = served
     if args.serve:
         from tcbf_drake.live import LiveSession
 

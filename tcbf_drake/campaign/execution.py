@@ -16,6 +16,7 @@ from pathlib import Path
 
 from tcbf_drake.campaign.worlds import random_world
 from tcbf_drake.metrics import FlightMetrics
+from tcbf_drake.outputs import write_atomic
 from tcbf_drake.scenario import ScenarioError, load_scenario, set_param
 
 RUN_KEYS = FlightMetrics.names()
@@ -125,15 +126,6 @@ def world_text(seed: int, index: int) -> str:
     )
 
 
-def _atomic_write(path: Path, text: str) -> None:
-    tmp = path.with_name(path.name + f".tmp{os.getpid()}")
-    with tmp.open("w") as f:
-        f.write(text)
-        f.flush()
-        os.fsync(f.fileno())
-    os.replace(tmp, path)
-
-
 def ensure_world(path: Path, seed: int, index: int) -> None:
     """Make ``path`` hold :func:`world_text` ``(seed, index)``: reuse it only if it is exactly
     that text; refuse (:class:`CampaignError`) a file that another seed made (its results
@@ -151,7 +143,7 @@ def ensure_world(path: Path, seed: int, index: int) -> None:
                 "use another --out (the report would merge both seeds)"
             )
         _warn(f"{path}: not the world seed {seed} generates (torn, edited or older): regenerated")
-    _atomic_write(path, want)
+    write_atomic(path, want)
 
 
 def _check_results_seed(csv_path: Path, seed: int) -> None:

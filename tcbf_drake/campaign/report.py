@@ -2,12 +2,14 @@
 
 from __future__ import annotations
 
+import io
 import math
 from pathlib import Path
 
 import numpy as np
 
 from tcbf_drake.campaign.execution import MODES, _valid_rows
+from tcbf_drake.outputs import write_atomic
 
 
 def wilson_interval(k: int, n: int, z: float = 1.959963984540054) -> tuple[float, float]:
@@ -90,9 +92,11 @@ def summarize(csv_path: Path, out: Path | None = None) -> str:
     ax[2].set(xlabel="real-time factor")
     ax[0].legend()
     fig.tight_layout()
-    fig.savefig(out / "campaign_distributions.png", dpi=100)
+    buf = io.BytesIO()
+    fig.savefig(buf, dpi=100, format="png")
     plt.close(fig)
+    write_atomic(out / "campaign_distributions.png", buf.getvalue())
     lines += ["", "![distributions](campaign_distributions.png)", ""]
     report = "\n".join(lines) + "\n"
-    (out / "report.md").write_text(report)
+    write_atomic(out / "report.md", report)
     return report
