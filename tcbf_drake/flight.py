@@ -68,6 +68,10 @@ __all__ = [
 RUN_KEYS = FlightMetrics.names()
 EXIT_INTERRUPTED = 130  # 128 + SIGINT, the shell's convention
 EXIT_WRITE_FAILED = 1  # the flights ran, the outputs could not all be written (e.g. disk full)
+#: The filter fell back on more than :data:`FALLBACK_SHARE_MAX` of the filtered flight's ticks:
+#: the outputs are written, and the exit code says that the flight was not filtered there.
+EXIT_FILTER_FELL_BACK = 3
+FALLBACK_SHARE_MAX = 0.01
 
 
 def add_fly_arguments(p: argparse.ArgumentParser) -> None:
@@ -363,7 +367,7 @@ def _fly_and_write(args, scenario, out: Path, progress: Progress):
         return EXIT_WRITE_FAILED, None
     print(f"scenario {scenario.name}, formulation {scenario.filter.formulation}")
     print(summary_table({k: r.metrics for k, r in runs.items()}))
-    filtered = runs.get("filtered")
+    filtered, fell_back = runs.get("filtered"), ""
     if filtered is not None:  # say it in words: an unsafe filtered flight is never silent
         m = filtered.metrics
         if not m.safe:
@@ -378,16 +382,29 @@ def _fly_and_write(args, scenario, out: Path, progress: Progress):
                 f"note: the filter needed slack on {m.slack_ticks} ticks and fell back on "
                 f"{m.qp_failures} (the rows could not all be met there)"
             )
+        ticks = int(np.asarray(filtered.logs["status"]).shape[-1])
+        if m.qp_failures > FALLBACK_SHARE_MAX * max(ticks, 1):
+            fell_back = (
+                f"tcbf-drake fly: error: the filter fell back on {m.qp_failures} of {ticks} "
+                f"ticks ({m.qp_failures / max(ticks, 1):.1%}, more than "
+                f"{FALLBACK_SHARE_MAX:.0%}): there it did not filter (no QP solution, or a "
+                "nominal input far outside the rotor limits); qp_failures in metrics.json"
+            )
     written = "metrics.json, replay.html, signals.npz, *.png"
     print(f"wrote {out}/ ({written})" + ("" if complete else ", INCOMPLETE (interrupted)"))
     if not complete:
         return EXIT_INTERRUPTED, None
+    if fell_back:
+        print(fell_back, file=sys.stderr)
+        return EXIT_FILTER_FELL_BACK, None
     return 0, (meshcat, runs, nav)
 
 
 def run_fly_command(args) -> int:
     """Entry point of ``tcbf-drake fly``: 0 done, 1 the outputs could not all be written (e.g.
-    a full disk), 2 bad input (a locked ``--out`` included), 130 interrupted (Ctrl-C)."""
+    a full disk), 2 bad input (a locked ``--out`` included), 3 the filter fell back on more
+    than :data:`FALLBACK_SHARE_MAX` of the ticks (outputs written), 130 interrupted
+    (Ctrl-C)."""
     progress = Progress()
     try:
         scenario = load_scenario(

@@ -170,3 +170,52 @@ def test_a_complete_folder_lists_nothing_missing(tmp_path):
     doc = _metrics(out)
     assert doc["complete"] is True and doc["outputs_missing"] == []
     assert {"signals.npz", "replay.html", "inputs.png"} <= set(os.listdir(out))
+
+
+# --- a filter that did not filter is not a success ----------------------------------------------
+
+
+class _AbsurdThrust:
+    """A broken nominal controller (README's contract: ports ``state``, ``reference``,
+    ``u_nom``) that asks for 10⁶ N on every tick: the filter replaces it by a safe input and
+    reports every tick as a fallback."""
+
+    def __new__(cls, params, scenario):
+        from pydrake.systems.framework import LeafSystem
+
+        class AbsurdThrust(LeafSystem):
+            def __init__(self):
+                super().__init__()
+                self._x = self.DeclareVectorInputPort("state", 18)
+                self._r = self.DeclareVectorInputPort("reference", 17)
+                self._u = self.DeclareVectorOutputPort(
+                    "u_nom", 4, lambda ctx, out: out.SetFromVector([1e6, 0.0, 0.0, 0.0])
+                )
+
+            def get_state_input_port(self):
+                return self._x
+
+            def get_reference_input_port(self):
+                return self._r
+
+            def get_u_nom_output_port(self):
+                return self._u
+
+        return AbsurdThrust()
+
+
+def test_a_filter_that_fell_back_on_most_ticks_exits_3_and_says_why(tmp_path, capsys):
+    from tcbf_drake import builder, flight
+
+    builder.register_controller("absurd_thrust", _AbsurdThrust)
+    try:
+        out = tmp_path / "out"
+        code = main([*FLY, "--controller", "absurd_thrust", "--out", str(out)])
+    finally:
+        builder.CONTROLLERS.pop("absurd_thrust")
+    err = capsys.readouterr().err
+    assert code == flight.EXIT_FILTER_FELL_BACK == 3
+    assert "the filter fell back on" in err and "Traceback" not in err
+    doc = _metrics(out)
+    assert doc["complete"] is True  # the outputs are whole; the exit code carries the failure
+    assert doc["filtered"]["qp_failures"] > 0.5 * 150  # most of the 0.3 s at 500 Hz
