@@ -36,6 +36,7 @@ from pydrake.common.yaml import yaml_load, yaml_load_typed
 
 from tcbf_drake.core.backstep import BackstepGains
 from tcbf_drake.core.instances import TransferGains
+from tcbf_drake.messages import cut, show  # noqa: F401 (re-exported)
 from tcbf_drake.nominal.minsnap import MinimumSnapConfig
 from tcbf_drake.nominal.planner import PlannerConfig
 from tcbf_drake.nominal.se3 import SE3Gains
@@ -403,16 +404,6 @@ MAX_DURATION_S = 3600.0
 MAX_ITERATIONS = 10_000_000
 #: A scenario name names its output folder: letters, digits, ``_ . -``, not starting with a dot.
 NAME_PATTERN = r"[A-Za-z0-9_-][A-Za-z0-9_.-]{0,99}"
-
-
-def cut(text: str, limit: int = 200) -> str:
-    """``text`` cut to about ``limit`` characters, for error messages."""
-    return text if len(text) <= limit else text[: limit - 15] + f"… ({len(text)} chars)"
-
-
-def show(value, limit: int = 200) -> str:
-    """``repr(value)`` cut to ``limit`` characters, for error messages."""
-    return cut(repr(value), limit)
 
 
 def _finite_in(value, name, lo, hi, *, lo_open=True, unit=""):

@@ -21,17 +21,14 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from tcbf_drake.messages import cut
+
 #: The deepest nesting accepted (a scenario needs about 5).
 MAX_DEPTH = 64
 
 
 class UnsafeYamlError(ValueError):
     """A YAML file refused before parsing (too large, too deep, aliases, malformed)."""
-
-
-def _cut(text: str, limit: int = 200) -> str:
-    text = " ".join(str(text).split())
-    return text if len(text) <= limit else text[: limit - 1] + "…"
 
 
 def nesting_depth(text: str, limit: int = MAX_DEPTH) -> tuple[int, int]:
@@ -109,16 +106,16 @@ def check_yaml_file(path, *, max_bytes: int, what: str = "YAML file") -> str:
     depth, line = nesting_depth(text)
     if depth > MAX_DEPTH:
         raise UnsafeYamlError(
-            f"{_cut(p, 120)}: a {what} nests at most {MAX_DEPTH} levels deep, got more than "
+            f"{cut(p, 120)}: a {what} nests at most {MAX_DEPTH} levels deep, got more than "
             f"{MAX_DEPTH} at line {line}"
         )
     try:
         for token in yaml.scan(text):
             if isinstance(token, yaml.AliasToken):
                 raise UnsafeYamlError(
-                    f"{_cut(p, 120)}: YAML aliases are not accepted in a {what} (alias "
-                    f"{_cut('*' + str(token.value), 60)} at line {token.start_mark.line + 1})"
+                    f"{cut(p, 120)}: YAML aliases are not accepted in a {what} (alias "
+                    f"{cut('*' + str(token.value), 60)} at line {token.start_mark.line + 1})"
                 )
     except yaml.YAMLError as e:
-        raise UnsafeYamlError(f"{_cut(p, 120)}: malformed YAML: {_cut(e)}") from None
+        raise UnsafeYamlError(f"{cut(p, 120)}: malformed YAML: {cut(e)}") from None
     return text

@@ -31,6 +31,7 @@ GROUND = frozenset(
         "tcbf_drake.threads",
         "tcbf_drake.simconfig",
         "tcbf_drake.drake_compat",
+        "tcbf_drake.messages",
     }
 )
 
