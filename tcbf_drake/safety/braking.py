@@ -399,6 +399,9 @@ class BrakingFormulation:
         return f if math.isfinite(f) else 0.0  # 0: the observer skips its next tick
 
     def _memory(self, lam, target, a, x2, u, d):
+        """The 17 numbers a tick leaves to the next: ``[λ, target (3), a_ff (3: the low-passed
+        command of the feed-forward), v (3), b̂3 (3: R e3), f_real (1: the thrust the mixer
+        realises for u, 0 = none), d̂ (3: the disturbance estimate)]``."""
         return np.concatenate(
             [[lam], target, a, x2[3:6], x2[[8, 11, 14]], [self.realised_thrust(u)], d]
         )
@@ -539,8 +542,8 @@ class BrakingFormulation:
 
         Args:
             u_nom: the (finite) nominal input.  a_nom: the nominal decision.  a: the QP's
-            solution.  rows_met: ``a_nom`` met every row (so ``a = a_nom``).  memory:
-            ``(λ, target, a_prev)`` of the previous tick.  A, b: the tick's rows.  target: the
+            solution.  rows_met: ``a_nom`` met every row (so ``a = a_nom``).  memory: the
+            previous tick's 17 numbers (:meth:`_memory`).  A, b: the tick's rows.  target: the
             QP's target this tick (``None``: ``a_nom``).
 
         Returns:
