@@ -73,6 +73,7 @@ def client():
     from distributed import Client, LocalCluster
 
     dask.config.set({"distributed.scheduler.allowed-failures": 1})
+    dask.config.set({"distributed.worker.daemon": False})  # as make_cluster_client sets it
     cluster = LocalCluster(
         n_workers=2,
         threads_per_worker=1,
@@ -157,6 +158,7 @@ def test_killed_worker_loses_no_flight(tmp_path):
     os.environ["TCBF_CAMPAIGN_TEST_KILL"] = f"{marker}::world_0001/filtered"
     try:
         dask.config.set({"distributed.scheduler.allowed-failures": 1})
+        dask.config.set({"distributed.worker.daemon": False})  # as make_cluster_client sets it
         cluster = LocalCluster(
             n_workers=2,
             threads_per_worker=1,
@@ -177,6 +179,8 @@ def test_killed_worker_loses_no_flight(tmp_path):
     killed = [r for r in rows if r["world"] == "world_0001" and r["mode"] == "filtered"]
     assert len(killed) == 1 and killed[0]["status"] == "ok"
     assert killed[0]["attempt_pid"] != marker.read_text()
+    # the flying child of the killed worker exits with it (no orphan holds the pipes open)
+    assert_no_flying_child_outlives_its_worker([r["attempt_pid"] for r in rows])
 
 
 def test_run_keys_are_the_metrics_and_results_columns():
@@ -261,3 +265,49 @@ def test_ctrl_c_ends_cleanly_and_says_how_to_resume(tmp_path, capsys, monkeypatc
     err = capsys.readouterr().err
     assert code == 130 and "Traceback" not in err
     assert "interrupted" in err and "run the same command again to resume" in err
+
+
+def test_a_worker_is_recycled_after_n_flights_and_loses_none(tmp_path):
+    """pydrake keeps every diagram a process builds, so campaign workers are replaced by fresh
+    processes after ``recycle_after`` flights (no flight lost, none flown twice), and none
+    outlives its worker."""
+    import dask
+    from distributed import Client, LocalCluster
+
+    dask.config.set({"distributed.worker.daemon": False})  # as make_cluster_client sets it
+
+    cluster = LocalCluster(
+        n_workers=1,
+        threads_per_worker=1,
+        processes=True,
+        dashboard_address="127.0.0.1:0",
+        silence_logs=40,
+    )
+    try:
+        with Client(cluster) as c:
+            csv_path = C.run_campaign(
+                3, 11, tmp_path / "c", duration=1.0, client=c, recycle_after=2,
+                progress=lambda *a: None,
+            )  # fmt: skip
+    finally:
+        cluster.close()
+    rows = _rows(csv_path)
+    assert len(rows) == 6 and all(r["status"] == "ok" for r in rows), rows
+    assert len({r["key"] for r in rows}) == 6
+    pids = [r["attempt_pid"] for r in rows]
+    assert len(set(pids)) == 3, pids  # one fresh process per two flights
+    assert all(pids.count(p) == 2 for p in set(pids)), pids
+    assert_no_flying_child_outlives_its_worker(pids)
+
+
+def assert_no_flying_child_outlives_its_worker(pids, wait_s=10.0):
+    import time
+
+    import psutil
+
+    t0 = time.monotonic()
+    alive = set(pids)
+    while alive and time.monotonic() - t0 < wait_s:
+        alive = {p for p in alive if psutil.pid_exists(int(p))}
+        time.sleep(0.2)
+    assert not alive, f"orphaned flying processes: {sorted(alive)}"

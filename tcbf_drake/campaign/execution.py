@@ -76,24 +76,110 @@ def parse_params(specs: list[str]) -> list[dict[str, str]]:
     return [dict(combo) for combo in itertools.product(*axes)] if axes else [{}]
 
 
+#: Flights per flying process. pydrake never frees a Python LeafSystem, so every flight leaves
+#: its diagram behind (≈ 3.3 MB; README, "Memory"): a campaign worker therefore flies in a child
+#: process (one per worker, spawned when needed and kept warm) that is retired after this many
+#: flights and replaced by a fresh one at the next flight, so a worker's memory stays flat
+#: however long the campaign. 0: fly in the worker itself (no recycling).
+RECYCLE_AFTER = 200
+#: This process's flying child: ``[executor, flights flown by it]`` (empty: none yet).
+_CHILD: list = []
+
+
+def _watch_parent(parent: int) -> None:
+    """In the flying child: exit as soon as the parent ``parent`` is gone (a Dask worker may be
+    terminated without running its exit handlers; an orphan would live on and hold the
+    terminal's pipes open)."""
+    import threading
+
+    def watch():
+        while os.getppid() == parent:
+            time.sleep(0.25)
+        os._exit(0)
+
+    threading.Thread(target=watch, name="tcbf-watch-parent", daemon=True).start()
+
+
+def _close_child() -> None:
+    """Retire the flying child (it exits; its memory goes with it)."""
+    if _CHILD:
+        pool, _ = _CHILD
+        _CHILD.clear()
+        pool.shutdown(wait=True, cancel_futures=True)
+
+
+def _flying_child():
+    """This process's flying child (started if there is none), or ``None`` where a child
+    cannot be started (a daemonic process, e.g. a Dask worker started with
+    ``distributed.worker.daemon: true``): then flights run here."""
+    import multiprocessing as mp
+
+    if mp.current_process().daemon:
+        return None
+    if not _CHILD:
+        import atexit
+        from concurrent.futures import ProcessPoolExecutor
+
+        # spawn, not fork: a Dask worker has threads; a fresh interpreter inherits no lock
+        pool = ProcessPoolExecutor(
+            max_workers=1,
+            mp_context=mp.get_context("spawn"),
+            initializer=_watch_parent,
+            initargs=(os.getpid(),),
+        )
+        _CHILD[:] = [pool, 0]
+        atexit.register(_close_child)
+    return _CHILD[0]
+
+
 def run_flight(
-    world_yaml: str, world: str, mode: str, params: dict, duration: float | None = None
+    world_yaml: str,
+    world: str,
+    mode: str,
+    params: dict,
+    duration: float | None = None,
+    recycle_after: int = RECYCLE_AFTER,
 ) -> dict:
-    """Fly one world in one mode (runs on a worker). Returns the metrics and the worker pid.
+    """Fly one world in one mode (runs on a worker). Returns the metrics and the pid of the
+    process that flew it.
 
-    ``world_yaml`` is the scenario *text*, so workers need no shared file system.
+    ``world_yaml`` is the scenario *text*, so workers need no shared file system. The flight
+    runs in this process's flying child, retired after ``recycle_after`` flights
+    (:data:`RECYCLE_AFTER`; 0, or a daemonic worker: in this process). A child that dies is
+    reported as this flight's error (Dask retries it once) and a fresh child flies the next.
     """
-    import tempfile
-
-    from tcbf_drake.builder import plan_nominal
-    from tcbf_drake.simulate import fly
-
     hook = os.environ.get("TCBF_CAMPAIGN_TEST_KILL")  # test hook: die once on this flight
     if hook:
         marker, target = hook.split("::", 1)
         if target == f"{world}/{mode}" and not Path(marker).exists():
             Path(marker).write_text(str(os.getpid()))
             os._exit(1)
+    pool = _flying_child() if recycle_after > 0 else None
+    if pool is None:
+        return fly_world(world_yaml, world, mode, params, duration)
+    from concurrent.futures.process import BrokenProcessPool
+
+    try:
+        return pool.submit(fly_world, world_yaml, world, mode, params, duration).result()
+    except BrokenProcessPool:
+        _CHILD.clear()
+        raise RuntimeError(f"{world}/{mode}: the flying process died") from None
+    finally:
+        if _CHILD:
+            _CHILD[1] += 1
+            if _CHILD[1] >= recycle_after:
+                _close_child()
+
+
+def fly_world(
+    world_yaml: str, world: str, mode: str, params: dict, duration: float | None = None
+) -> dict:
+    """The flight of :func:`run_flight`, in the calling process."""
+    import tempfile
+
+    from tcbf_drake.builder import plan_nominal
+    from tcbf_drake.simulate import fly
+
     with tempfile.TemporaryDirectory() as tmp:
         path = Path(tmp) / f"{world}.yaml"
         path.write_text(world_yaml)
@@ -243,6 +329,7 @@ def make_cluster_client(workers: int | None, scheduler: str | None):
         raise CampaignError(f"campaigns need Dask, which is not installed: {hint}") from None
 
     dask.config.set({"distributed.scheduler.allowed-failures": 1})  # a dead worker: 1 retry
+    dask.config.set({"distributed.worker.daemon": False})  # a worker may start its flying child
     if scheduler:
         try:
             return Client(scheduler, timeout=5), None
@@ -281,6 +368,7 @@ def run_campaign(
     duration: float | None = None,
     progress=None,
     client=None,
+    recycle_after: int = RECYCLE_AFTER,
 ) -> Path:
     """Generate worlds, fly every (world, parameter set, mode), append rows; return the CSV.
 
@@ -292,6 +380,8 @@ def run_campaign(
         duration: simulated seconds per flight (default: trajectory end + 3 s).
         progress: ``progress(finished, total, skipped)`` callback (default: a progress bar).
         client: an existing ``distributed.Client`` to use.
+        recycle_after: flights per worker process before it is replaced by a fresh one
+            (:data:`RECYCLE_AFTER`; 0: never).
     """
 
     progress = progress or _progress_printer()
@@ -335,6 +425,7 @@ def run_campaign(
                     mode,
                     combo,
                     duration,
+                    recycle_after,
                     key=key,
                     retries=1,
                     pure=False,
