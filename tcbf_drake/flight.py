@@ -48,13 +48,14 @@ from tcbf_drake.scenario import (
     set_param,
     validate_scenario,
 )
-from tcbf_drake.simulate import FlightResult, fly, fly_both
+from tcbf_drake.simulate import Flight, FlightResult, fly, fly_both
 
 __all__ = [
     "GOAL_TOLERANCE",
     "INTERVENTION_EPS",
     "RUN_KEYS",
     "SUMMARY_FIELDS",
+    "Flight",
     "FlightResult",
     "add_fly_arguments",
     "fly",

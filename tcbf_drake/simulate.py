@@ -16,6 +16,7 @@ from __future__ import annotations
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 from pydrake.systems.framework import EventStatus
@@ -46,6 +47,37 @@ class FlightResult:
     metrics: FlightMetrics
     logs: FlightLogs
     complete: bool = True
+
+
+class Flight(NamedTuple):
+    """What :func:`fly` returns: the flight's result and the diagram that flew it. Reads as
+    the result (``fly(s).metrics``, ``.logs``, ``.complete``, ``.label``) and unpacks as the
+    pair (``result, nav = fly(s)``).
+
+    Attributes:
+        result: the :class:`FlightResult`.
+        nav: the :class:`~tcbf_drake.builder.NavigationDiagram` (its ``filter``, ``params``,
+            ``plan``, ...).
+    """
+
+    result: FlightResult
+    nav: object
+
+    @property
+    def metrics(self) -> FlightMetrics:
+        return self.result.metrics
+
+    @property
+    def logs(self) -> FlightLogs:
+        return self.result.logs
+
+    @property
+    def complete(self) -> bool:
+        return self.result.complete
+
+    @property
+    def label(self) -> str:
+        return self.result.label
 
 
 def _logs(nav, context) -> FlightLogs:
@@ -153,9 +185,9 @@ def fly(
     record: bool = False,
     simulator_config=FLIGHT_SIMULATOR_CONFIG,
     progress: Callable[[float, float], None] | None = None,
-) -> tuple[FlightResult, object]:
-    """One flight: ``simulate(MakeNavigationDiagram(scenario, ...))``.
-    Returns ``(FlightResult, NavigationDiagram)``.
+) -> Flight:
+    """One flight: ``simulate(MakeNavigationDiagram(scenario, ...))``. Returns a
+    :class:`Flight`: ``fly(s).metrics``, or ``result, nav = fly(s)``.
 
     Args:
         scenario: a validated scenario.  use_filter: insert the tCBF filter.
@@ -176,7 +208,7 @@ def fly(
         record=meshcat is not None and record,
         simulator_config=simulator_config,
     )
-    return result, nav
+    return Flight(result, nav)
 
 
 def fly_both(

@@ -203,6 +203,19 @@ def test_fly_returns_typed_logs_with_units(scenario, plan):
     assert units["u_applied"] == "N, N m" and units["state"].startswith("m")
 
 
+def test_fly_returns_one_typed_flight_that_also_unpacks(scenario, plan):
+    from tcbf_drake.simulate import Flight, FlightResult
+
+    flight = fly(scenario, plan=plan, duration=0.3)
+    assert isinstance(flight, Flight) and isinstance(flight.result, FlightResult)
+    assert flight.metrics is flight.result.metrics and flight.logs is flight.result.logs
+    assert flight.complete and flight.label == "filtered"
+    assert flight.nav.filter is not None
+    result, nav = flight  # the pair, as before
+    assert result is flight.result and nav is flight.nav
+    assert flight.metrics.sim_time == pytest.approx(0.3)
+
+
 def test_the_summary_table_has_units_and_the_safety_rows():
     """Issue 27: the summary says the unit of every number, and shows ``safe``,
     ``out_of_bounds``, ``slack_ticks`` and ``reached_goal``."""
