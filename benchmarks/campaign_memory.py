@@ -44,22 +44,12 @@ def _rss_tree(pid: int) -> float:
 
 
 def run(worlds: int, duration: float, recycle: int) -> dict:
-    import dask
-    from distributed import Client, LocalCluster
-
     from tcbf_drake.campaign import execution
 
-    dask.config.set({"distributed.worker.daemon": False})
-    cluster = LocalCluster(
-        n_workers=2,
-        threads_per_worker=1,
-        processes=True,
-        dashboard_address="127.0.0.1:0",
-        silence_logs=40,
-    )
+    client, cluster = execution.make_cluster_client(2, None)  # as `tcbf-drake campaign` does
     samples = []  # (flights finished, [RSS per worker])
     try:
-        with Client(cluster) as client:
+        with client:
             pids = sorted(client.run(lambda: __import__("os").getpid()).values())
 
             def progress(done, total, skipped):

@@ -45,9 +45,25 @@ def fuzz_scenarios(n, rng):
     return counts, examples[:20]
 
 
+def _outside_rotor_box(u, Minv, w2_max) -> bool:
+    """``u = (f, M)`` asks some rotor for ``ω²`` outside ``[0, ω²_max]`` (by more than 1e-6
+    of ``ω²_max``; the mixer clips it there): counted, not an error."""
+    with np.errstate(all="ignore"):
+        w2 = Minv @ np.asarray(u, dtype=float)
+        return not bool(np.all(w2 >= -1e-6 * w2_max) and np.all(w2 <= (1 + 1e-6) * w2_max))
+
+
 def fuzz_ticks(n, rng):
+    from tcbf_drake.quadrotor.params import mixer_matrix
+    from tcbf_drake.scenario import load_scenario
+
     filters = F.filters_for_each_formulation()
-    counts = {name: {"ticks": 0, "status": [0, 0, 0], "bad": 0} for name in filters}
+    vehicle = load_scenario("forest_demo").vehicle_params()
+    Minv, w2_max = np.linalg.inv(mixer_matrix(vehicle)), float(vehicle.omega2_max)
+    counts = {
+        name: {"ticks": 0, "status": [0, 0, 0], "bad": 0, "outside_box": [0, 0, 0]}
+        for name in filters
+    }
     examples = []
     names = list(filters)
     for i in range(n):
@@ -57,7 +73,10 @@ def fuzz_ticks(n, rng):
         c = counts[name]
         c["ticks"] += 1
         try:
-            c["status"][int(F.check_tick(filters[name], *tick))] += 1
+            status = int(F.check_tick(filters[name], *tick))
+            c["status"][status] += 1
+            u = filters[name].filter(*tick)["u_safe"]
+            c["outside_box"][status] += _outside_rotor_box(u, Minv, w2_max)
         except Exception as e:  # noqa: BLE001 - count crashes and non-finite outputs alike
             c["bad"] += 1
             if len(examples) < 20:
@@ -101,7 +120,9 @@ def main(argv=None) -> int:
     for name, c in tick_counts.items():
         lines.append(
             f"  - {name}: {c['ticks']} ticks, status 0/1/2 = {c['status'][0]}/{c['status'][1]}/"
-            f"{c['status'][2]}, **{c['bad']} crashes or non-finite outputs**"
+            f"{c['status'][2]}, **{c['bad']} crashes or non-finite outputs**; outputs outside "
+            f"the rotor box (the mixer clips them), per status: "
+            f"{'/'.join(str(k) for k in c['outside_box'])}"
         )
     (out / "fuzz.md").write_text("\n".join(lines) + "\n")
     print("\n".join(lines))

@@ -271,25 +271,14 @@ def test_a_worker_is_recycled_after_n_flights_and_loses_none(tmp_path):
     """pydrake keeps every diagram a process builds, so campaign workers are replaced by fresh
     processes after ``recycle_after`` flights (no flight lost, none flown twice), and none
     outlives its worker."""
-    import dask
-    from distributed import Client, LocalCluster
-
-    dask.config.set({"distributed.worker.daemon": False})  # as make_cluster_client sets it
-
-    cluster = LocalCluster(
-        n_workers=1,
-        threads_per_worker=1,
-        processes=True,
-        dashboard_address="127.0.0.1:0",
-        silence_logs=40,
-    )
+    c, cluster = C.make_cluster_client(1, None)  # the campaign's own cluster, one worker
     try:
-        with Client(cluster) as c:
-            csv_path = C.run_campaign(
-                3, 11, tmp_path / "c", duration=1.0, client=c, recycle_after=2,
-                progress=lambda *a: None,
-            )  # fmt: skip
+        csv_path = C.run_campaign(
+            3, 11, tmp_path / "c", duration=1.0, client=c, recycle_after=2,
+            progress=lambda *a: None,
+        )  # fmt: skip
     finally:
+        c.close()
         cluster.close()
     rows = _rows(csv_path)
     assert len(rows) == 6 and all(r["status"] == "ok" for r in rows), rows
