@@ -288,6 +288,21 @@ class FlightLogs:
     def get(self, key: str, default=None):
         return self[key] if key in self else default
 
+    def keys(self) -> list[str]:
+        """The signal names, in logging order (each also readable as ``name + "_t"``, its
+        sample times)."""
+        return list(self.signals)
+
+    def __iter__(self):
+        return iter(self.signals)
+
+    def __len__(self) -> int:
+        return len(self.signals)
+
+    def items(self):
+        """``(name, values)`` per signal, as ``dict.items``."""
+        return self.signals.items()
+
     def npz_items(self, label: str) -> dict[str, np.ndarray]:
         """``{"label/name": values, "label/name_t": times}`` for ``signals.npz``."""
         out = {}

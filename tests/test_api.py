@@ -199,6 +199,8 @@ def test_fly_returns_typed_logs_with_units(scenario, plan):
     assert logs["state"].shape[0] == qs.NUM_STATES
     assert logs["state_t"] is logs.t("state")
     assert "status" in logs and "nonsense" not in logs
+    assert "state" in logs.keys() and list(logs) == logs.keys() and len(logs) == len(logs.keys())
+    assert dict(logs.items())["state"] is logs["state"]
     units = logs.units()
     assert units["u_applied"] == "N, N m" and units["state"].startswith("m")
 
