@@ -52,7 +52,7 @@ from tcbf_drake.nominal.planner import plan_rrt_star
 from tcbf_drake.nominal.reference import check_controller_contract
 from tcbf_drake.nominal.se3 import SE3Controller
 from tcbf_drake.nominal.source import MinimumSnapSource
-from tcbf_drake.quadrotor.params import QuadrotorParams
+from tcbf_drake.quadrotor.params import QuadrotorParams, mixer_matrix
 from tcbf_drake.quadrotor.plant import QuadrotorGeometry, QuadrotorPlant, RotorMixer, rotor_polytope
 from tcbf_drake.safety.braking import BrakingFormulation, braking_thrust_set
 from tcbf_drake.safety.filter import TcbfFilter
@@ -72,6 +72,13 @@ CONTROLLERS: dict[str, Callable] = {
     "se3": lambda params, scenario: SE3Controller(params, scenario.gains.se3()),
     "lqr": lambda params, scenario: LqrController(params),
 }
+
+
+def rotor_box(params):
+    """``(mixer⁻¹, 0, ω²_max)``: the quadrotor's input set on ``(f, M)`` as
+    :class:`~tcbf_drake.safety.filter.TcbfFilter`'s ``input_box`` (the rotor limits the mixer
+    clips to)."""
+    return np.linalg.inv(mixer_matrix(params)), 0.0, float(params.omega2_max)
 
 
 def register_controller(name: str, factory: Callable) -> None:
@@ -440,7 +447,8 @@ def MakeNavigationDiagram(
                 stacklevel=2,
             )
         filt = inner.AddNamedSystem(
-            "tcbf_filter", TcbfFilter(formulation, config=scenario.filter.config())
+            "tcbf_filter",
+            TcbfFilter(formulation, config=scenario.filter.config(), input_box=rotor_box(params)),
         )
         inner.Connect(sensed, filt.get_state_input_port())
         inner.Connect(ctrl.get_u_nom_output_port(), filt.get_u_nom_input_port())

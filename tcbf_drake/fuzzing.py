@@ -8,7 +8,8 @@ profile ``python -m benchmarks.fuzz``.
   navigation diagram builds (an *accepted invalid scenario* is one that loads but does not).
 * :func:`hostile_tick` draws a state, a nominal input and a nominal acceleration with NaN, inf,
   huge values and a non-orthonormal ``R``; :func:`check_tick` runs the filter on them: it must
-  not raise, every output must be finite, the status in {0, 1, 2}.
+  not raise, every output must be finite, the status in {0, 1, 2}, and a fallback tick's
+  ``u_safe`` inside the filter's ``input_box`` (the rotor box).
 """
 
 from __future__ import annotations
@@ -172,13 +173,20 @@ def check_tick(filt, x2, u_nom, a_nom, u_prev) -> float:
         raise AssertionError(f"status {status} not in {{0, 1, 2}}")
     if not math.isfinite(out["intervention"]):
         raise AssertionError("non-finite intervention")
+    box = getattr(filt, "input_box", None)
+    if status == 2.0 and box is not None:  # a tick that could not filter: still applicable
+        T, lo, hi = box
+        w = T @ np.asarray(out["u_safe"], dtype=float)
+        tol = 1e-9 * (1.0 + float(np.max(np.abs(hi))))
+        if not (np.all(w >= lo - tol) and np.all(w <= hi + tol)):
+            raise AssertionError(f"fallback output outside the input box: T u = {w}")
     return status
 
 
 def filters_for_each_formulation(scenario: str = "forest_demo") -> dict:
     """A :class:`~tcbf_drake.safety.filter.TcbfFilter` per formulation on ``scenario``'s
     obstacles (``{"paper": ..., "acceleration": ..., "backstep": ...}``)."""
-    from tcbf_drake.builder import make_formulation, make_transfer
+    from tcbf_drake.builder import make_formulation, make_transfer, rotor_box
     from tcbf_drake.safety.filter import TcbfFilter
     from tcbf_drake.safety.formulations import FORMULATIONS
     from tcbf_drake.scenario import load_scenario
@@ -188,5 +196,6 @@ def filters_for_each_formulation(scenario: str = "forest_demo") -> dict:
         sc = load_scenario(scenario)
         sc.filter.formulation = name
         params = sc.vehicle_params()
-        out[name] = TcbfFilter(make_formulation(sc, params, make_transfer(sc, params)))
+        form = make_formulation(sc, params, make_transfer(sc, params))
+        out[name] = TcbfFilter(form, input_box=rotor_box(params))
     return out

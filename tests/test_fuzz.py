@@ -98,3 +98,32 @@ def test_least_distance_with_non_finite_data_fails_instead_of_raising():
     C = np.array([[1.0, 0.0], [np.inf, 1.0]])
     assert ldp.project(np.zeros(2), C, np.zeros(2)) == (None, ldp.FAILED)
     assert ldp.project(np.array([1e308, 0.0]), np.eye(2) * 1e308, np.ones(2))[1] == ldp.FAILED
+
+
+def test_check_tick_would_catch_a_fallback_output_outside_the_rotor_box(filters):
+    """The property can fail: a fallback tick returning 10⁶ N is caught."""
+
+    class Outside:
+        input_box = filters["braking"].input_box
+
+        def filter(self, *args):
+            out = filters["braking"].filter(*args)
+            out["u_safe"] = np.array([1e6, 0.0, 0.0, 0.0])
+            out["status"] = 2.0
+            return out
+
+    x, u, a, u_prev = F.hostile_tick(np.random.default_rng(0), 0.0)
+    with pytest.raises(AssertionError, match="outside the input box"):
+        F.check_tick(Outside(), x, u, a, u_prev)
+
+
+def test_a_fallback_for_an_absurd_nominal_is_inside_the_rotor_box(filters):
+    """A 10²⁰ N nominal thrust (no ``a_nom``) on a plain state: every formulation falls back
+    and still returns an input inside the rotor box (what the mixer could apply)."""
+    x, _, _, u_prev = F.hostile_tick(np.random.default_rng(1), 0.0)
+    for name, filt in filters.items():
+        out = filt.filter(x, np.array([1e20, 0.0, 0.0, 0.0]), None, u_prev)
+        T, lo, hi = filt.input_box
+        w = T @ out["u_safe"]
+        assert out["status"] == 2.0, name
+        assert np.all(w >= lo - 1e-9) and np.all(w <= hi * (1 + 1e-12)), (name, w)

@@ -242,6 +242,12 @@ class TcbfFilter(LeafSystem):
         G, h: optional input polytope ``G u ≤ h`` (hard in every stage).
         vertices: optional (K, m) vertices of that polytope, for exact row pruning.
         config: :class:`FilterConfig`.
+        input_box: optional ``(T, lo, hi)``: the vehicle's input set on ``u_safe`` itself,
+            ``lo ≤ T u ≤ hi`` with ``T`` invertible (the quadrotor: ``T`` = mixer⁻¹, the rotor
+            box ``[0, ω²_max]``). A fallback tick's ``u_safe`` is put inside it the way the
+            actuators would clip it, ``u = T⁻¹ clip(T u, lo, hi)`` (a non-finite ``T u``
+            entry: the box's middle), so the output of a tick that could not filter is still
+            an input the vehicle can apply; the other ticks are left as they are.
     """
 
     def __init__(
@@ -251,6 +257,7 @@ class TcbfFilter(LeafSystem):
         h=None,
         config: FilterConfig | None = None,
         vertices=None,
+        input_box=None,
     ):
         super().__init__()
         if isinstance(transfer, TransferredBarrier):
@@ -265,6 +272,16 @@ class TcbfFilter(LeafSystem):
             G, h, vertices = form.G, form.h, form.vertices
         self.formulation = form
         self.transfer = getattr(form, "transfer", None)
+        self._input_box = None
+        if input_box is not None:
+            T, lo, hi = (np.asarray(v, dtype=float) for v in input_box)
+            if T.shape != (form.num_u2, form.num_u2) or not np.all(lo <= hi):
+                raise ValueError(
+                    f"TcbfFilter: input_box must be (T ({form.num_u2}×{form.num_u2}), lo, hi) "
+                    f"with lo <= hi, got T of shape {T.shape}"
+                )
+            self._input_box = (T, np.linalg.inv(T), np.broadcast_to(lo, (form.num_u2,)),
+                               np.broadcast_to(hi, (form.num_u2,)))  # fmt: skip
         self.config = config or FilterConfig()
         if not self.config.rate > 0:
             raise ValueError(f"TcbfFilter: rate must be > 0 Hz, got {self.config.rate}")
@@ -590,6 +607,20 @@ class TcbfFilter(LeafSystem):
         cut_A = dg[bad]
         return np.vstack([A, cut_A]), np.concatenate([b, cut_A @ w - g[bad]]), True
 
+    @property
+    def input_box(self):
+        """``(T, lo, hi)`` of the ``input_box`` argument, or ``None``."""
+        return None if self._input_box is None else tuple(self._input_box[i] for i in (0, 2, 3))
+
+    def _into_input_box(self, u):
+        """``T⁻¹ clip(T u, lo, hi)`` (``input_box``), a non-finite entry of ``T u`` replaced
+        by the box's middle."""
+        T, Tinv, lo, hi = self._input_box
+        with np.errstate(all="ignore"):
+            w = T @ u
+        w = np.clip(np.where(np.isfinite(w), w, 0.5 * (lo + hi)), lo, hi)
+        return Tinv @ w
+
     def _fallback_nominal(self, x2, u_nom_finite):
         """The formulation's nominal decision from ``u_nom`` alone, when its data failed."""
         try:
@@ -753,6 +784,8 @@ class TcbfFilter(LeafSystem):
             status = STATUS_FALLBACK
         if not np.all(np.isfinite(u)):  # last resort (e.g. a state with 1e308 entries): finite
             u, err, status = u_nom_finite.copy(), np.inf, STATUS_FALLBACK
+        if status == STATUS_FALLBACK and self._input_box is not None:
+            u = self._into_input_box(u)
         N = self.N
         if finite:
             margin = A[:N] @ w - b[:N] if len(b) > N else A @ w - b
