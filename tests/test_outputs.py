@@ -7,7 +7,9 @@ import errno
 import json
 import os
 
+import numpy as np
 import pytest
+from pd_controller import CascadedPd
 
 from tcbf_drake import outputs
 from tcbf_drake.cli import main
@@ -175,39 +177,19 @@ def test_a_complete_folder_lists_nothing_missing(tmp_path):
 # --- a filter that did not filter is not a success ----------------------------------------------
 
 
-class _AbsurdThrust:
+class _AbsurdThrust(CascadedPd):
     """A broken nominal controller (README's contract: ports ``state``, ``reference``,
     ``u_nom``) that asks for 10⁶ N on every tick: the filter replaces it by a safe input and
     reports every tick as a fallback."""
 
-    def __new__(cls, params, scenario):
-        from pydrake.systems.framework import LeafSystem
-
-        class AbsurdThrust(LeafSystem):
-            def __init__(self):
-                super().__init__()
-                self._x = self.DeclareVectorInputPort("state", 18)
-                self._r = self.DeclareVectorInputPort("reference", 17)
-                self._u = self.DeclareVectorOutputPort(
-                    "u_nom", 4, lambda ctx, out: out.SetFromVector([1e6, 0.0, 0.0, 0.0])
-                )
-
-            def get_state_input_port(self):
-                return self._x
-
-            def get_reference_input_port(self):
-                return self._r
-
-            def get_u_nom_output_port(self):
-                return self._u
-
-        return AbsurdThrust()
+    def compute(self, x, r):
+        return np.array([1e6, 0.0, 0.0, 0.0])
 
 
 def test_a_filter_that_fell_back_on_most_ticks_exits_3_and_says_why(tmp_path, capsys):
     from tcbf_drake import builder, flight
 
-    builder.register_controller("absurd_thrust", _AbsurdThrust)
+    builder.register_controller("absurd_thrust", lambda params, scenario: _AbsurdThrust(params))
     try:
         out = tmp_path / "out"
         code = main([*FLY, "--controller", "absurd_thrust", "--out", str(out)])
