@@ -134,6 +134,16 @@ def test_tiny_campaign_resume_and_determinism(tmp_path, client):
     report = C.summarize(csv_path)
     assert "collision rate (95% CI)" in report and (out / "report.md").is_file()
     assert (out / "campaign_distributions.png").is_file()
+    # the flights' colours of every other figure: nominal orange, filtered purple (alpha 0.5)
+    import matplotlib.image as mpimg
+
+    rgb = (mpimg.imread(out / "campaign_distributions.png")[..., :3] * 255).astype(int)
+
+    def pixels_near(colour, tol=12):
+        return int(np.sum(np.all(np.abs(rgb - np.array(colour)) <= tol, axis=-1)))
+
+    assert pixels_near((255, 191, 134)) > 200, "no orange (nominal) bars"  # tab:orange, α 0.5
+    assert pixels_near((191, 127, 191)) > 200, "no purple (filtered) bars"  # purple, α 0.5
     # a rerun of a complete campaign flies nothing
     seen.clear()
     C.run_campaign(

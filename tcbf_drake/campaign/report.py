@@ -9,6 +9,7 @@ from pathlib import Path
 import numpy as np
 
 from tcbf_drake.campaign.execution import MODES, _valid_rows
+from tcbf_drake.figures import FLIGHT_COLOURS
 from tcbf_drake.outputs import write_atomic
 
 
@@ -82,10 +83,13 @@ def summarize(csv_path: Path, out: Path | None = None) -> str:
     fig, ax = plt.subplots(1, 3, figsize=(14, 4))
     for (g, mode), (clear, interv, rtf) in stats.items():
         label = f"{mode} {g if len(groups) > 1 else ''}".strip()
+        # one parameter set: the flights' colours of every other figure (nominal orange,
+        # filtered purple); several: one colour per (set, mode), matplotlib's cycle
+        style = {"color": FLIGHT_COLOURS[mode]} if len(groups) == 1 else {}
         if clear.size:
-            ax[0].hist(clear, bins=20, alpha=0.5, label=label)
-            ax[1].hist(interv, bins=20, alpha=0.5, label=label)
-            ax[2].hist(rtf, bins=20, alpha=0.5, label=label)
+            ax[0].hist(clear, bins=20, alpha=0.5, label=label, **style)
+            ax[1].hist(interv, bins=20, alpha=0.5, label=label, **style)
+            ax[2].hist(rtf, bins=20, alpha=0.5, label=label, **style)
     ax[0].axvline(0, c="k")
     ax[0].set(xlabel="min true clearance [m]", ylabel="flights")
     ax[1].set(xlabel="intervention fraction")
