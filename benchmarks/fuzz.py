@@ -45,21 +45,8 @@ def fuzz_scenarios(n, rng):
     return counts, examples[:20]
 
 
-def _outside_rotor_box(u, Minv, w2_max) -> bool:
-    """``u = (f, M)`` asks some rotor for ``ω²`` outside ``[0, ω²_max]`` (by more than 1e-6
-    of ``ω²_max``; the mixer clips it there): counted, not an error."""
-    with np.errstate(all="ignore"):
-        w2 = Minv @ np.asarray(u, dtype=float)
-        return not bool(np.all(w2 >= -1e-6 * w2_max) and np.all(w2 <= (1 + 1e-6) * w2_max))
-
-
 def fuzz_ticks(n, rng):
-    from tcbf_drake.quadrotor.params import mixer_matrix
-    from tcbf_drake.scenario import load_scenario
-
     filters = F.filters_for_each_formulation()
-    vehicle = load_scenario("forest_demo").vehicle_params()
-    Minv, w2_max = np.linalg.inv(mixer_matrix(vehicle)), float(vehicle.omega2_max)
     counts = {
         name: {"ticks": 0, "status": [0, 0, 0], "bad": 0, "outside_box": [0, 0, 0]}
         for name in filters
@@ -73,10 +60,11 @@ def fuzz_ticks(n, rng):
         c = counts[name]
         c["ticks"] += 1
         try:
-            status = int(F.check_tick(filters[name], *tick))
-            c["status"][status] += 1
-            u = filters[name].filter(*tick)["u_safe"]
-            c["outside_box"][status] += _outside_rotor_box(u, Minv, w2_max)
+            filt = filters[name]
+            out = filt.filter(*tick)
+            status = int(F.check_output(filt, out))
+            c["status"][status] += 1  # outside the rotor box: a pass-through, the mixer clips
+            c["outside_box"][status] += F.outside_input_box(filt.input_box, out["u_safe"])
         except Exception as e:  # noqa: BLE001 - count crashes and non-finite outputs alike
             c["bad"] += 1
             if len(examples) < 20:

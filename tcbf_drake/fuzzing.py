@@ -160,10 +160,24 @@ def hostile_tick(rng, p_special: float = 0.05):
     return x, u, a, u_prev
 
 
+def outside_input_box(box, u) -> bool:
+    """``u`` is outside the ``input_box`` ``(T, lo, hi)`` of a filter (``lo ≤ T u ≤ hi``, to
+    1e-9 of the box's size)."""
+    T, lo, hi = box
+    with np.errstate(all="ignore"):
+        w = T @ np.asarray(u, dtype=float)
+    tol = 1e-9 * (1.0 + float(np.max(np.abs(hi))))
+    return not (np.all(w >= lo - tol) and np.all(w <= hi + tol))
+
+
 def check_tick(filt, x2, u_nom, a_nom, u_prev) -> float:
-    """Run one tick; assert it is well-behaved (finite outputs, a valid status); return the
-    status."""
-    out = filt.filter(x2, u_nom, a_nom, u_prev)
+    """Run one tick; assert it is well-behaved (:func:`check_output`); return the status."""
+    return check_output(filt, filt.filter(x2, u_nom, a_nom, u_prev))
+
+
+def check_output(filt, out) -> float:
+    """Assert that the outputs ``out`` of one tick of ``filt`` are well-behaved (finite
+    outputs, a valid status, a fallback inside the input box); return the status."""
     for name, value in out.items():
         v = np.atleast_1d(np.asarray(value, dtype=float))
         if not np.all(np.isfinite(v)):
@@ -174,12 +188,9 @@ def check_tick(filt, x2, u_nom, a_nom, u_prev) -> float:
     if not math.isfinite(out["intervention"]):
         raise AssertionError("non-finite intervention")
     box = getattr(filt, "input_box", None)
-    if status == 2.0 and box is not None:  # a tick that could not filter: still applicable
-        T, lo, hi = box
-        w = T @ np.asarray(out["u_safe"], dtype=float)
-        tol = 1e-9 * (1.0 + float(np.max(np.abs(hi))))
-        if not (np.all(w >= lo - tol) and np.all(w <= hi + tol)):
-            raise AssertionError(f"fallback output outside the input box: T u = {w}")
+    if status == 2.0 and box is not None and outside_input_box(box, out["u_safe"]):
+        # a tick that could not filter must still return an input the vehicle can apply
+        raise AssertionError(f"fallback output outside the input box: u = {out['u_safe']}")
     return status
 
 

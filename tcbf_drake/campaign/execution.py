@@ -3,6 +3,7 @@
 
 from __future__ import annotations
 
+import atexit
 import csv
 import hashlib
 import itertools
@@ -108,6 +109,9 @@ def _close_child() -> None:
         pool.shutdown(wait=True, cancel_futures=True)
 
 
+atexit.register(_close_child)  # once per process: a child still running exits with it
+
+
 def _flying_child():
     """This process's flying child (started if there is none), or ``None`` where a child
     cannot be started (a daemonic process, e.g. a Dask worker started with
@@ -117,7 +121,6 @@ def _flying_child():
     if mp.current_process().daemon:
         return None
     if not _CHILD:
-        import atexit
         from concurrent.futures import ProcessPoolExecutor
 
         # spawn, not fork: a Dask worker has threads; a fresh interpreter inherits no lock
@@ -128,7 +131,6 @@ def _flying_child():
             initargs=(os.getpid(),),
         )
         _CHILD[:] = [pool, 0]
-        atexit.register(_close_child)
     return _CHILD[0]
 
 

@@ -67,6 +67,7 @@ from tcbf_drake import kernels
 from tcbf_drake.core.transfer import TransferredBarrier
 from tcbf_drake.quadrotor.plant import ROTOR_FLOOR_FRACTION, rotor_polytope  # noqa: F401
 from tcbf_drake.safety import ldp
+from tcbf_drake.safety.braking_tick import braking_tick
 from tcbf_drake.safety.formulations import PaperFormulation
 
 STATUS_HARD, STATUS_SLACK, STATUS_FALLBACK = 0, 1, 2
@@ -495,8 +496,6 @@ class TcbfFilter(LeafSystem):
         has_a = a_nom is not None and len(a_nom) == 3
         a = np.ascontiguousarray(a_nom, dtype=float) if has_a else self._no_a
         if kind == "braking":
-            from tcbf_drake.safety.braking_tick import braking_tick
-
             mem = self.formulation.initial_memory if memory is None else memory
             mem = np.array(mem, dtype=float)  # writable: a read-only array is another Numba type
             code = braking_tick(x2, u_nom, a, has_a, mem, *args, *self._work, u, tel)
