@@ -62,10 +62,12 @@ def fly_one(job):
     from tcbf_drake.simulate import fly
     from tcbf_drake.viz import first_collision
 
-    name, level, seed, with_bound, formulation = job
+    name, level, seed, with_bound, formulation, overrides = job
     fields, bound = LEVELS[level]
     sc = load_scenario(name)
     sc.filter.formulation = formulation
+    for key, value in overrides:  # --filter KEY=VALUE: the scenario's filter section
+        set_param(sc, f"filter.{key}", value)
     if formulation == "braking":  # its ball a_b + ε + bound must fit in the thrust set
         bound = min(bound, BRAKING_MAX_BOUND)
     for key, value in fields.items():
@@ -155,10 +157,24 @@ def main(argv=None) -> int:
     )
     ap.add_argument("--levels", default=",".join(LEVELS), help="stress levels, comma-separated")
     ap.add_argument("--name", default="faults", help="output file stem")
+    ap.add_argument(
+        "--filter",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="a field of the scenarios' filter section, e.g. braking.feedforward_rate=0 "
+        "(repeatable)",
+    )
     args = ap.parse_args(argv)
     levels = [lv for lv in args.levels.split(",") if lv]
+    overrides = []
+    for item in args.filter:
+        key, sep, value = item.partition("=")
+        if not sep or not key:
+            ap.error(f"--filter: expected KEY=VALUE, got {item!r}")
+        overrides.append((key, value))
     jobs = [
-        (name, level, seed, with_bound, args.formulation)
+        (name, level, seed, with_bound, args.formulation, tuple(overrides))
         for level in levels
         for with_bound in (False, True)
         for name in SCENARIOS
@@ -170,13 +186,13 @@ def main(argv=None) -> int:
     wall = time.perf_counter() - t0
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    (out / f"{args.name}.json").write_text(
-        json.dumps({"levels": {k: v[0] for k, v in LEVELS.items()}, "rows": rows}, indent=1)
-    )
+    doc = {"levels": {k: v[0] for k, v in LEVELS.items()}, "filter": dict(overrides), "rows": rows}
+    (out / f"{args.name}.json").write_text(json.dumps(doc, indent=1))
     md = table(rows)
+    told = "".join(f", filter.{k}={v}" for k, v in overrides)
     (out / f"{args.name}.md").write_text(
         f"{md}\n\n{len(rows)} flights on {', '.join(SCENARIOS)}, {args.seeds} seeds, "
-        f"{wall:.0f} s wall on {args.workers} workers.\n"
+        f"{args.formulation}{told}, {wall:.0f} s wall on {args.workers} workers.\n"
     )
     print(md)
     print(f"{len(rows)} flights, {wall:.0f} s; wrote {out}/{args.name}.json and .md")

@@ -183,8 +183,8 @@ def make_formulation(scenario: Scenario, params: QuadrotorParams, transfer: Tran
     """The filter's formulation named by ``scenario.filter.formulation`` (see
     :mod:`tcbf_drake.safety.formulations`), on the obstacles of ``transfer`` and the floor
     (``paper``, ``acceleration``: the floor as :func:`floor_sphere`; ``braking``: the exact
-    half-space, and the box's other faces with ``bounds.keep_inside``; ``backstep``: no floor
-    row, README)."""
+    half-space, and the box's other faces with ``bounds.keep_inside``; ``backstep``: the
+    floor as a thrust row, :class:`~tcbf_drake.safety.formulations.BackstepFormulation`)."""
     sec = scenario.filter
     if sec.formulation in ("paper", "acceleration"):  # their rows include the floor
         transfer = make_transfer(scenario, params, floor=True)
@@ -205,8 +205,9 @@ def make_formulation(scenario: Scenario, params: QuadrotorParams, transfer: Tran
     if sec.formulation == "backstep":
         G, h, vertices = rotor_polytope(params, sec.rotor_floor)
         k2 = scenario.gains.k_b2
-        # the scenario's spheres only: the backstepped layers do not carry the floor as a
-        # sphere of radius FLOOR_SPHERE_RADIUS (measured: hundreds of QP failures; README)
+        # the scenario's spheres in the backstepped layers; the floor as its own row on the
+        # thrust (BackstepFormulation: as a sphere of radius FLOOR_SPHERE_RADIUS it gave
+        # hundreds of QP failures, and backstepped it pinned the rates on the floor; README)
         barrier = BackstepBarrier(
             scenario.centers.reshape(-1, 3),
             scenario.inflated_radii(params),
@@ -226,6 +227,11 @@ def make_formulation(scenario: Scenario, params: QuadrotorParams, transfer: Tran
             period=1.0 / sec.rate,
             circulation=sec.circulation,
             k_R=scenario.gains.k_R,
+            floor=(
+                float(scenario.bounds.lower[2]) + params.body_radius + sec.margin,
+                scenario.gains.k_b1,
+                k2,
+            ),
         )
     if sec.formulation == "braking":
         return make_braking(scenario, params)

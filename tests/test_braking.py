@@ -231,7 +231,8 @@ def test_engaging_owns_the_realisation_and_hands_back_continuously(head_on):
         if out["u_safe"].tobytes() == u_far.tobytes():
             break
         assert np.isclose(mem[0], max(0.0, lam_prev - 0.002 / 0.3))
-        own = form.own_input(far, u_far_a := np.array([0.0, 0.0, 0.0]), *form.rows(far)[:2])
+        # the own law toward this tick's decision (the nominal's intent: it meets every row)
+        own = form.own_input(far, u_far_a := out["qp_solution"], *form.rows(far)[:2])
         gap = np.linalg.norm(u_far[1:] - own[1:])
         if ticks > 2:  # (tick 1 feeds forward the jump of the command from the old state)
             assert np.linalg.norm(out["u_safe"][1:] - prev) <= 0.002 / 0.3 * gap + 1e-9
@@ -342,7 +343,9 @@ def test_the_fed_forward_rate_follows_the_low_passed_command(head_on):
         sc = dataclasses.replace(head_on)
         sc.filter = dataclasses.replace(
             head_on.filter,
-            braking=dataclasses.replace(head_on.filter.braking, feedforward_tau=tau),
+            braking=dataclasses.replace(
+                head_on.filter.braking, feedforward_rate=5.0, feedforward_tau=tau
+            ),
         )
         form = make_braking(sc, sc.vehicle_params())
         A, b, _ = form.rows(x)

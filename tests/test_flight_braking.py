@@ -81,14 +81,7 @@ def test_a_descent_into_the_floor_without_the_filter_is_unsafe(descend):
         "braking",
         "paper",
         "acceleration",
-        pytest.param(
-            "backstep",
-            marks=pytest.mark.xfail(
-                strict=True,
-                reason="no floor row: with one, the backstepped set pins the rates on the "
-                "floor and the vehicle slides out of the box (README)",
-            ),
-        ),
+        "backstep",
     ],
 )
 def test_a_nominal_descending_into_the_floor_is_stopped_above_it(descend, formulation, controller):

@@ -34,8 +34,9 @@ and the flights entered the inflated set; with them, 0.5–6 m/s²).
 
 * moments: the geometric attitude law toward ``R_d(w)`` (body z along ``w``, the vehicle's own
   heading), ``M_own = J(−k_R e_R(R_d) − k_Ω (Ω − Rᵀω_d)) + Ω × JΩ`` (Lee et al.'s law), with the
-  desired rate fed forward from the change of the command between ticks,
-  ``ω_d = z_d,prev × z_d / Δt`` (world frame, capped at ``feedforward_rate``) of the command
+  desired rate optionally fed forward from the change of the command between ticks,
+  ``ω_d = z_d,prev × z_d / Δt`` (world frame, capped at ``feedforward_rate``; set it to 0 for a
+  vehicle with input delay and sensor noise, ``BrakingGains``) of the command
   low-passed with ``τ_ff`` (``feedforward_tau``: the raw command carries the sensor noise,
   differentiated at 500 Hz);
 * thrust: ``f_own = m w·R e3``, raised where needed so that the *realised* acceleration
@@ -149,7 +150,14 @@ class BrakingGains:
             ``(a_nom + β a_now)/(1 + β)``, ``a_now = (f_nom/m) R e3 − g e3`` (module docstring).
         target_rate: [m/s³] the fastest the QP's target moves while engaged (0: no limit).
         feedforward_rate: [rad/s] the cap on the desired body rate fed forward from the change
-            of the command between ticks (0: no feed-forward).
+            of the command between ticks (0: no feed-forward). Measured on the fault
+            benchmark's *moderate* level (gusts, a weak rotor, sensor noise and a 20 ms input
+            delay together; 20 flights): with the default 5 rad/s 12 of 20 flights are unsafe,
+            with 2 rad/s 11, with 1 rad/s 3, with 0 none (the fed-forward rate of a command
+            that the delayed vehicle lags pumps the attitude loop; low-passing it harder,
+            ``feedforward_tau`` 0.02–0.035 s, made it worse). Not the default because without
+            it, undisturbed, a forest_d flight enters the inflated set by 3 cm and the head-on
+            deadlock with ``circulation = 0`` by 2.6 cm (README, "Disturbances and faults").
         feedforward_tau: ``τ_ff`` [s] of the low-pass filter on the command whose rate is fed
             forward (0: the raw command; measured: with the raw command, 5 cm/s of velocity
             noise made the fed-forward rate jump by several rad/s per tick and 4 of 6

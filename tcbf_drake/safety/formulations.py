@@ -482,6 +482,18 @@ class BackstepFormulation:
         period: the filter's tick ``Δt`` [s].
         thrust_weight: κ [m] > 0.
         circulation: κ_c ≥ 0 of the deadlock breaking.  k_R: its attitude stiffness [1/s²].
+        floor: ``(z_f, k1, k2)`` or ``None``: the floor row (below), ``z_f`` [m] the lowest
+            height of the vehicle's centre (the ground plus ``r_B`` and the margin).
+
+    **The floor row** (outside the paper's sphere construction; the ground as a half-space).
+    With ``h = z − z_f`` and the exponential CBF ``ψ1 = ż + k1 h`` of relative degree 2, the
+    row is ``ψ̇1 ≥ −k2 ψ1`` on the applied thrust, ``(R₃₃/m) f ≥ g − (k1 + k2) ż − k1 k2 h``
+    (``R₃₃ = e3·R e3``; the moments do not enter). It is not backstepped through the rates:
+    the floor as a backstepped sphere pinned the body rates at the layer law's when the vehicle
+    reached the floor (README), where this row only asks for thrust along the body axis. Valid
+    while the thrust the row asks for is in the rotor box: ``R₃₃ f_max/m`` (100 m/s² level for
+    the Hummingbird) against ``g`` plus the damping terms, i.e. up to ~84° of tilt. The
+    filter's ``b2`` output carries ``ψ1`` [m/s] for it (``b3`` [m²/s²] for the spheres).
     """
 
     name = "backstep"
@@ -500,9 +512,19 @@ class BackstepFormulation:
         thrust_weight: float | None = None,
         circulation: float = 0.0,
         k_R: float = 300.0,
+        floor: tuple[float, float, float] | None = None,
     ):
         if not (np.isfinite(period) and period > 0):
             raise ValueError(f"BackstepFormulation: period must be > 0 s, got {period}")
+        if floor is not None:
+            z_f, k1f, k2f = (float(v) for v in floor)
+            if not (math.isfinite(z_f) and k1f > 0 and k2f > 0 and math.isfinite(k1f + k2f)):
+                raise ValueError(
+                    "BackstepFormulation: floor must be (finite z_f, k1 > 0, k2 > 0), "
+                    f"got {floor!r}"
+                )
+            floor = (z_f, k1f, k2f)
+        self.floor = floor
         for name, value in (("circulation", circulation), ("k_R", k_R)):
             if not (np.isfinite(value) and value >= 0):
                 raise ValueError(
@@ -518,7 +540,7 @@ class BackstepFormulation:
         self.period = float(period)
         self.kappa = kappa
         self.num_x2, self.num_u2, self.num_decision = 18, 4, 4
-        self.num_rows = barrier.num_rows
+        self.num_rows = barrier.num_rows + (floor is not None)
         self._scale = np.array([kappa, 1.0, 1.0, 1.0])  # w = scale * u2
         self.G = None if G is None else np.asarray(G, dtype=float) / self._scale
         self.h = h
@@ -546,12 +568,23 @@ class BackstepFormulation:
         A, b, b3, corr = self.barrier.filter_rows(x2, f_prev, self.period, with_correction=True)
         A = A / self._scale
         scale = self._scale
+        n = len(b)  # the spheres' rows; the tick correction is theirs (the floor row is linear)
+        if self.floor is not None:
+            A_f, b_f, psi1 = self.floor_row(x2)
+            A, b, b3 = np.vstack([A, A_f / scale]), np.append(b, b_f), np.append(b3, psi1)
 
         def correction(w):
-            g, grad = corr.value_and_gradient(A * scale, b, w / scale)
+            g, grad = corr.value_and_gradient(A[:n] * scale, b[:n], w / scale)
             return g, grad / scale
 
         return A, b, b3, correction
+
+    def floor_row(self, x2):
+        """``(A (4,), b, ψ1)``: the floor row on ``u2 = (f, M)`` (class docstring)."""
+        z_f, k1, k2 = self.floor
+        h, hd = float(x2[2]) - z_f, float(x2[5])
+        row = np.array([float(x2[14]) / self._m, 0.0, 0.0, 0.0])
+        return row, self._g - (k1 + k2) * hd - k1 * k2 * h, hd + k1 * h
 
     def nominal(self, x2, u_nom, a_nom=None):
         return u_nom * self._scale
@@ -564,7 +597,7 @@ class BackstepFormulation:
         if a_nom is None or not np.isfinite(np.sum(a_nom)):
             a_nom = (u_nom[0] / self._m) * x2[[8, 11, 14]] - np.array([0.0, 0.0, self._g])
         a_nom = np.asarray(a_nom, dtype=float)
-        n_rows = self.num_rows
+        n_rows = self.barrier.num_rows  # the spheres' rows (the push is around spheres)
         bad = np.flatnonzero(A[:n_rows] @ w_nom < b[:n_rows])
         if not len(bad):
             return w_nom
