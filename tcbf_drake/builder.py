@@ -57,12 +57,12 @@ from tcbf_drake.quadrotor.plant import QuadrotorGeometry, QuadrotorPlant, RotorM
 from tcbf_drake.safety.braking import BrakingFormulation, braking_thrust_set
 from tcbf_drake.safety.filter import TcbfFilter
 from tcbf_drake.safety.formulations import (
-    FORMULATIONS,
     AccelerationFormulation,
     BackstepFormulation,
     PaperFormulation,
     ThrustVectorSet,
 )
+from tcbf_drake.safety.registry import formulation_factory, register_formulation
 from tcbf_drake.safety.witness_block import WitnessMapBlock
 from tcbf_drake.scenario import Scenario
 from tcbf_drake.viz import VEHICLE_PREFIX
@@ -180,64 +180,84 @@ def make_braking(scenario: Scenario, params: QuadrotorParams):
 
 
 def make_formulation(scenario: Scenario, params: QuadrotorParams, transfer: TransferredBarrier):
-    """The filter's formulation named by ``scenario.filter.formulation`` (see
-    :mod:`tcbf_drake.safety.formulations`), on the obstacles of ``transfer`` and the floor
-    (``paper``, ``acceleration``: the floor as :func:`floor_sphere`; ``braking``: the exact
-    half-space, and the box's other faces with ``bounds.keep_inside``; ``backstep``: the
-    floor as a thrust row, :class:`~tcbf_drake.safety.formulations.BackstepFormulation`)."""
+    """The filter's formulation named by ``scenario.filter.formulation``: the factory
+    registered under that name (:mod:`tcbf_drake.safety.registry`), called as
+    ``factory(scenario, params, transfer)``. The shipped ones, registered below, put the
+    obstacles of ``transfer`` and the floor in their rows (``paper``, ``acceleration``: the
+    floor as :func:`floor_sphere`; ``braking``: the exact half-space, and the box's other faces
+    with ``bounds.keep_inside``; ``backstep``: the floor as a thrust row,
+    :class:`~tcbf_drake.safety.formulations.BackstepFormulation`).
+
+    Raises:
+        ValueError: the name is not registered.
+    """
+    return formulation_factory(scenario.filter.formulation)(scenario, params, transfer)
+
+
+def _make_paper(scenario: Scenario, params: QuadrotorParams, transfer: TransferredBarrier):
+    """``paper``: the paper's QP on ``(f, M)`` over the rotor box, the floor as a sphere."""
+    G, h, vertices = rotor_polytope(params, scenario.filter.rotor_floor)
+    return PaperFormulation(make_transfer(scenario, params, floor=True), G, h, vertices)
+
+
+def _make_acceleration(scenario: Scenario, params: QuadrotorParams, transfer: TransferredBarrier):
+    """``acceleration``: the reduced-order rows on ``a``, the floor as a sphere."""
     sec = scenario.filter
-    if sec.formulation in ("paper", "acceleration"):  # their rows include the floor
-        transfer = make_transfer(scenario, params, floor=True)
-    if sec.formulation == "paper":
-        G, h, vertices = rotor_polytope(params, sec.rotor_floor)
-        return PaperFormulation(transfer, G, h, vertices)
-    if sec.formulation == "acceleration":
-        rows = SphereAccelerationRows(
-            transfer.sigma1,
-            transfer.barrier,
-            transfer.witness,
-            sec.epsilon + scenario.disturbances.bound,  # the declared disturbance tightens too
-        )
-        thrust_set = ThrustVectorSet(floor_fraction=sec.rotor_floor, max_tilt_deg=sec.max_tilt_deg)
-        return AccelerationFormulation(
-            rows, params, thrust_set, k_R=scenario.gains.k_R, circulation=sec.circulation
-        )
-    if sec.formulation == "backstep":
-        G, h, vertices = rotor_polytope(params, sec.rotor_floor)
-        k2 = scenario.gains.k_b2
-        # the scenario's spheres in the backstepped layers; the floor as its own row on the
-        # thrust (BackstepFormulation: as a sphere of radius FLOOR_SPHERE_RADIUS it gave
-        # hundreds of QP failures, and backstepped it pinned the rates on the floor; README)
-        barrier = BackstepBarrier(
-            scenario.centers.reshape(-1, 3),
-            scenario.inflated_radii(params),
+    transfer = make_transfer(scenario, params, floor=True)
+    rows = SphereAccelerationRows(
+        transfer.sigma1,
+        transfer.barrier,
+        transfer.witness,
+        sec.epsilon + scenario.disturbances.bound,  # the declared disturbance tightens too
+    )
+    thrust_set = ThrustVectorSet(floor_fraction=sec.rotor_floor, max_tilt_deg=sec.max_tilt_deg)
+    return AccelerationFormulation(
+        rows, params, thrust_set, k_R=scenario.gains.k_R, circulation=sec.circulation
+    )
+
+
+def _make_backstep(scenario: Scenario, params: QuadrotorParams, transfer: TransferredBarrier):
+    """``backstep``: the backstepped spheres and the floor's thrust row over the rotor box."""
+    sec = scenario.filter
+    G, h, vertices = rotor_polytope(params, sec.rotor_floor)
+    k2 = scenario.gains.k_b2
+    # the scenario's spheres in the backstepped layers; the floor as its own row on the
+    # thrust (BackstepFormulation: as a sphere of radius FLOOR_SPHERE_RADIUS it gave
+    # hundreds of QP failures, and backstepped it pinned the rates on the floor; README)
+    barrier = BackstepBarrier(
+        scenario.centers.reshape(-1, 3),
+        scenario.inflated_radii(params),
+        scenario.gains.k_b1,
+        k2,
+        params.mass,
+        params.gravity,
+        params.J,
+        BackstepGains(mu=sec.mu, nu=sec.nu, gamma=k2),
+    )
+    return BackstepFormulation(
+        barrier,
+        params,
+        G,
+        h,
+        vertices,
+        period=1.0 / sec.rate,
+        circulation=sec.circulation,
+        k_R=scenario.gains.k_R,
+        floor=(
+            float(scenario.bounds.lower[2]) + params.body_radius + sec.margin,
             scenario.gains.k_b1,
             k2,
-            params.mass,
-            params.gravity,
-            params.J,
-            BackstepGains(mu=sec.mu, nu=sec.nu, gamma=k2),
-        )
-        return BackstepFormulation(
-            barrier,
-            params,
-            G,
-            h,
-            vertices,
-            period=1.0 / sec.rate,
-            circulation=sec.circulation,
-            k_R=scenario.gains.k_R,
-            floor=(
-                float(scenario.bounds.lower[2]) + params.body_radius + sec.margin,
-                scenario.gains.k_b1,
-                k2,
-            ),
-        )
-    if sec.formulation == "braking":
-        return make_braking(scenario, params)
-    raise ValueError(
-        f"unknown formulation {sec.formulation!r}; valid names are {list(FORMULATIONS)}"
+        ),
     )
+
+
+for _name, _factory in (
+    ("paper", _make_paper),
+    ("acceleration", _make_acceleration),
+    ("backstep", _make_backstep),
+    ("braking", lambda scenario, params, transfer: make_braking(scenario, params)),
+):
+    register_formulation(_name, _factory, replace=True)  # replace: a re-import (importlib)
 
 
 #: Output ports the navigation diagram exports: name -> what (see :func:`MakeNavigationDiagram`).

@@ -38,7 +38,8 @@ from tcbf_drake.metrics import (
 )
 from tcbf_drake.nominal.planner import PlanningError
 from tcbf_drake.outputs import FolderLock, OutputError, contents, write_atomic
-from tcbf_drake.safety.formulations import DEFAULT_FORMULATION, FORMULATIONS
+from tcbf_drake.safety.formulations import DEFAULT_FORMULATION
+from tcbf_drake.safety.registry import formulation_names
 from tcbf_drake.scenario import (
     MAX_DURATION_S,
     ScenarioError,
@@ -96,7 +97,7 @@ def add_fly_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--formulation",
         default=None,
-        choices=FORMULATIONS,
+        choices=formulation_names(),
         help="tCBF-QP formulation (default: the scenario's filter.formulation, "
         f"else {DEFAULT_FORMULATION})",
     )

@@ -53,9 +53,9 @@ from tcbf_drake.safety.formulations import (
     DEFAULT_CIRCULATION,
     DEFAULT_EPSILON,
     DEFAULT_FORMULATION,
-    FORMULATIONS,
     ThrustVectorSet,
 )
+from tcbf_drake.safety.registry import formulation_names
 from tcbf_drake.yamlcheck import UnsafeYamlError, check_yaml_file
 
 
@@ -464,10 +464,10 @@ def validate_scenario(s: Scenario) -> Scenario:
     ):
         if not isinstance(value, bool):
             raise ScenarioError(f"{key}: expected true or false, got {show(value)}")
-    if s.filter.formulation not in FORMULATIONS:
+    if s.filter.formulation not in formulation_names():
         raise ScenarioError(
             f"filter.formulation: unknown formulation {s.filter.formulation!r}; valid names "
-            f"are {list(FORMULATIONS)}"
+            f"are {list(formulation_names())}"
         )
     if not (np.isfinite(s.filter.epsilon) and s.filter.epsilon >= 0):
         raise ScenarioError(f"filter.epsilon: must be finite and >= 0 m/s², got {s.filter.epsilon}")

@@ -77,6 +77,9 @@ def test_formulation_shape_and_input_set(form, params, scenario):
         BackstepFormulation(form.barrier, params, period=0.002, thrust_weight=0.0)
     with pytest.raises(ValueError, match="period must be > 0"):
         BackstepFormulation(form.barrier, params, period=0.0)
+    for floor in ((0.35, 0.0, 3.0), (float("nan"), 1.5, 3.0), (0.35, 1.5, float("inf"))):
+        with pytest.raises(ValueError, match=r"floor must be \(finite z_f, k1 > 0, k2 > 0\)"):
+            BackstepFormulation(form.barrier, params, period=0.002, floor=floor)
 
 
 def test_filter_starts_from_hover_and_keeps_the_previous_thrust(form, scenario, params):
@@ -211,3 +214,66 @@ def test_builder_uses_the_scenario_margins_and_wires_a_nom(scenario):
     assert form.gains.gamma == sc.gains.k_b2 and form.circulation == sc.filter.circulation
     ctx = nav.diagram.CreateDefaultContext()
     assert nav.filter.get_a_nom_input_port().HasValue(nav.filter.GetMyContextFromRoot(ctx))
+
+
+def test_the_floor_row_along_the_plant_derivatives(form, params, scenario):
+    """The floor row (``BackstepFormulation`` docstring): ``A u − b = ψ̇1 + k2 ψ1`` with
+    ``ψ1 = ż + k1 (z − z_f)`` and ``ψ̇1`` by central differences along the plant's
+    ``EvalTimeDerivatives``, at random attitudes, rates and rotor speeds."""
+    from scipy.spatial.transform import Rotation
+
+    from tcbf_drake.quadrotor.params import mixer_matrix
+    from tcbf_drake.quadrotor.plant import QuadrotorPlant
+
+    z_f, k1, k2 = form.floor
+    assert np.isclose(z_f, scenario.bounds.lower[2] + params.body_radius + scenario.filter.margin)
+    assert (k1, k2) == (scenario.gains.k_b1, scenario.gains.k_b2)
+    assert form.num_rows == form.barrier.num_rows + 1
+    plant = QuadrotorPlant(params)
+    ctx = plant.CreateDefaultContext()
+    Mx = mixer_matrix(params)
+    rng = np.random.default_rng(5)
+    for _ in range(20):
+        x = np.zeros(18)
+        x[0:3] = rng.uniform([0, 0, 0.2], [10, 10, 3])
+        x[3:6] = rng.normal(scale=1.5, size=3)
+        x[6:15] = Rotation.random(random_state=rng).as_matrix().reshape(9)
+        x[15:18] = rng.normal(scale=1.0, size=3)
+        w2 = rng.uniform(0.1, 0.9, 4) * params.omega2_max
+        u = Mx @ w2
+        ctx.SetContinuousState(x)
+        plant.get_rotor_speeds_squared_input_port().FixValue(ctx, w2)
+        xdot = plant.EvalTimeDerivatives(ctx).CopyToVector()
+        A_f, b_f, psi1 = form.floor_row(x)
+        assert np.isclose(psi1, x[5] + k1 * (x[2] - z_f))
+
+        def psi(y):
+            return y[5] + k1 * (y[2] - z_f)
+
+        h = 1e-6
+        fd = (psi(x + h * xdot) - psi(x - h * xdot)) / (2 * h)
+        np.testing.assert_allclose(A_f @ u - b_f, fd + k2 * psi1, rtol=1e-6, atol=1e-6)
+        # and it is the last row of the filter's rows, on w = (κ f, M), b2 carrying ψ1
+        A, b, b3 = form.rows(x)
+        np.testing.assert_allclose(A[-1] @ form.nominal(x, u), A_f @ u, rtol=1e-12)
+        assert b[-1] == b_f and b3[-1] == psi1
+
+
+def test_the_floor_row_lifts_a_nominal_that_falls(form, params):
+    """Level, 0.1 m above the inflated floor and sinking at 1 m/s, with the rotors cut by
+    the nominal: the filter raises the thrust until the floor row holds, and leaves the
+    moments alone (the row has none)."""
+    z_f = form.floor[0]
+    x = np.zeros(18)
+    x[0:3] = [1.0, 1.0, z_f + 0.1]
+    x[5] = -1.0
+    x[6:15] = np.eye(3).reshape(9)
+    filt = TcbfFilter(form)
+    u_nom = np.array([0.2 * params.mass * params.gravity, 0.0, 0.0, 0.0])
+    A_f, b_f, _ = form.floor_row(x)
+    assert A_f @ u_nom < b_f
+    out = filt.filter(x, u_nom, u_prev=form.initial_input)
+    assert out["status"] == 0.0
+    assert A_f @ out["u_safe"] >= b_f - 1e-6
+    assert out["u_safe"][0] > 1.3 * params.mass * params.gravity  # a brake, not a hover
+    np.testing.assert_allclose(out["u_safe"][1:], 0.0, atol=1e-6)

@@ -65,9 +65,11 @@ from tcbf_drake import kernels
 from tcbf_drake.core.backstep import BackstepBarrier
 from tcbf_drake.core.reduced_order import AbstractInputRows, SphereAccelerationRows
 from tcbf_drake.core.transfer import TransferredBarrier
+from tcbf_drake.safety.registry import BUILTIN_FORMULATIONS
 
-#: Names of the formulations the builder, the scenario and the CLI accept.
-FORMULATIONS = ("paper", "acceleration", "backstep", "braking")
+#: Names of the shipped formulations (:data:`tcbf_drake.safety.registry.BUILTIN_FORMULATIONS`;
+#: :func:`~tcbf_drake.safety.registry.formulation_names` lists the registered ones too).
+FORMULATIONS = BUILTIN_FORMULATIONS
 #: The default formulation: safe with any nominal controller (:mod:`tcbf_drake.safety.braking`).
 DEFAULT_FORMULATION = "braking"
 #: Default ε [m/s²] of the acceleration formulation (see :class:`AccelerationFormulation`).
