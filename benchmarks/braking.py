@@ -1,7 +1,8 @@
 """The default (``braking``) formulation: its filter tick against the targets, and the
 formulations table with one column group per nominal controller.
 
-``python -m benchmarks.braking [--quick] [--out benchmarks/results]`` writes
+``python -m benchmarks.braking [--quick] [--workers N] [--formulations a,b] [--out
+benchmarks/results]`` writes
 ``braking.json`` and ``braking.md``:
 
 * **tick**: CPU time (``time.thread_time``) of one ``TcbfFilter.step`` of the braking
@@ -109,61 +110,69 @@ def bench_tick(Ns, repeats, quick) -> dict:
     return out
 
 
-def bench_table(quick) -> dict:
+def fly_one(job) -> dict:
+    """One filtered flight of the table: ``(formulation, controller, scenario)`` -> its
+    numbers (runs in a worker process; the controller by name, resolved here)."""
+    form, ctrl, name = job
+    sc = load_scenario(name)
+    sc.filter.formulation = form
+    t0 = time.process_time()
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        r, _ = fly(sc, controller=CONTROLLERS[ctrl])
+    m = r.metrics
+    err = r.logs["realisation_error"][0]
+    engaged = r.logs["memory"][0] > 0 if "memory" in r.logs else r.logs["intervention"][0] > 0
+    return {
+        "name": name,
+        "cpu_s": time.process_time() - t0,
+        "safe": bool(m.safe),
+        "unsafe_reason": m.unsafe_reason,
+        "collided": bool(m.collided),
+        "ground": bool(m.min_ground_clearance < 0),
+        "slack": m.slack_ticks > 0,
+        "qp_failure": m.qp_failures > 0,
+        "reached_goal": bool(m.reached_goal),
+        "min_clearance_inflated": float(m.min_clearance_inflated),
+        "max_err": float(err[engaged].max()) if engaged.any() else None,
+        "p99_err": float(np.percentile(err[engaged], 99)) if engaged.any() else None,
+    }
+
+
+def bench_table(quick, formulations=FORMULATIONS, workers=1) -> dict:
     names = sorted(p.stem for p in scenarios_dir().glob("*.yaml"))
     if quick:
         names = names[:3]
+    jobs = [(form, ctrl, n) for form in formulations for ctrl in CONTROLLERS for n in names]
+    if workers > 1:
+        from concurrent.futures import ProcessPoolExecutor
+
+        with ProcessPoolExecutor(max_workers=workers) as pool:
+            flights = list(pool.map(fly_one, jobs))
+    else:
+        flights = [fly_one(job) for job in jobs]
     rows = {}
-    for form in FORMULATIONS:
-        for ctrl, c in CONTROLLERS.items():
+    for form in formulations:
+        for ctrl in CONTROLLERS:
+            fs = [f for (fo, c, _), f in zip(jobs, flights, strict=True) if (fo, c) == (form, ctrl)]
+            p99 = [f["p99_err"] for f in fs if f["p99_err"] is not None]
             agg = {
-                "flights": 0,
-                "unsafe": [],
-                "collided": 0,
-                "ground": 0,
-                "slack_flights": 0,
-                "qp_failure_flights": 0,
-                "reached_goal": 0,
-                "min_clearance_inflated": np.inf,
-                "max_engaged_realisation_error": 0.0,
-                "p99_engaged_realisation_error": [],
-                "cpu_s": 0.0,
+                "flights": len(fs),
+                "unsafe": [f"{f['name']} ({f['unsafe_reason']})" for f in fs if not f["safe"]],
+                "collided": sum(f["collided"] for f in fs),
+                "ground": sum(f["ground"] for f in fs),
+                "slack_flights": sum(f["slack"] for f in fs),
+                "qp_failure_flights": sum(f["qp_failure"] for f in fs),
+                "reached_goal": sum(f["reached_goal"] for f in fs),
+                "min_clearance_inflated": min(f["min_clearance_inflated"] for f in fs),
+                "max_engaged_realisation_error": max(
+                    [f["max_err"] for f in fs if f["max_err"] is not None], default=0.0
+                ),
+                "median_flight_p99_engaged_realisation_error": (
+                    float(np.median(p99)) if p99 else 0.0
+                ),
+                "cpu_s": sum(f["cpu_s"] for f in fs),
             }
-            for n in names:
-                sc = load_scenario(n)
-                sc.filter.formulation = form
-                t0 = time.process_time()
-                with warnings.catch_warnings():
-                    warnings.simplefilter("ignore")
-                    r, _ = fly(sc, controller=c)
-                agg["cpu_s"] += time.process_time() - t0
-                m = r.metrics
-                agg["flights"] += 1
-                if not m.safe:
-                    agg["unsafe"].append(f"{n} ({m.unsafe_reason})")
-                agg["collided"] += m.collided
-                agg["ground"] += m.min_ground_clearance < 0
-                agg["slack_flights"] += m.slack_ticks > 0
-                agg["qp_failure_flights"] += m.qp_failures > 0
-                agg["reached_goal"] += m.reached_goal
-                agg["min_clearance_inflated"] = min(
-                    agg["min_clearance_inflated"], m.min_clearance_inflated
-                )
-                err = r.logs["realisation_error"][0]
-                engaged = (
-                    r.logs["memory"][0] > 0 if "memory" in r.logs else r.logs["intervention"][0] > 0
-                )
-                if engaged.any():
-                    agg["max_engaged_realisation_error"] = max(
-                        agg["max_engaged_realisation_error"], float(err[engaged].max())
-                    )
-                    agg["p99_engaged_realisation_error"].append(
-                        float(np.percentile(err[engaged], 99))
-                    )
-            p99 = agg.pop("p99_engaged_realisation_error")
-            agg["median_flight_p99_engaged_realisation_error"] = (
-                float(np.median(p99)) if p99 else 0.0
-            )
             rows[f"{form}/{ctrl}"] = agg
             print(f"  {form:13s} {ctrl:4s} {json.dumps(agg, default=float)}", flush=True)
     return rows
@@ -214,14 +223,32 @@ def main(argv=None):
     ap.add_argument("--out", default="benchmarks/results")
     ap.add_argument("--quick", action="store_true")
     ap.add_argument("--no-table", action="store_true", help="only the tick")
+    ap.add_argument(
+        "--formulations",
+        default=None,
+        help="comma-separated: fly only these formulations' rows and replace them in the "
+        "existing braking.json (its tick and other rows are kept)",
+    )
+    ap.add_argument("--workers", type=int, default=1, help="processes for the table's flights")
     args = ap.parse_args(argv)
     from tcbf_drake import kernels
 
     kernels.warm_up()
-    res = {"machine": machine()}
-    res["tick"] = bench_tick((10, 200), 3 if args.quick else 20, args.quick)
-    res["table"] = {} if args.no_table else bench_table(args.quick)
     out = Path(args.out)
+    if args.formulations:
+        forms = tuple(f for f in args.formulations.split(",") if f)
+        unknown = sorted(set(forms) - set(FORMULATIONS))
+        if unknown:
+            ap.error(f"--formulations: unknown {unknown}; valid names are {list(FORMULATIONS)}")
+        res = json.loads((out / "braking.json").read_text())
+        res["machine"] = machine()
+        new = bench_table(args.quick, forms, args.workers)
+        res["table"] = {k: new.get(k, v) for k, v in res["table"].items()}
+        res["table"].update({k: v for k, v in new.items() if k not in res["table"]})
+    else:
+        res = {"machine": machine()}
+        res["tick"] = bench_tick((10, 200), 3 if args.quick else 20, args.quick)
+        res["table"] = {} if args.no_table else bench_table(args.quick, workers=args.workers)
     out.mkdir(parents=True, exist_ok=True)
     (out / "braking.json").write_text(json.dumps(res, indent=1, default=float))
     md = markdown(res)

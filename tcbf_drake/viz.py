@@ -147,6 +147,51 @@ _SEEK_SCRIPT = """<script>
 """
 
 
+#: The replay's legend on the page (:func:`legend_html`): ``(label, colours)`` per line, the
+#: colours those the scene draws with (the scene tree's names, :data:`LEGEND`, say the same).
+OVERLAY_LEGEND = (
+    ("filtered vehicle's body radius", (PURPLE_BODY,)),
+    ("filtered trail: nominal, active, slack, fallback", tuple(STATUS_COLOURS.values())),
+    ("nominal vehicle and trail", (ORANGE,)),
+    ("nominal collision", (MAGENTA,)),
+    ("obstacles, inflated shells ρ_i", (RED, SHELL)),
+    ("start, goal", (START, GOAL)),
+    ("RRT* path, minimum snap", (GREEN, BLACK)),
+    ("thrust commanded, realised", (COMMANDED, REALISED)),
+    ("abstract state Π(x2)", (ABSTRACT,)),
+)
+#: [px] the overlay's box: fixed at the page's bottom left, this wide at most.
+OVERLAY_WIDTH = 270
+
+
+def _css(rgba: Rgba) -> str:
+    """``rgb(...)`` of ``rgba`` (opaque: a swatch shows the hue, not the scene's alpha)."""
+    return "rgb({:d},{:d},{:d})".format(*(round(255 * c) for c in (rgba.r(), rgba.g(), rgba.b())))
+
+
+def legend_html(html: str, entries=OVERLAY_LEGEND) -> str:
+    """``html`` with the legend as an overlay on the page (a fixed box at the bottom left,
+    ``id="tcbf-legend"``, that lets the mouse through to the viewer): one line per
+    ``(label, colours)`` of ``entries``, a swatch per colour."""
+    lines = []
+    for label, colours in entries:
+        swatches = "".join(
+            f'<span style="display:inline-block;width:11px;height:11px;margin-right:2px;'
+            f'border:1px solid #666;background:{_css(c)}"></span>'
+            for c in colours
+        )
+        lines.append(f"<div>{swatches} {html_lib.escape(label)}</div>")
+    box = (
+        '<div id="tcbf-legend" style="position:fixed;left:8px;bottom:8px;z-index:10;'
+        f"max-width:{OVERLAY_WIDTH - 26}px;padding:5px 8px;background:rgba(255,255,255,0.88);"
+        'border-radius:4px;font:12px/16px sans-serif;color:#111;pointer-events:none">'
+        + "".join(lines)
+        + "</div>\n"
+    )
+    i = html.rfind("</body>")
+    return html + box if i < 0 else html[:i] + box + html[i:]
+
+
 def seekable_html(html: str) -> str:
     """``html`` with a script that pauses the animation at ``?t=SECONDS`` of its URL."""
     i = html.rfind("</body>")
@@ -485,13 +530,14 @@ def publish_replay(
 ) -> str:
     """Draw the scene, add both flights to the recording made during the filtered flight (or
     the nominal one with ``--no-filter``), publish it, and return the replay's standalone HTML
-    (titled, seekable with ``?t=``). The recording must have been started
-    (``fly(..., meshcat=meshcat, record=True)``). ``camera``: as :func:`draw_scene`."""
+    (titled, with the legend on the page, seekable with ``?t=``). The recording must have
+    been started (``fly(..., meshcat=meshcat, record=True)``). ``camera``: as
+    :func:`draw_scene`."""
     draw_scene(meshcat, scenario, nav, None, style, camera)
     animation = meshcat.get_mutable_recording()
     animate_flights(meshcat, animation, scenario, nav, runs, style)
     meshcat.PublishRecording()
-    return seekable_html(titled_html(meshcat.StaticHtml(), title))
+    return seekable_html(legend_html(titled_html(meshcat.StaticHtml(), title)))
 
 
 # -- headless browser ----------------------------------------------------------------------------

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from tcbf_drake.cli import main
-from tcbf_drake.viz import find_chromium, headless_screenshot
+from tcbf_drake.viz import OVERLAY_LEGEND, OVERLAY_WIDTH, find_chromium, headless_screenshot
 
 CHROMIUM = find_chromium()
 pytestmark = [
@@ -21,6 +21,17 @@ pytestmark = [
     ),
 ]
 TIMES = (6.0, 9.0)  # [s] head_on: the flights have parted at both
+#: [px] the legend overlay's corner (bottom left): at most OVERLAY_WIDTH wide, 16 px a line.
+LEGEND_BOX = (OVERLAY_WIDTH + 10, 16 * len(OVERLAY_LEGEND) + 40)
+
+
+def scene(img):
+    """``img`` with the legend overlay's corner blanked (grey: no hue), so that the scene's
+    pixels are counted without the legend's swatches."""
+    out = img.copy()
+    w, h = LEGEND_BOX
+    out[-h:, :w] = 128
+    return out
 
 
 def hue_masks(img):
@@ -54,7 +65,7 @@ def test_both_vehicles_and_the_shells_are_visible(screenshots):
     for img, t in zip(screenshots, TIMES, strict=True):
         assert img.shape[0] >= 600 and img.shape[1] >= 1000, img.shape
         n = img.shape[0] * img.shape[1]
-        masks = hue_masks(img)
+        masks = hue_masks(scene(img))
         count = {k: int(v.sum()) for k, v in masks.items()}
         assert count["red"] > 0.005 * n, f"t={t}: too few red obstacle pixels {count}"
         assert count["cyan"] > 0.005 * n, f"t={t}: too few inflated-shell pixels {count}"
@@ -63,12 +74,25 @@ def test_both_vehicles_and_the_shells_are_visible(screenshots):
 
 
 def test_the_scene_changes_between_two_times(screenshots):
-    a, b = screenshots
+    a, b = (scene(img) for img in screenshots)
     changed = np.abs(a.astype(int) - b.astype(int)).sum(axis=2) > 60
     assert changed.sum() > 500, f"only {changed.sum()} pixels changed between t={TIMES}"
     centroids = []
     for img in screenshots:
-        ys, xs = np.nonzero(hue_masks(img)["orange"])
+        ys, xs = np.nonzero(hue_masks(scene(img))["orange"])
         centroids.append(np.array([xs.mean(), ys.mean()]))
     moved = float(np.linalg.norm(centroids[1] - centroids[0]))
     assert moved > 20, f"the nominal vehicle did not move on screen ({moved:.1f} px)"
+
+
+def test_the_legend_is_on_the_page(screenshots):
+    """The overlay's corner: a light box with the swatches (orange, magenta) drawn in it."""
+    w, h = LEGEND_BOX
+    for img in screenshots:
+        corner = img[-h:, :w].astype(int)
+        light = (corner.min(axis=2) > 215).sum()
+        assert light > 0.3 * corner.shape[0] * corner.shape[1] * 0.5, light
+        masks = hue_masks(img[-h:, :w])
+        assert masks["orange"].sum() >= 60, "no orange swatch in the legend"
+        r, g, b = (corner[..., i] for i in range(3))
+        assert ((r > 200) & (b > 200) & (g < 60)).sum() >= 60, "no magenta swatch"

@@ -203,3 +203,25 @@ def test_replay_html_is_titled_and_seekable(flown):
     assert "<title>test</title>" in html
     assert 'get("t")' in html and "a.seek(t)" in html
     assert html.rfind("a.seek(t)") < html.rfind("</body>")
+
+
+def test_the_legend_is_on_the_page(flown):
+    """The replay carries the legend as an overlay (not only the scene tree's names): one line
+    per entry, each with the swatches of the colours the scene draws with."""
+    import html as html_lib
+    import re
+
+    *_, html = flown
+    assert html.count('id="tcbf-legend"') == 1
+    box = html[html.index('id="tcbf-legend"') : html.rfind("</body>")]
+    assert "pointer-events:none" in box and "position:fixed" in box
+    for label, colours in viz.OVERLAY_LEGEND:
+        line = re.search(
+            r"<div>((?:<span[^>]*></span>)+) " + re.escape(html_lib.escape(label)), box
+        )
+        assert line is not None, label
+        swatches = re.findall(r"background:(rgb\([0-9,]+\))", line.group(1))
+        assert swatches == [viz._css(c) for c in colours], label
+    # the colours are the scene's: the nominal vehicle orange, the collision magenta
+    assert viz._css(viz.ORANGE) == "rgb(255,128,0)" and viz._css(viz.MAGENTA) == "rgb(255,0,255)"
+    assert len(viz.OVERLAY_LEGEND) >= 9
