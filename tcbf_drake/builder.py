@@ -217,7 +217,9 @@ def _make_acceleration(scenario: Scenario, params: QuadrotorParams, transfer: Tr
 
 
 def _make_backstep(scenario: Scenario, params: QuadrotorParams, transfer: TransferredBarrier):
-    """``backstep``: the backstepped spheres and the floor's thrust row over the rotor box."""
+    """``backstep``: the backstepped spheres, the floor's thrust row and the attitude envelope
+    (``filter.braking``'s ``tilt_envelope_deg``, ``rate_envelope``, ``k_envelope``) over the
+    rotor box."""
     sec = scenario.filter
     G, h, vertices = rotor_polytope(params, sec.rotor_floor)
     k2 = scenario.gains.k_b2
@@ -248,6 +250,7 @@ def _make_backstep(scenario: Scenario, params: QuadrotorParams, transfer: Transf
             scenario.gains.k_b1,
             k2,
         ),
+        envelope=(sec.braking.tilt_envelope_deg, sec.braking.rate_envelope, sec.braking.k_envelope),
     )
 
 

@@ -284,11 +284,12 @@ def test_the_other_formulations_have_the_floor(head_on):
     transfer = make_transfer(head_on, params)
     assert transfer.num_constraints == len(head_on.obstacles)
     assert make_transfer(head_on, params, floor=True).num_constraints == 2
-    for name, rows in (("paper", 2), ("acceleration", 2), ("backstep", 1)):
+    # the spheres' rows and the floor's (backstep: and the attitude envelope's two)
+    for name, extra in (("paper", 1), ("acceleration", 1), ("backstep", 3)):
         sc = dataclasses.replace(
             head_on, filter=dataclasses.replace(head_on.filter, formulation=name)
         )
-        assert make_formulation(sc, params, transfer).num_rows == rows * len(head_on.obstacles)
+        assert make_formulation(sc, params, transfer).num_rows == len(head_on.obstacles) + extra
 
 
 @pytest.mark.skipif(not __import__("tcbf_drake").kernels.ENABLED, reason="kernels disabled")

@@ -108,20 +108,24 @@ def test_logged_b3_and_pass_through(name):
     X, u_nom, u_app, status = L["state"], L["u_nom"], L["u_applied"], L["status"][0]
     form = nav.filter.formulation
     bar = form.barrier
+    n = bar.num_rows  # the spheres' b3; then the floor's ψ1 and the envelope's h_θ, h_Ω
     passed = intervened = 0
     f_prev = u_app[0, 0]  # applied from t = 0 (the initialization tick)
     for k in range(1, X.shape[1]):
         x2 = X[:, k - 1]
-        A, b, b3, corr = bar.filter_rows(x2, f_prev, form.period, with_correction=True)
-        moved = np.abs(L["b2"][:, k] - b3).max()
-        assert moved < 1e-7 * (1 + np.abs(b3).max())
+        _, _, b3, _ = bar.filter_rows(x2, f_prev, form.period, with_correction=True)
+        A, b, b_all, corr = form.rows_and_correction(x2, np.array([f_prev, 0.0, 0.0, 0.0]))
+        np.testing.assert_array_equal(b_all[:n], b3)
+        moved = np.abs(L["b2"][:, k] - b_all).max()
+        assert moved < 1e-7 * (1 + np.abs(b_all).max())
         un, ua = u_nom[:, k], u_app[:, k]
         if moved > 1e-12:  # the logged state was moved by the 10 ms SO(3) projection event
             f_prev = ua[0]
             continue
-        g, _ = corr.value_and_gradient(A, b, un)
-        in_box = np.max(form.G @ (form.nominal(x2, un)) - form.h)  # the rotor box, on w
-        margin = min(np.min(A @ un - b), np.min(g) + 1e-6, -in_box)
+        wn, wa = form.nominal(x2, un), form.nominal(x2, ua)  # on w = (κ f, M)
+        g, _ = corr(wn)
+        in_box = np.max(form.G @ wn - form.h)  # the rotor box, on w
+        margin = min(np.min(A @ wn - b), np.min(g) + 1e-6, -in_box)
         band = 1e-9 * (1.0 + np.abs(b).max())
         if margin > band:
             np.testing.assert_array_equal(ua, un)
@@ -130,6 +134,6 @@ def test_logged_b3_and_pass_through(name):
             intervened += 1
             assert np.any(ua != un)
             if status[k] == 0:
-                assert np.min(A @ ua - b) >= -1e-5 * (1 + np.abs(b).max())
+                assert np.min(A @ wa - b) >= -1e-5 * (1 + np.abs(b).max())
         f_prev = ua[0]
     assert passed > 100 and intervened > 10, (passed, intervened)

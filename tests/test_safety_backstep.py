@@ -228,7 +228,7 @@ def test_the_floor_row_along_the_plant_derivatives(form, params, scenario):
     z_f, k1, k2 = form.floor
     assert np.isclose(z_f, scenario.bounds.lower[2] + params.body_radius + scenario.filter.margin)
     assert (k1, k2) == (scenario.gains.k_b1, scenario.gains.k_b2)
-    assert form.num_rows == form.barrier.num_rows + 1
+    assert form.num_rows == form.barrier.num_rows + 3  # the floor, the envelope's two
     plant = QuadrotorPlant(params)
     ctx = plant.CreateDefaultContext()
     Mx = mixer_matrix(params)
@@ -253,10 +253,11 @@ def test_the_floor_row_along_the_plant_derivatives(form, params, scenario):
         h = 1e-6
         fd = (psi(x + h * xdot) - psi(x - h * xdot)) / (2 * h)
         np.testing.assert_allclose(A_f @ u - b_f, fd + k2 * psi1, rtol=1e-6, atol=1e-6)
-        # and it is the last row of the filter's rows, on w = (κ f, M), b2 carrying ψ1
+        # and it is the row after the spheres' on w = (κ f, M), b2 carrying ψ1
         A, b, b3 = form.rows(x)
-        np.testing.assert_allclose(A[-1] @ form.nominal(x, u), A_f @ u, rtol=1e-12)
-        assert b[-1] == b_f and b3[-1] == psi1
+        i = form.barrier.num_rows
+        np.testing.assert_allclose(A[i] @ form.nominal(x, u), A_f @ u, rtol=1e-12)
+        assert b[i] == b_f and b3[i] == psi1
 
 
 def test_the_floor_row_lifts_a_nominal_that_falls(form, params):
@@ -277,3 +278,32 @@ def test_the_floor_row_lifts_a_nominal_that_falls(form, params):
     assert A_f @ out["u_safe"] >= b_f - 1e-6
     assert out["u_safe"][0] > 1.3 * params.mass * params.gravity  # a brake, not a hover
     np.testing.assert_allclose(out["u_safe"][1:], 0.0, atol=1e-6)
+
+
+def test_the_attitude_envelope_holds_a_flipping_moment_command(form, params):
+    """Rolled 50° and rolling on at 3 rad/s, far from the sphere, with a nominal whose moments
+    roll further (an LQR after an override): the envelope's rows (the two after the floor's)
+    engage and the applied moments meet them."""
+    from tcbf_drake.safety.formulations import attitude_envelope_rows
+
+    th = np.radians(50.0)
+    x = np.zeros(18)
+    x[0:3] = [1.0, 8.0, 2.0]
+    x[6:15] = np.array(
+        [[1, 0, 0], [0, np.cos(th), -np.sin(th)], [0, np.sin(th), np.cos(th)]]
+    ).reshape(9)
+    x[15:18] = [3.0, 0.0, 0.0]
+    A, b, b2 = form.rows(x)
+    i = form.barrier.num_rows + 1
+    C, d = attitude_envelope_rows(
+        x, params.J, np.linalg.inv(params.J), np.cos(np.radians(60.0)), 15.0, 20.0
+    )
+    np.testing.assert_allclose(A[i : i + 2, 1:], C, rtol=1e-12)
+    np.testing.assert_array_equal(A[i : i + 2, 0], 0.0)
+    np.testing.assert_allclose(b[i : i + 2], d, rtol=1e-12)
+    assert np.isclose(b2[i], np.cos(th) - np.cos(np.radians(60.0)))
+    u_nom = np.array([params.mass * params.gravity / np.cos(th), 0.4, 0.0, 0.0])
+    assert np.min(C @ u_nom[1:] - d) < 0  # it would roll on past the envelope
+    out = TcbfFilter(form).filter(x, u_nom, u_prev=u_nom)
+    assert out["status"] == 0.0
+    assert np.all(C @ out["u_safe"][1:] >= d - 1e-6)

@@ -101,7 +101,12 @@ import numpy as np
 from tcbf_drake.core.braking import BrakingBarrier
 from tcbf_drake.quadrotor.params import mixer_matrix
 from tcbf_drake.safety import braking_tick, ldp  # noqa: F401 (registers its warm-up)
-from tcbf_drake.safety.formulations import ThrustVectorSet, _e_R, push_on_violated_rows
+from tcbf_drake.safety.formulations import (
+    ThrustVectorSet,
+    _e_R,
+    attitude_envelope_rows,
+    push_on_violated_rows,
+)
 
 #: The thrust alone is made to meet a row at the tick only where the body axis is within
 #: ``acos(0.34) ≈ 70°`` of the row's normal (nearer the horizontal the thrust needed grows
@@ -527,23 +532,12 @@ class BrakingFormulation:
         return np.array([f, M[0], M[1], M[2]])
 
     def envelope_rows(self, x2):
-        """``(C, d)``: the attitude envelope's rows ``C M ≥ d`` (module docstring)."""
-        R = x2[6:15].reshape(3, 3)
-        Om = x2[15:18]
+        """``(C, d)``: the attitude envelope's rows ``C M ≥ d`` (module docstring;
+        :func:`~tcbf_drake.safety.formulations.attitude_envelope_rows`)."""
         gn = self.gains
-        k = gn.k_envelope
-        gyro = np.cross(Om, self._J @ Om)
-        cvec = np.array([-R[2, 1], R[2, 0], 0.0])
-        h = R[2, 2] - self._cos_env
-        hd = cvec @ Om
-        oo = Om @ Om
-        drift = R[2] @ np.array([Om[0] * Om[2], Om[1] * Om[2], Om[2] * Om[2] - oo])
-        row_t = cvec @ self._Jinv
-        d_t = -(drift - row_t @ gyro + 2.0 * k * hd + k * k * h)
-        row_r = -2.0 * (Om @ self._Jinv)
-        hr = gn.rate_envelope**2 - oo
-        d_r = -k * hr - row_r @ gyro
-        return np.array([row_t, row_r]), np.array([d_t, d_r])
+        return attitude_envelope_rows(
+            x2, self._J, self._Jinv, self._cos_env, gn.rate_envelope, gn.k_envelope
+        )
 
     def finish(self, x2, u_nom, a_nom, a, rows_met, memory, A, b, target=None):
         """The tick's applied input from the QP's ``a`` (module docstring).

@@ -442,6 +442,27 @@ class AccelerationFormulation:
         )
 
 
+def attitude_envelope_rows(x2, J, Jinv, cos_tilt, rate, k):
+    """``(C (2, 3), d (2,))``: the attitude envelope as two CBF rows ``C M ≥ d`` on the
+    moments (:mod:`tcbf_drake.safety.braking`'s docstring): the tilt barrier
+    ``h_θ = e3ᵀR e3 − cos θ_env`` of relative degree 2 (``ḧ_θ + 2k ḣ_θ + k² h_θ ≥ 0``) and the
+    rate barrier ``h_Ω = Ω_env² − ‖Ω‖²`` (``ḣ_Ω ≥ −k h_Ω``), with ``Ω̇ = J⁻¹(M − Ω × JΩ)``.
+    ``cos_tilt = cos θ_env``, ``rate = Ω_env`` [rad/s], ``k`` [1/s]."""
+    R = x2[6:15].reshape(3, 3)
+    Om = x2[15:18]
+    gyro = np.cross(Om, J @ Om)
+    cvec = np.array([-R[2, 1], R[2, 0], 0.0])
+    h = R[2, 2] - cos_tilt
+    hd = cvec @ Om
+    oo = Om @ Om
+    drift = R[2] @ np.array([Om[0] * Om[2], Om[1] * Om[2], Om[2] * Om[2] - oo])
+    row_t = cvec @ Jinv
+    d_t = -(drift - row_t @ gyro + 2.0 * k * hd + k * k * h)
+    row_r = -2.0 * (Om @ Jinv)
+    d_r = -k * (rate * rate - oo) - row_r @ gyro
+    return np.array([row_t, row_r]), np.array([d_t, d_r])
+
+
 class BackstepFormulation:
     """The backstep formulation: the QP of Algorithm 1 on the concrete input with the rows of
     the backstepped barrier ``b3`` (:mod:`tcbf_drake.core.backstep`), in which ``M`` enters.
@@ -486,6 +507,9 @@ class BackstepFormulation:
         circulation: κ_c ≥ 0 of the deadlock breaking.  k_R: its attitude stiffness [1/s²].
         floor: ``(z_f, k1, k2)`` or ``None``: the floor row (below), ``z_f`` [m] the lowest
             height of the vehicle's centre (the ground plus ``r_B`` and the margin).
+        envelope: ``(θ_env [deg], Ω_env [rad/s], k_e [1/s])`` or ``None``: the attitude
+            envelope's two rows on ``M`` (:func:`attitude_envelope_rows`, the braking
+            formulation's), after the floor row.
 
     **The floor row** (outside the paper's sphere construction; the ground as a half-space).
     With ``h = z − z_f`` and the exponential CBF ``ψ1 = ż + k1 h`` of relative degree 2, the
@@ -496,6 +520,13 @@ class BackstepFormulation:
     while the thrust the row asks for is in the rotor box: ``R₃₃ f_max/m`` (100 m/s² level for
     the Hummingbird) against ``g`` plus the damping terms, i.e. up to ~84° of tilt. The
     filter's ``b2`` output carries ``ψ1`` [m/s] for it (``b3`` [m²/s²] for the spheres).
+
+    **The attitude envelope** (outside the paper): tilt ≤ ``θ_env`` and ``‖Ω‖ ≤ Ω_env`` as CBF
+    rows on ``M`` (``b2`` carries ``h_θ = e3ᵀR e3 − cos θ_env`` and ``h_Ω = Ω_env² − ‖Ω‖²``
+    for them). The spheres' rows do not bound the attitude, and the floor row needs the body
+    axis up: measured with the LQR nominal on ``head_on``, once past the sphere the LQR's
+    command (drifted while it was overridden) tilted the vehicle to 70°, the rows became
+    jointly infeasible and the vehicle slid into the ground at 65° of tilt.
     """
 
     name = "backstep"
@@ -515,6 +546,7 @@ class BackstepFormulation:
         circulation: float = 0.0,
         k_R: float = 300.0,
         floor: tuple[float, float, float] | None = None,
+        envelope: tuple[float, float, float] | None = None,
     ):
         if not (np.isfinite(period) and period > 0):
             raise ValueError(f"BackstepFormulation: period must be > 0 s, got {period}")
@@ -527,6 +559,17 @@ class BackstepFormulation:
                 )
             floor = (z_f, k1f, k2f)
         self.floor = floor
+        if envelope is not None:
+            tilt, rate, k_e = (float(v) for v in envelope)
+            if not (0 < tilt < 90 and rate > 0 and k_e > 0 and math.isfinite(rate + k_e)):
+                raise ValueError(
+                    "BackstepFormulation: envelope must be (tilt in (0, 90) deg, rate > 0 "
+                    f"rad/s, k_e > 0 1/s), got {envelope!r}"
+                )
+            envelope = (math.cos(math.radians(tilt)), rate, k_e)
+        self._envelope = envelope
+        self._J = np.asarray(params.J, dtype=float)
+        self._Jinv = np.linalg.inv(self._J)
         for name, value in (("circulation", circulation), ("k_R", k_R)):
             if not (np.isfinite(value) and value >= 0):
                 raise ValueError(
@@ -542,7 +585,7 @@ class BackstepFormulation:
         self.period = float(period)
         self.kappa = kappa
         self.num_x2, self.num_u2, self.num_decision = 18, 4, 4
-        self.num_rows = barrier.num_rows + (floor is not None)
+        self.num_rows = barrier.num_rows + (floor is not None) + 2 * (envelope is not None)
         self._scale = np.array([kappa, 1.0, 1.0, 1.0])  # w = scale * u2
         self.G = None if G is None else np.asarray(G, dtype=float) / self._scale
         self.h = h
@@ -574,6 +617,13 @@ class BackstepFormulation:
         if self.floor is not None:
             A_f, b_f, psi1 = self.floor_row(x2)
             A, b, b3 = np.vstack([A, A_f / scale]), np.append(b, b_f), np.append(b3, psi1)
+        if self._envelope is not None:
+            cos_t, rate, k_e = self._envelope
+            C, d = attitude_envelope_rows(x2, self._J, self._Jinv, cos_t, rate, k_e)
+            Om = x2[15:18]
+            h = np.array([x2[14] - cos_t, rate * rate - float(Om @ Om)])
+            A = np.vstack([A, np.hstack([np.zeros((2, 1)), C])])  # w's moments are M's
+            b, b3 = np.concatenate([b, d]), np.concatenate([b3, h])
 
         def correction(w):
             g, grad = corr.value_and_gradient(A[:n] * scale, b[:n], w / scale)
