@@ -87,10 +87,18 @@ class WindDrag(LeafSystem):
         self._seed = int(seed)
         self._x = self.DeclareVectorInputPort("state", qs.NUM_STATES)
         g0 = self.sigma * np.random.default_rng(seed + 1).standard_normal(3)  # stationary start
+        self._g0 = g0
         self._gust = self.DeclareDiscreteState(g0)
         self.DeclarePeriodicDiscreteUpdateEvent(period, 0.0, self._update)
+        # every simulation restarts the seeded sequence (a diagram flown twice, e.g. reused
+        # by simulate.fly, flies the same gusts)
+        self.DeclareInitializationDiscreteUpdateEvent(self._restart)
         self.DeclareVectorOutputPort("wrench", 6, self._wrench)
         self.DeclareVectorOutputPort("wind", 3, self._wind)
+
+    def _restart(self, context, discrete_state):
+        self._rng = np.random.default_rng(self._seed)
+        discrete_state.get_mutable_vector(self._gust).SetFromVector(self._g0)
 
     def _update(self, context, discrete_state):
         g = context.get_discrete_state(self._gust).CopyToVector()
@@ -165,12 +173,18 @@ class SensorNoise(LeafSystem):
     def __init__(self, position, velocity, attitude_deg, rates, period, seed=0):
         super().__init__()
         self.sigmas = (float(position), float(velocity), math.radians(attitude_deg), float(rates))
+        self._seed = int(seed)
         self._rng = np.random.default_rng(seed)
         self._x = self.DeclareVectorInputPort("state", qs.NUM_STATES)
         self._meas = self.DeclareDiscreteState(qs.NUM_STATES)
         self.DeclarePeriodicDiscreteUpdateEvent(period, 0.0, self._update)
-        self.DeclareInitializationDiscreteUpdateEvent(self._update)
+        self.DeclareInitializationDiscreteUpdateEvent(self._restart)
         self.DeclareStateOutputPort("measured_state", self._meas)
+
+    def _restart(self, context, discrete_state):
+        """Every simulation restarts the seeded sequence, then draws the first measurement."""
+        self._rng = np.random.default_rng(self._seed)
+        self._update(context, discrete_state)
 
     def _update(self, context, discrete_state):
         x = np.array(self._x.Eval(context), dtype=float)

@@ -13,7 +13,10 @@ logs and metrics of the part flown, with ``complete = False``.
 
 from __future__ import annotations
 
+import hashlib
+import pickle
 import time
+from collections import OrderedDict
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import NamedTuple
@@ -174,6 +177,26 @@ def default_duration(scenario: Scenario, plan: NominalPlan) -> float:
     return float(scenario.duration or (plan.trajectory.end_time() + 3.0))
 
 
+#: How many navigation diagrams :func:`fly` keeps for reuse (least recently flown dropped
+#: first; pydrake never frees a Python ``LeafSystem``, so a dropped diagram's memory stays).
+REUSE_CAPACITY = 16
+_REUSED: OrderedDict = OrderedDict()
+
+
+def _reuse_key(scenario, controller, use_filter, plan, meshcat):
+    """The key under which :func:`fly` reuses a diagram, or ``None`` (not reusable: a
+    meshcat, or a controller given as a factory or a system rather than a registered name)."""
+    if meshcat is not None or not isinstance(controller, str):
+        return None
+    try:
+        # the vehicle file's parameters too: the file may change under the same scenario
+        data = pickle.dumps((scenario, scenario.vehicle_params()), protocol=5)
+        content = hashlib.sha256(data).hexdigest()
+    except (pickle.PicklingError, TypeError, AttributeError):
+        return None
+    return (content, controller, bool(use_filter), None if plan is None else id(plan))
+
+
 def fly(
     scenario: Scenario,
     *,
@@ -185,9 +208,19 @@ def fly(
     record: bool = False,
     simulator_config=FLIGHT_SIMULATOR_CONFIG,
     progress: Callable[[float, float], None] | None = None,
+    reuse: bool = True,
 ) -> Flight:
     """One flight: ``simulate(MakeNavigationDiagram(scenario, ...))``. Returns a
     :class:`Flight`: ``fly(s).metrics``, or ``result, nav = fly(s)``.
+
+    **Reuse.** pydrake never frees a Python ``LeafSystem``, so every diagram built stays in
+    the process (≈ 3 MB a flight). With ``reuse`` (the default), a flight of a scenario whose
+    content, controller name, ``use_filter`` and plan equal an earlier one's flies the same
+    diagram again in a fresh context (logs, discrete state and the plant's state are the
+    context's, so the flight is the same: tested to the bit); re-flying in a notebook or
+    repeating a flight keeps the memory flat (``python -m benchmarks.flight_memory``). Not
+    reused: flights with ``meshcat``, controllers given as factories or systems, and after
+    :data:`REUSE_CAPACITY` other diagrams. A scenario changed in place is a new key.
 
     Args:
         scenario: a validated scenario.  use_filter: insert the tCBF filter.
@@ -195,10 +228,20 @@ def fly(
         meshcat: visualize in this Meshcat; ``record`` keeps an animation recording.
         controller, plan: as :func:`~tcbf_drake.builder.MakeNavigationDiagram`.
         simulator_config, progress: as :func:`simulate`.
+        reuse: fly a diagram built for an equal flight before (above).
     """
-    nav = MakeNavigationDiagram(
-        scenario, controller=controller, use_filter=use_filter, meshcat=meshcat, plan=plan
-    )
+    key = _reuse_key(scenario, controller, use_filter, plan, meshcat) if reuse else None
+    nav = None if key is None else _REUSED.get(key)
+    if nav is not None:
+        _REUSED.move_to_end(key)
+    else:
+        nav = MakeNavigationDiagram(
+            scenario, controller=controller, use_filter=use_filter, meshcat=meshcat, plan=plan
+        )
+        if key is not None:
+            _REUSED[key] = nav  # (the plan is held by nav: its id stays unique)
+            while len(_REUSED) > REUSE_CAPACITY:
+                _REUSED.popitem(last=False)
     if duration is None:
         duration = default_duration(scenario, nav.plan)
     result = simulate(
