@@ -67,7 +67,9 @@ class FlightMetrics:
             barrier that formulation keeps does not; see ``min_kept_barrier``).
         min_kept_barrier: ``min_t`` of the filter's ``min_b2`` output, the barrier its
             formulation keeps (braking: ``b1∘Π`` [m]; acceleration, paper: ``b2`` [m²/s];
-            backstep: ``b3``); NaN without the filter.
+            backstep: the minimum over the spheres' ``b3`` [m²/s²], the floor row's ``ψ1``
+            [m/s] and the attitude envelope's ``h_θ`` (≤ 1 − cos θ_env) and ``h_Ω`` [rad²/s²],
+            so mixed units: read the per-row ``b2`` log for which); NaN without the filter.
         reached_goal: ``‖p(T) − goal‖ ≤`` :data:`GOAL_TOLERANCE` at the end ``T``.
         final_goal_error: [m] ``‖p(T) − goal‖``.
         max_intervention: [input units: N and N m mixed] ``max_t ‖u_applied − u_nom‖``.
