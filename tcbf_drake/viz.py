@@ -86,7 +86,12 @@ LEGEND = {
     "commanded": f"{ROOT}/thrust commanded (blue arrow)",
     "realised": f"{ROOT}/thrust realised (black arrow)",
     "abstract": f"{ROOT}/abstract state Pi(x2) (white)",
+    "filtered_pin": f"{ROOT}/filtered vehicle's pin (purple)",
+    "nominal_pin": f"{ROOT}/nominal vehicle's pin (orange)",
 }
+#: [m] radius of a pin's head and stem (:func:`_animate_pin`).
+PIN_HEAD, PIN_STEM = 0.12, 0.015
+PURPLE = Rgba(0.55, 0.0, 0.85, 1.0)
 #: The ``MeshcatVisualizer`` prefix of the vehicle flown with meshcat (its scene-tree folder).
 VEHICLE_PREFIX = {"filtered": "filtered vehicle", "nominal": "nominal vehicle"}
 
@@ -159,6 +164,7 @@ OVERLAY_LEGEND = (
     ("RRT* path, minimum snap", (GREEN, BLACK)),
     ("thrust commanded, realised", (COMMANDED, REALISED)),
     ("abstract state Π(x2)", (ABSTRACT,)),
+    ("pins above the vehicles: filtered, nominal", (PURPLE, ORANGE)),
 )
 #: [px] the overlay's box: fixed at the page's bottom left, this wide at most.
 OVERLAY_WIDTH = 270
@@ -450,6 +456,15 @@ def animate_flights(meshcat: Meshcat, animation, scenario, nav, runs: dict, styl
         drawn["nominal_vehicle"] = animate_vehicle(
             meshcat, animation, LEGEND["nominal_vehicle"], runs["nominal"].logs, ORANGE, nav.params
         )
+    # a pin above each vehicle: its head stands above the tallest obstacle (when the vehicle
+    # flies at the start's height), so the camera finds the vehicles however deep in the forest
+    height = pin_height(scenario)
+    for label, rgba in (("filtered", PURPLE), ("nominal", ORANGE)):
+        if label in runs:
+            logs = runs[label].logs
+            drawn[f"{label}_pin"] = _animate_pin(
+                meshcat, animation, LEGEND[f"{label}_pin"], logs, height, rgba
+            )
     if "filtered" in runs:
         logs = runs["filtered"].logs
         vectors = thrust_vectors(scenario, nav, logs)
@@ -485,6 +500,24 @@ def animate_vehicle(meshcat, animation, path, logs, rgba, params, body_alpha=0.3
     body = Rgba(rgba.r(), rgba.g(), rgba.b(), body_alpha)
     meshcat.SetObject(f"{path}/body radius", Sphere(params.body_radius), body)
     return _animate_pose(animation, path, logs["state_t"], logs["state"])
+
+
+def pin_height(scenario) -> float:
+    """[m] a pin's length: from the start's height to 0.3 m above the tallest obstacle, at
+    least 0.5 m and at most the box's height."""
+    top = max((o.center[2] + o.radius for o in scenario.obstacles), default=scenario.start[2])
+    box = float(scenario.bounds.upper[2] - scenario.bounds.lower[2])
+    return float(min(box, max(0.5, top + 0.3 - scenario.start[2])))
+
+
+def _animate_pin(meshcat, animation, path, logs, height, rgba) -> int:
+    """A vertical stem of ``height`` [m] from the vehicle up, with a ball on top, following
+    the logged positions of a flight (translation only). Returns the number of frames set."""
+    meshcat.SetObject(f"{path}/stem", Cylinder(PIN_STEM, height), rgba)
+    meshcat.SetTransform(f"{path}/stem", RigidTransform([0.0, 0.0, 0.5 * height]))
+    meshcat.SetObject(f"{path}/head", Sphere(PIN_HEAD), rgba)
+    meshcat.SetTransform(f"{path}/head", RigidTransform([0.0, 0.0, height]))
+    return _animate_positions(animation, path, logs["state_t"], logs["state"][qs.P].T)
 
 
 def _frame_indices(animation, t):

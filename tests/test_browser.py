@@ -21,8 +21,9 @@ pytestmark = [
     ),
 ]
 TIMES = (6.0, 9.0)  # [s] head_on: the flights have parted at both
-#: [px] the legend overlay's corner (bottom left): at most OVERLAY_WIDTH wide, 16 px a line.
-LEGEND_BOX = (OVERLAY_WIDTH + 10, 16 * len(OVERLAY_LEGEND) + 40)
+#: [px] the legend overlay's corner (bottom left): at most OVERLAY_WIDTH wide, 16 px a line
+#: (a long label wraps once).
+LEGEND_BOX = (OVERLAY_WIDTH + 10, 20 * len(OVERLAY_LEGEND) + 40)
 
 
 def scene(img):
@@ -77,12 +78,11 @@ def test_the_scene_changes_between_two_times(screenshots):
     a, b = (scene(img) for img in screenshots)
     changed = np.abs(a.astype(int) - b.astype(int)).sum(axis=2) > 60
     assert changed.sum() > 500, f"only {changed.sum()} pixels changed between t={TIMES}"
-    centroids = []
-    for img in screenshots:
-        ys, xs = np.nonzero(hue_masks(scene(img))["orange"])
-        centroids.append(np.array([xs.mean(), ys.mean()]))
-    moved = float(np.linalg.norm(centroids[1] - centroids[0]))
-    assert moved > 20, f"the nominal vehicle did not move on screen ({moved:.1f} px)"
+    # the orange nominal vehicle (and its pin) moved: pixels orange in one frame and not in
+    # the other (issue 27's criterion: at least 80)
+    oa, ob = (hue_masks(scene(img))["orange"] for img in screenshots)
+    moved = int((oa ^ ob).sum())
+    assert moved >= 80, f"the nominal vehicle did not move on screen ({moved} px changed)"
 
 
 def test_the_legend_is_on_the_page(screenshots):

@@ -225,3 +225,25 @@ def test_the_legend_is_on_the_page(flown):
     # the colours are the scene's: the nominal vehicle orange, the collision magenta
     assert viz._css(viz.ORANGE) == "rgb(255,128,0)" and viz._css(viz.MAGENTA) == "rgb(255,0,255)"
     assert len(viz.OVERLAY_LEGEND) >= 9
+
+
+def test_a_pin_stands_above_each_vehicle(flown):
+    """Each flight's pin follows its logged position (translation only) and its head stands
+    ``pin_height`` above it: 0.3 m above the tallest obstacle at the start's height."""
+    scenario, meshcat, nav, runs, _ = flown
+    top = max(o.center[2] + o.radius for o in scenario.obstacles)
+    assert viz.pin_height(scenario) == pytest.approx(top + 0.3 - scenario.start[2])
+    anim = RecordingAnimation()
+    drawn = viz.animate_flights(meshcat, anim, scenario, nav, runs)
+    for label in ("filtered", "nominal"):
+        path = viz.LEGEND[f"{label}_pin"]
+        assert drawn[f"{label}_pin"] > 100
+        assert meshcat.HasPath(f"{path}/head") and meshcat.HasPath(f"{path}/stem")
+        logs = runs[label].logs
+        frames = anim.transforms[path]
+        ks, idx = viz._frame_indices(anim, logs["state_t"])  # the sample of each frame
+        assert sorted(frames) == sorted(int(k) for k in ks)
+        for k, i in list(zip(ks, idx, strict=True))[:: max(1, len(ks) // 7)]:
+            np.testing.assert_array_equal(frames[int(k)].translation(), logs["state"][0:3, i])
+        # and the last frame holds the pin at (within 5 cm of) where the flight ended
+        assert np.linalg.norm(frames[max(frames)].translation() - logs["state"][0:3, -1]) < 0.05
