@@ -58,7 +58,7 @@ def test_what_is_not_reused():
     sc.gains.k_b1 = 2.0  # changed in place: a new key
     _, nav2 = fly(sc, duration=T)
     assert nav2 is not nav1
-    _, nav3 = fly(sc, duration=T, controller=lambda params, scenario: None or _lqr(params))
+    _, nav3 = fly(sc, duration=T, controller=lambda params, scenario: _lqr(params))
     assert nav3 is not nav2
     assert fly(sc, duration=T, use_filter=False).nav is not nav2
     assert len(simulate._REUSED) <= simulate.REUSE_CAPACITY

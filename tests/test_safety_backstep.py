@@ -295,7 +295,7 @@ def test_the_attitude_envelope_holds_a_flipping_moment_command(form, params):
     x[15:18] = [3.0, 0.0, 0.0]
     A, b, b2 = form.rows(x)
     i = form.barrier.num_rows + 1
-    C, d = attitude_envelope_rows(
+    C, d, _ = attitude_envelope_rows(
         x, params.J, np.linalg.inv(params.J), np.cos(np.radians(60.0)), 15.0, 20.0
     )
     np.testing.assert_allclose(A[i : i + 2, 1:], C, rtol=1e-12)

@@ -537,7 +537,7 @@ class BrakingFormulation:
         gn = self.gains
         return attitude_envelope_rows(
             x2, self._J, self._Jinv, self._cos_env, gn.rate_envelope, gn.k_envelope
-        )
+        )[:2]
 
     def finish(self, x2, u_nom, a_nom, a, rows_met, memory, A, b, target=None):
         """The tick's applied input from the QP's ``a`` (module docstring).

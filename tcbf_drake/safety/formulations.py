@@ -443,11 +443,11 @@ class AccelerationFormulation:
 
 
 def attitude_envelope_rows(x2, J, Jinv, cos_tilt, rate, k):
-    """``(C (2, 3), d (2,))``: the attitude envelope as two CBF rows ``C M ≥ d`` on the
+    """``(C (2, 3), d (2,), h (2,))``: the attitude envelope as two CBF rows ``C M ≥ d`` on the
     moments (:mod:`tcbf_drake.safety.braking`'s docstring): the tilt barrier
     ``h_θ = e3ᵀR e3 − cos θ_env`` of relative degree 2 (``ḧ_θ + 2k ḣ_θ + k² h_θ ≥ 0``) and the
     rate barrier ``h_Ω = Ω_env² − ‖Ω‖²`` (``ḣ_Ω ≥ −k h_Ω``), with ``Ω̇ = J⁻¹(M − Ω × JΩ)``.
-    ``cos_tilt = cos θ_env``, ``rate = Ω_env`` [rad/s], ``k`` [1/s]."""
+    ``cos_tilt = cos θ_env``, ``rate = Ω_env`` [rad/s], ``k`` [1/s]; ``h = (h_θ, h_Ω)``."""
     R = x2[6:15].reshape(3, 3)
     Om = x2[15:18]
     gyro = np.cross(Om, J @ Om)
@@ -459,8 +459,9 @@ def attitude_envelope_rows(x2, J, Jinv, cos_tilt, rate, k):
     row_t = cvec @ Jinv
     d_t = -(drift - row_t @ gyro + 2.0 * k * hd + k * k * h)
     row_r = -2.0 * (Om @ Jinv)
-    d_r = -k * (rate * rate - oo) - row_r @ gyro
-    return np.array([row_t, row_r]), np.array([d_t, d_r])
+    hr = rate * rate - oo
+    d_r = -k * hr - row_r @ gyro
+    return np.array([row_t, row_r]), np.array([d_t, d_r]), np.array([h, hr])
 
 
 class BackstepFormulation:
@@ -619,9 +620,7 @@ class BackstepFormulation:
             A, b, b3 = np.vstack([A, A_f / scale]), np.append(b, b_f), np.append(b3, psi1)
         if self._envelope is not None:
             cos_t, rate, k_e = self._envelope
-            C, d = attitude_envelope_rows(x2, self._J, self._Jinv, cos_t, rate, k_e)
-            Om = x2[15:18]
-            h = np.array([x2[14] - cos_t, rate * rate - float(Om @ Om)])
+            C, d, h = attitude_envelope_rows(x2, self._J, self._Jinv, cos_t, rate, k_e)
             A = np.vstack([A, np.hstack([np.zeros((2, 1)), C])])  # w's moments are M's
             b, b3 = np.concatenate([b, d]), np.concatenate([b3, h])
 

@@ -8,9 +8,9 @@
 
     register_formulation("mine", make_mine)
 
-after which ``filter: {formulation: mine}`` in a scenario, ``tcbf-drake fly --formulation
-mine`` (in a process that registered it) and
-:func:`~tcbf_drake.builder.MakeNavigationDiagram` build and fly it like the shipped ones. A
+after which a scenario with ``filter: {formulation: mine}``, loaded in the process that
+registered it, is validated, and :func:`~tcbf_drake.builder.MakeNavigationDiagram` and
+:func:`~tcbf_drake.simulate.fly` build and fly it like the shipped ones. A
 factory is called as ``factory(scenario, params, transfer)``: the :class:`~tcbf_drake.scenario.
 Scenario`, its :class:`~tcbf_drake.quadrotor.params.QuadrotorParams` and the paper's
 :class:`~tcbf_drake.core.transfer.TransferredBarrier` of the scenario's inflated spheres (the
