@@ -1,0 +1,450 @@
+"""Convex obstacles beyond spheres — boxes, cylinders, capsules, ellipsoids and half-spaces —
+static or moving, as signed distances with what a barrier's rows need of them.
+
+**What a row needs.** Every shape ``K`` here is convex, so the signed distance ``sd(p)`` to it is
+1-Lipschitz, continuously differentiable outside ``K`` with the unit gradient
+``n = (p − q)/‖p − q‖`` (``q`` the nearest point of ``K``), and its Hessian ``H`` exists almost
+everywhere and is positive semidefinite there. The inflated obstacle ``K ⊕ B_r`` (body radius +
+margin ``r``) has the signed distance ``sd(p) − r`` exactly (the distance to a convex set minus
+``r`` is the distance to its ``r``-neighbourhood, inside and out). For a shape translated
+rigidly along ``c(t)`` with velocity ``v_o`` (and no rotation), ``sd(p, t) = sd₀(Rᵀ(p − c(t)))``,
+so along ``ṗ = v``, ``v̇ = a``:
+
+    ṡ = n·(v − v_o),    s̈ = n·(a − a_o) + κ,    κ = (v − v_o)ᵀ H (v − v_o) ≥ 0,        (S1)
+
+the relative motion of a double integrator with a static obstacle when ``a_o = 0`` (constant
+velocity; a piecewise-linear ``path`` is that on each segment). :func:`shape_geometry` returns
+``(s, n, u, κ)`` with the approach speed ``u = −n·(v − v_o)``: exactly what the braking rows
+(B3) of :mod:`tcbf_drake.core.braking` take, so every shape enters them unchanged.
+
+**Where the distance is not smooth** (the edges and corners of a box, the rim of a cylinder)
+``n`` is still continuous and ``H`` jumps. ``κ`` is the exact curvature term on each piece
+(a face: 0; an edge or the rim: the level set's curvature across it; a corner: a sphere's), so
+``b1`` is C¹ and absolutely continuous along a flight and the row, a condition on ``ṡ`` and
+``s̈`` a.e., keeps ``b1 ≥ 0`` (the comparison lemma holds a.e.). For the ellipsoid ``κ = 0``,
+a lower bound (``H ⪰ 0``): the row then asks for at least what the exact one asks, so it stays
+valid and is conservative by the level set's curvature.
+
+**Motion.** A constant ``velocity`` moves the centre as ``c(t) = c₀ + v_o t``; a ``path``
+(times ``t_0 < … < t_P``, positions) interpolates linearly and holds the end positions before
+``t_0`` and after ``t_P``. At a path's corners ``v_o`` jumps, so ``u`` and with it ``b1`` jump
+(by the change of the braking distance): the certificate holds on each segment, not across a
+corner where the obstacle turns toward the vehicle (say so with the path you give).
+
+Shapes in their own frame (``R`` the rotation from it to the world, ``c`` its centre):
+``sphere`` (radius), ``box`` (half extents), ``cylinder`` and ``capsule`` (radius, half length
+along local z), ``ellipsoid`` (semi-axes), ``halfspace`` (the obstacle is ``z_local ≤ 0``: ``c``
+a point of its plane, ``R e3`` the free side's normal). The compiled distances are checked
+against Drake's ``QueryObject.ComputeSignedDistanceToPoint`` in the tests
+(:func:`register_in_scene_graph` registers the same shapes), and the ``κ`` against finite
+differences of ``sd`` along lines.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from tcbf_drake.kernels import _jit
+
+SPHERE, BOX, CYLINDER, CAPSULE, ELLIPSOID, HALFSPACE = range(6)
+#: The shape names of a scenario's ``shape:`` field, by code.
+SHAPE_NAMES = ("sphere", "box", "cylinder", "capsule", "ellipsoid", "halfspace")
+
+
+@_jit
+def _box_local(q0, q1, q2, w0, w1, w2, h0, h1, h2):
+    e0, e1, e2 = abs(q0) - h0, abs(q1) - h1, abs(q2) - h2
+    s0 = 1.0 if q0 >= 0.0 else -1.0
+    s1 = 1.0 if q1 >= 0.0 else -1.0
+    s2 = 1.0 if q2 >= 0.0 else -1.0
+    if e0 <= 0.0 and e1 <= 0.0 and e2 <= 0.0:  # inside: the nearest face
+        if e0 >= e1 and e0 >= e2:
+            return e0, s0, 0.0, 0.0, 0.0
+        if e1 >= e2:
+            return e1, 0.0, s1, 0.0, 0.0
+        return e2, 0.0, 0.0, s2, 0.0
+    d0, d1, d2 = s0 * max(e0, 0.0), s1 * max(e1, 0.0), s2 * max(e2, 0.0)
+    d = math.sqrt(d0 * d0 + d1 * d1 + d2 * d2)
+    n0, n1, n2 = d0 / d, d1 / d, d2 / d
+    # the nearest feature is a face (1 axis out), an edge (2) or a corner (3): κ is
+    # (Σ_out w_i² − (n·w)²)/d, which is 0 on a face
+    ww = 0.0
+    if e0 > 0.0:
+        ww += w0 * w0
+    if e1 > 0.0:
+        ww += w1 * w1
+    if e2 > 0.0:
+        ww += w2 * w2
+    nw = n0 * w0 + n1 * w1 + n2 * w2
+    return d, n0, n1, n2, max(0.0, ww - nw * nw) / d
+
+
+@_jit
+def _cylinder_local(q0, q1, q2, w0, w1, w2, R, L):
+    rho = math.sqrt(q0 * q0 + q1 * q1)
+    if rho > 0.0:
+        r0, r1 = q0 / rho, q1 / rho
+    else:
+        r0, r1 = 1.0, 0.0
+    sz = 1.0 if q2 >= 0.0 else -1.0
+    er, ea = rho - R, abs(q2) - L
+    wt = -r1 * w0 + r0 * w1  # the azimuthal component of w
+    if er <= 0.0 and ea <= 0.0:  # inside
+        if er >= ea:
+            return er, r0, r1, 0.0, 0.0
+        return ea, 0.0, 0.0, sz, 0.0
+    if ea <= 0.0:  # the side: the level set curves around the axis only
+        return er, r0, r1, 0.0, wt * wt / rho
+    if er <= 0.0:  # a cap: flat
+        return ea, 0.0, 0.0, sz, 0.0
+    d = math.sqrt(er * er + ea * ea)  # the rim: a torus-like level set
+    nr, nz = er / d, ea / d
+    wb = -nz * (r0 * w0 + r1 * w1) + nr * sz * w2  # across the rim, in the meridian plane
+    return d, nr * r0, nr * r1, nz * sz, wb * wb / d + (er / (d * rho)) * wt * wt
+
+
+@_jit
+def _capsule_local(q0, q1, q2, w0, w1, w2, R, L):
+    zc = min(max(q2, -L), L)
+    d0, d1, d2 = q0, q1, q2 - zc
+    d = math.sqrt(d0 * d0 + d1 * d1 + d2 * d2)
+    if d <= 0.0:
+        return -R, 1.0, 0.0, 0.0, 0.0
+    n0, n1, n2 = d0 / d, d1 / d, d2 / d
+    nw = n0 * w0 + n1 * w1 + n2 * w2
+    if abs(q2) < L:  # nearest to the axis segment's interior: a line's curvature
+        ww = w0 * w0 + w1 * w1
+    else:  # nearest to an end point: a sphere's
+        ww = w0 * w0 + w1 * w1 + w2 * w2
+    return d - R, n0, n1, n2, max(0.0, ww - nw * nw) / d
+
+
+@_jit
+def _ellipsoid_local(q0, q1, q2, a0, a1, a2):
+    """The nearest point by Newton's method on the Lagrange multiplier ``t ≥ 0`` of
+    ``x_i = a_i² y_i/(t + a_i²)`` (``F(t) = Σ(a_i y_i/(t + a_i²))² − 1``, convex and decreasing
+    on ``t ≥ 0``: from ``t = 0`` the iterates rise monotonically to the root). Inside: the
+    scaled radial estimate ``(‖y/a‖ − 1) min a`` (negative; the point is in collision), with the
+    gradient of the scaled norm."""
+    y0, y1, y2 = abs(q0), abs(q1), abs(q2)
+    s0 = 1.0 if q0 >= 0.0 else -1.0
+    s1 = 1.0 if q1 >= 0.0 else -1.0
+    s2 = 1.0 if q2 >= 0.0 else -1.0
+    g = (y0 / a0) ** 2 + (y1 / a1) ** 2 + (y2 / a2) ** 2
+    if g <= 1.0:
+        m = math.sqrt(g)
+        gx, gy, gz = q0 / (a0 * a0), q1 / (a1 * a1), q2 / (a2 * a2)
+        ng = math.sqrt(gx * gx + gy * gy + gz * gz)
+        if ng <= 0.0:
+            return -min(a0, min(a1, a2)), 0.0, 0.0, 1.0, 0.0
+        return (m - 1.0) * min(a0, min(a1, a2)), gx / ng, gy / ng, gz / ng, 0.0
+    A0, A1, A2 = a0 * a0, a1 * a1, a2 * a2
+    t = 0.0
+    for _ in range(200):
+        r0, r1, r2 = a0 * y0 / (t + A0), a1 * y1 / (t + A1), a2 * y2 / (t + A2)
+        F = r0 * r0 + r1 * r1 + r2 * r2 - 1.0
+        dF = -2.0 * (r0 * r0 / (t + A0) + r1 * r1 / (t + A1) + r2 * r2 / (t + A2))
+        step = -F / dF
+        t += step
+        if step <= 1e-15 * (1.0 + t):
+            break
+    x0, x1, x2 = A0 * y0 / (t + A0), A1 * y1 / (t + A1), A2 * y2 / (t + A2)
+    d0, d1, d2 = y0 - x0, y1 - x1, y2 - x2
+    d = math.sqrt(d0 * d0 + d1 * d1 + d2 * d2)
+    if d <= 0.0:
+        return 0.0, 0.0, 0.0, 1.0, 0.0
+    return d, s0 * d0 / d, s1 * d1 / d, s2 * d2 / d, 0.0
+
+
+@_jit
+def _local(kind, q0, q1, q2, w0, w1, w2, d0, d1, d2):
+    """``(sd, n (3), κ)`` of shape ``kind`` in its own frame at ``q`` with relative velocity
+    ``w`` (module docstring)."""
+    if kind == SPHERE:
+        d = math.sqrt(q0 * q0 + q1 * q1 + q2 * q2)
+        if d <= 0.0:
+            return -d0, 0.0, 0.0, 1.0, 0.0
+        n0, n1, n2 = q0 / d, q1 / d, q2 / d
+        nw = n0 * w0 + n1 * w1 + n2 * w2
+        return d - d0, n0, n1, n2, max(0.0, w0 * w0 + w1 * w1 + w2 * w2 - nw * nw) / d
+    if kind == BOX:
+        return _box_local(q0, q1, q2, w0, w1, w2, d0, d1, d2)
+    if kind == CYLINDER:
+        return _cylinder_local(q0, q1, q2, w0, w1, w2, d0, d1)
+    if kind == CAPSULE:
+        return _capsule_local(q0, q1, q2, w0, w1, w2, d0, d1)
+    if kind == ELLIPSOID:
+        return _ellipsoid_local(q0, q1, q2, d0, d1, d2)
+    return q2, 0.0, 0.0, 1.0, 0.0  # HALFSPACE
+
+
+@_jit
+def _center_at(i, t, centers, vel, ptimes, ppos, pcount):
+    """The centre and velocity of shape ``i`` at time ``t`` (module docstring, *Motion*)."""
+    P = pcount[i]
+    if P == 0:
+        return (centers[i, 0] + vel[i, 0] * t, centers[i, 1] + vel[i, 1] * t,
+                centers[i, 2] + vel[i, 2] * t, vel[i, 0], vel[i, 1], vel[i, 2])  # fmt: skip
+    if t <= ptimes[i, 0]:
+        return ppos[i, 0, 0], ppos[i, 0, 1], ppos[i, 0, 2], 0.0, 0.0, 0.0
+    if t >= ptimes[i, P - 1]:
+        return ppos[i, P - 1, 0], ppos[i, P - 1, 1], ppos[i, P - 1, 2], 0.0, 0.0, 0.0
+    j = 0
+    while ptimes[i, j + 1] < t:
+        j += 1
+    dt = ptimes[i, j + 1] - ptimes[i, j]
+    f = (t - ptimes[i, j]) / dt
+    v0 = (ppos[i, j + 1, 0] - ppos[i, j, 0]) / dt
+    v1 = (ppos[i, j + 1, 1] - ppos[i, j, 1]) / dt
+    v2 = (ppos[i, j + 1, 2] - ppos[i, j, 2]) / dt
+    return (ppos[i, j, 0] + f * (ppos[i, j + 1, 0] - ppos[i, j, 0]),
+            ppos[i, j, 1] + f * (ppos[i, j + 1, 1] - ppos[i, j, 1]),
+            ppos[i, j, 2] + f * (ppos[i, j + 1, 2] - ppos[i, j, 2]), v0, v1, v2)  # fmt: skip
+
+
+@_jit
+def shape_geometry(p, v, t, kinds, centers, R, dims, infl, vel, ptimes, ppos, pcount, out):
+    """``(s, n, u, κ)`` of every shape into ``out`` (K, 6: ``s`` [m] to the shape inflated by
+    ``infl``, ``n`` (3), ``u = −n·(v − v_o)`` [m/s], ``κ`` [m/s²]) at position ``p``, velocity
+    ``v`` and time ``t`` (module docstring, (S1))."""
+    for i in range(kinds.shape[0]):
+        c0, c1, c2, o0, o1, o2 = _center_at(i, t, centers, vel, ptimes, ppos, pcount)
+        e0, e1, e2 = p[0] - c0, p[1] - c1, p[2] - c2
+        r0, r1, r2 = v[0] - o0, v[1] - o1, v[2] - o2
+        q0 = R[i, 0, 0] * e0 + R[i, 1, 0] * e1 + R[i, 2, 0] * e2  # Rᵀ e
+        q1 = R[i, 0, 1] * e0 + R[i, 1, 1] * e1 + R[i, 2, 1] * e2
+        q2 = R[i, 0, 2] * e0 + R[i, 1, 2] * e1 + R[i, 2, 2] * e2
+        w0 = R[i, 0, 0] * r0 + R[i, 1, 0] * r1 + R[i, 2, 0] * r2
+        w1 = R[i, 0, 1] * r0 + R[i, 1, 1] * r1 + R[i, 2, 1] * r2
+        w2 = R[i, 0, 2] * r0 + R[i, 1, 2] * r1 + R[i, 2, 2] * r2
+        sd, m0, m1, m2, kap = _local(kinds[i], q0, q1, q2, w0, w1, w2,
+                                     dims[i, 0], dims[i, 1], dims[i, 2])  # fmt: skip
+        out[i, 0] = sd - infl[i]
+        out[i, 1] = R[i, 0, 0] * m0 + R[i, 0, 1] * m1 + R[i, 0, 2] * m2  # R n_local
+        out[i, 2] = R[i, 1, 0] * m0 + R[i, 1, 1] * m1 + R[i, 1, 2] * m2
+        out[i, 3] = R[i, 2, 0] * m0 + R[i, 2, 1] * m1 + R[i, 2, 2] * m2
+        out[i, 4] = -(m0 * w0 + m1 * w1 + m2 * w2)
+        out[i, 5] = kap
+
+
+def _rpy_matrix(rpy_deg) -> np.ndarray:
+    from pydrake.math import RollPitchYaw
+
+    return RollPitchYaw(np.radians(np.asarray(rpy_deg, dtype=float))).ToRotationMatrix().matrix()
+
+
+def rotation_to(normal) -> np.ndarray:
+    """A rotation whose third column is the unit ``normal`` (a half-space's frame)."""
+    z = np.asarray(normal, dtype=float)
+    z = z / np.linalg.norm(z)
+    helper = np.array([1.0, 0.0, 0.0]) if abs(z[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
+    x = np.cross(helper, z)
+    x /= np.linalg.norm(x)
+    return np.column_stack([x, np.cross(z, x), z])
+
+
+class ShapeSet:
+    """Convex obstacles with optional motion, packed for the compiled rows.
+
+    Args:
+        kinds: (K,) codes (:data:`SHAPE_NAMES`).
+        centers: (K, 3) centres at ``t = 0`` [m] (a half-space: a point of its plane).
+        rotations: (K, 3, 3) rotations from each shape's frame to the world.
+        dims: (K, 3) the shape's sizes [m] (module docstring; unused entries 0).
+        inflation: scalar or (K,) [m]: ``s`` is the distance to the shape inflated by it.
+        velocities: (K, 3) constant velocities [m/s] (default 0).
+        paths: per shape ``None`` or ``(times (P,), positions (P, 3))``, P ≥ 2 (a path
+            replaces the centre and the velocity).
+        labels: per shape a name for messages (default ``shapes[i]``).
+
+    Raises:
+        ValueError: shapes of inconsistent sizes, unknown kinds, non-finite numbers, a
+            non-positive size, a path whose times do not increase.
+    """
+
+    def __init__(self, kinds, centers, rotations, dims, inflation=0.0, velocities=None,
+                 paths=None, labels=None):  # fmt: skip
+        self.kinds = np.asarray(kinds, dtype=np.int64).reshape(-1)
+        K = len(self.kinds)
+        self.centers = np.asarray(centers, dtype=float).reshape(K, 3)
+        self.rotations = np.asarray(rotations, dtype=float).reshape(K, 3, 3)
+        self.dims = np.asarray(dims, dtype=float).reshape(K, 3)
+        self.inflation = np.broadcast_to(np.asarray(inflation, dtype=float), (K,)).copy()
+        vel = np.zeros((K, 3)) if velocities is None else velocities
+        self.velocities = np.asarray(vel, dtype=float).reshape(K, 3)
+        self.labels = list(labels) if labels is not None else [f"shapes[{i}]" for i in range(K)]
+        if np.any((self.kinds < 0) | (self.kinds >= len(SHAPE_NAMES))):
+            raise ValueError(f"ShapeSet: kinds must be in 0..{len(SHAPE_NAMES) - 1}")
+        for name in ("centers", "rotations", "dims", "inflation", "velocities"):
+            if not np.all(np.isfinite(getattr(self, name))):
+                raise ValueError(f"ShapeSet: {name} must be finite")
+        paths = [None] * K if paths is None else list(paths)
+        P = max([2] + [len(p[0]) for p in paths if p is not None])
+        self.path_times = np.zeros((K, P))
+        self.path_positions = np.zeros((K, P, 3))
+        self.path_counts = np.zeros(K, dtype=np.int64)
+        for i, path in enumerate(paths):
+            if path is None:
+                continue
+            times = np.asarray(path[0], dtype=float).reshape(-1)
+            pos = np.asarray(path[1], dtype=float).reshape(len(times), 3)
+            if len(times) < 2 or not np.all(np.diff(times) > 0) or not np.all(np.isfinite(pos)):
+                raise ValueError(
+                    f"ShapeSet: {self.labels[i]}: a path needs at least 2 increasing times and "
+                    "finite positions"
+                )
+            self.path_times[i, : len(times)] = times
+            self.path_positions[i, : len(times)] = pos
+            self.path_counts[i] = len(times)
+            self.centers[i] = pos[0]
+        self._out = np.empty((K, 6))
+
+    def __len__(self) -> int:
+        return len(self.kinds)
+
+    @property
+    def moving(self) -> bool:
+        """Whether any shape moves (its rows then depend on time)."""
+        return bool(np.any(self.velocities) or np.any(self.path_counts))
+
+    def with_inflation(self, inflation) -> ShapeSet:
+        """The same shapes with another inflation [m]."""
+        out = object.__new__(ShapeSet)
+        out.__dict__.update(self.__dict__)
+        out.inflation = np.broadcast_to(np.asarray(inflation, dtype=float), (len(self),)).copy()
+        out._out = np.empty((len(self), 6))
+        return out
+
+    def kernel_data(self) -> tuple:
+        """The arrays :func:`shape_geometry` takes after ``(p, v, t)``."""
+        return (self.kinds, self.centers, self.rotations, self.dims, self.inflation,
+                self.velocities, self.path_times, self.path_positions, self.path_counts)  # fmt: skip
+
+    def geometry(self, p, v, t=0.0):
+        """``(s, n, u, κ)`` per shape: (K,), (K, 3), (K,), (K,) (module docstring)."""
+        out = np.empty((len(self), 6))
+        shape_geometry(np.asarray(p, dtype=float), np.asarray(v, dtype=float), float(t),
+                       *self.kernel_data(), out)  # fmt: skip
+        return out[:, 0], out[:, 1:4], out[:, 4], out[:, 5]
+
+    def distance(self, p, t=0.0) -> np.ndarray:
+        """The signed distance [m] of ``p`` to each inflated shape at ``t``."""
+        return self.geometry(p, np.zeros(3), t)[0]
+
+    def distances(self, P, times) -> np.ndarray:
+        """(T, K) signed distances of the positions ``P`` (T, 3) at ``times`` (T,)."""
+        P = np.asarray(P, dtype=float).reshape(-1, 3)
+        times = np.broadcast_to(np.asarray(times, dtype=float), (len(P),))
+        out = np.empty((len(P), len(self)))
+        buf = np.empty((len(self), 6))
+        v0 = np.zeros(3)
+        for k in range(len(P)):
+            shape_geometry(P[k], v0, float(times[k]), *self.kernel_data(), buf)
+            out[k] = buf[:, 0]
+        return out
+
+    def center_at(self, t) -> np.ndarray:
+        """(K, 3) centres at time ``t`` (a half-space: its point)."""
+        out = np.empty((len(self), 3))
+        args = (self.centers, self.velocities, self.path_times, self.path_positions,
+                self.path_counts)  # fmt: skip
+        for i in range(len(self)):
+            out[i] = _center_at(i, float(t), *args)[:3]
+        return out
+
+    def drake_shape(self, i, inflation: float = 0.0):
+        """Shape ``i`` as a ``pydrake.geometry`` shape, grown by ``inflation`` [m] (for the
+        inflated shells: exact for spheres, capsules and half-spaces; a box, cylinder or
+        ellipsoid grown by ``inflation`` on every side, which contains the true shell)."""
+        from pydrake.geometry import Box, Capsule, Cylinder, Ellipsoid, HalfSpace, Sphere
+
+        k, d, r = int(self.kinds[i]), self.dims[i], float(inflation)
+        if k == SPHERE:
+            return Sphere(d[0] + r)
+        if k == BOX:
+            return Box(*(2.0 * (d + r)))
+        if k == CYLINDER:
+            return Cylinder(d[0] + r, 2.0 * (d[1] + r))
+        if k == CAPSULE:
+            return Capsule(d[0] + r, 2.0 * d[1])
+        if k == ELLIPSOID:
+            return Ellipsoid(*(d + r))
+        return HalfSpace()
+
+    def pose(self, i, t=0.0, inflation: float = 0.0):
+        """``RigidTransform`` of shape ``i``'s frame at ``t`` (a half-space's frame moved along
+        its normal by ``inflation``: Drake's ``HalfSpace`` is ``z ≤ 0`` in its frame)."""
+        from pydrake.math import RigidTransform, RotationMatrix
+
+        c = self.center_at(t)[i]
+        Rm = self.rotations[i]
+        if self.kinds[i] == HALFSPACE:
+            c = c + inflation * Rm[:, 2]
+        return RigidTransform(RotationMatrix(Rm), c)
+
+
+def register_in_scene_graph(scene_graph, shapes: ShapeSet, source_name="tcbf_obstacles",
+                            t: float = 0.0, inflation: float = 0.0, roles=("proximity",)):  # fmt: skip
+    """Register every shape of ``shapes`` as an anchored geometry of ``scene_graph`` at its pose
+    at time ``t`` (grown by ``inflation`` [m], :meth:`ShapeSet.drake_shape`), with proximity
+    (and, with ``"illustration"`` in ``roles``, illustration) properties; returns the
+    ``(source_id, [geometry_id])``. The reference the compiled distances are checked
+    against."""
+    from pydrake.geometry import GeometryInstance, IllustrationProperties, ProximityProperties
+
+    source = scene_graph.RegisterSource(source_name)
+    ids = []
+    for i in range(len(shapes)):
+        inst = GeometryInstance(shapes.pose(i, t, inflation), shapes.drake_shape(i, inflation),
+                                shapes.labels[i])  # fmt: skip
+        if "proximity" in roles:
+            inst.set_proximity_properties(ProximityProperties())
+        if "illustration" in roles:
+            inst.set_illustration_properties(IllustrationProperties())
+        ids.append(scene_graph.RegisterAnchoredGeometry(source, inst))
+    return source, ids
+
+
+def shape_from_spec(spec, label: str = "obstacle"):
+    """``(kind, center, rotation, dims)`` of one scenario entry (a dict or an object with the
+    fields of :class:`tcbf_drake.scenario.Obstacle`); raises ``ValueError`` naming ``label``
+    and the field for a bad value."""
+    get = spec.get if isinstance(spec, dict) else lambda k, d=None: getattr(spec, k, d)
+    name = get("shape", "sphere") or "sphere"
+    if name not in SHAPE_NAMES:
+        raise ValueError(f"{label}.shape: expected one of {list(SHAPE_NAMES)}, got {name!r}")
+    kind = SHAPE_NAMES.index(name)
+
+    def positive(key, count=1):
+        value = get(key)
+        arr = np.asarray([] if value is None else value, dtype=float).reshape(-1)
+        if arr.shape != (count,) or not np.all(np.isfinite(arr)) or np.any(arr <= 0):
+            want = "a positive number" if count == 1 else f"{count} positive numbers"
+            raise ValueError(f"{label}.{key}: expected {want} [m] for a {name}, got {value!r}")
+        return arr
+
+    rpy = get("rpy_deg") or [0.0, 0.0, 0.0]
+    if kind == HALFSPACE:
+        normal = np.asarray(get("normal") or [], dtype=float).reshape(-1)
+        if normal.shape != (3,) or not np.all(np.isfinite(normal)):
+            raise ValueError(f"{label}.normal: expected 3 numbers, got {get('normal')!r}")
+        if abs(np.linalg.norm(normal) - 1.0) > 1e-6:
+            raise ValueError(
+                f"{label}.normal: expected a unit vector, got {normal.tolist()} (norm "
+                f"{np.linalg.norm(normal):.6g})"
+            )
+        point = get("point") or get("center")
+        return kind, np.asarray(point, dtype=float), rotation_to(normal), np.zeros(3)
+    Rm = _rpy_matrix(rpy)
+    center = np.asarray(get("center"), dtype=float)
+    if kind == SPHERE:
+        dims = np.array([positive("radius")[0], 0.0, 0.0])
+    elif kind == BOX:
+        dims = 0.5 * positive("size", 3)
+    elif kind in (CYLINDER, CAPSULE):
+        dims = np.array([positive("radius")[0], 0.5 * positive("length")[0], 0.0])
+    else:
+        dims = positive("radii", 3)
+    return kind, center, Rm, dims
