@@ -102,7 +102,8 @@ def plan_nominal(
     scenario: Scenario, params: QuadrotorParams | None = None, seed: int | None = None
 ) -> NominalPlan:
     """RRT* (seeded; memoized) then minimum snap, as in Sec. 4.3 (or the straight segment when
-    ``scenario.planner.algorithm == "straight"``)."""
+    ``scenario.planner.algorithm == "straight"``). RRT* avoids the static spheres and shapes
+    inflated by the body radius and ``planner.margin``; moving obstacles are the filter's."""
     params = params or scenario.vehicle_params()
     if scenario.planner.algorithm == "straight":
         waypoints = np.array([scenario.start, scenario.goal], dtype=float)
@@ -116,6 +117,7 @@ def plan_nominal(
         scenario.planner_radii(params),
         seed=scenario.seed if seed is None else seed,
         config=scenario.planner.planner(),
+        shapes=scenario.shape_set(params.body_radius + scenario.planner.margin, static_only=True),
     )
     return NominalPlan(waypoints, minimum_snap(waypoints, config=scenario.planner.minsnap()))
 
@@ -156,6 +158,7 @@ def make_transfer(
 def make_braking(scenario: Scenario, params: QuadrotorParams):
     """The ``braking`` formulation (:mod:`tcbf_drake.safety.braking`) on the scenario's
     inflated spheres, the floor and (with ``bounds.keep_inside``) the other faces of the box,
+    and its other shapes, static or moving (:meth:`~tcbf_drake.scenario.Scenario.shape_set`),
     each inflated by the body radius and ``filter.margin``; its ``ε`` is
     ``filter.braking.epsilon + disturbances.bound``."""
     sec, g = scenario.filter, scenario.filter.braking
@@ -172,6 +175,7 @@ def make_braking(scenario: Scenario, params: QuadrotorParams):
         k=g.k_brake,
         epsilon=g.epsilon + scenario.disturbances.bound,
         sigma=g.speed_smoothing,
+        shapes=scenario.shape_set(inflation),
     )
     thrust_set = braking_thrust_set(params, g, sec.rotor_floor, sec.max_tilt_deg)
     return BrakingFormulation(

@@ -90,7 +90,8 @@ def figure_barriers(scenario, nav, runs: dict, *, linthresh: float = 0.1):
             label=f"{name} flight: min_i b2,i",
         )
         true_c, infl_c = (
-            c.min(axis=1) for c in clearances(scenario, params, logs["state"][qs.P].T)
+            c.min(axis=1)
+            for c in clearances(scenario, params, logs["state"][qs.P].T, logs["state_t"])
         )
         ax[1].plot(
             logs["state_t"],

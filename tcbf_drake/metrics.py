@@ -26,18 +26,29 @@ LOSS_OF_CONTROL_TILT_DEG = 90.0
 INTERVENTION_EPS = 1e-9  # [input units] "the filter changed the input"
 
 
-def clearances(scenario, params, positions) -> tuple[np.ndarray, np.ndarray]:
-    """``(true, inflated)``, each (K, N): ``‖p_k − c_i‖ − r_i − r_B`` and ``‖p_k − c_i‖ − ρ_i``
-    for positions (K, 3) and the scenario's N obstacles (one column of +inf without any)."""
+def clearances(scenario, params, positions, times=None) -> tuple[np.ndarray, np.ndarray]:
+    """``(true, inflated)``, each (K, N): the body sphere's clearance ``sd_i(p_k) − r_B`` and
+    the inflated one ``sd_i(p_k) − r_B − margin`` for positions (K, 3) at ``times`` (K,; the
+    moving obstacles' time, default 0) and the scenario's N obstacles (one column of +inf
+    without any); ``sd_i`` is the signed distance to the true, un-inflated obstacle: the
+    static spheres first (``‖p − c_i‖ − r_i``), then the other shapes
+    (:meth:`~tcbf_drake.scenario.Scenario.shape_set`, the distances checked against Drake's
+    ``ComputeSignedDistanceToPoint`` in tests/test_shapes.py)."""
     p = np.asarray(positions, dtype=float).reshape(-1, 3)
-    if not len(scenario.centers):
+    true, infl = [], []
+    if len(scenario.centers):
+        dist = np.linalg.norm(p[:, None, :] - scenario.centers[None, :, :], axis=2)
+        true.append(dist - scenario.radii[None, :] - params.body_radius)
+        infl.append(dist - scenario.inflated_radii(params)[None, :])
+    shapes = scenario.shape_set(params.body_radius)
+    if len(shapes):
+        sd = shapes.distances(p, np.zeros(len(p)) if times is None else times)
+        true.append(sd)
+        infl.append(sd - scenario.filter.margin)
+    if not true:
         inf = np.full((len(p), 1), np.inf)
         return inf, inf.copy()
-    dist = np.linalg.norm(p[:, None, :] - scenario.centers[None, :, :], axis=2)
-    return (
-        dist - scenario.radii[None, :] - params.body_radius,
-        dist - scenario.inflated_radii(params)[None, :],
-    )
+    return np.hstack(true), np.hstack(infl)
 
 
 @dataclass(frozen=True)
@@ -149,7 +160,7 @@ class FlightMetrics:
         X, t = logs.state, logs.t("state")
         p = X[qs.P].T
         params = nav.params
-        clear_true, clear_infl = clearances(scenario, params, p)
+        clear_true, clear_infl = clearances(scenario, params, p, t)
         if not len(scenario.centers):
             b2 = np.full(len(t), np.inf)
         else:  # the witness block's b2, logged every tick (else computed from the states)

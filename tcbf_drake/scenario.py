@@ -7,7 +7,12 @@ Schema (metres, world frame, z up)::
     start: [1.0, 5.0, 2.0]
     goal: [9.0, 5.0, 2.0]
     obstacles:
-      - {center: [5.0, 5.0, 2.0], radius: 1.0}     # physical radius
+      - {center: [5.0, 5.0, 2.0], radius: 1.0}     # a sphere, its physical radius
+      # other convex shapes (braking formulation; Obstacle below):
+      - {shape: box, center: [3, 2, 1.5], size: [0.4, 3.0, 3.0], rpy_deg: [0, 0, 30]}
+      - {shape: cylinder, center: [6, 4, 1.5], radius: 0.3, length: 3.0}   # axis: local z
+      - {shape: halfspace, point: [0, 0, 3.5], normal: [0, 0, -1]}         # a ceiling
+      - {center: [5, 0, 2], radius: 0.3, velocity: [0, 1, 0]}              # moving
     duration: 20.0     # optional [s]; default: trajectory end + 3 s
     seed: 0            # optional planner seed
     # optional sections overriding defaults:
@@ -77,9 +82,56 @@ class Bounds:
 
 
 @dataclass
+class PathSection:
+    """A moving obstacle's piecewise-linear path: ``times`` [s] (increasing, at least 2) and
+    ``positions`` [m] (one centre per time); held at the ends."""
+
+    times: list[float] = field(default_factory=list)
+    positions: list[list[float]] = field(default_factory=list)
+
+
+@dataclass
 class Obstacle:
+    """One obstacle (:mod:`tcbf_drake.core.shapes`), physical sizes [m] (the filter inflates
+    them by the body radius and ``filter.margin``, the planner by the body radius and
+    ``planner.margin``).
+
+    ``shape``: ``sphere`` (``center``, ``radius``; the default), ``box`` (``center``, ``size``:
+    full edge lengths, ``rpy_deg``), ``cylinder`` and ``capsule`` (``center``, ``radius``,
+    ``length``: the axis, local z, of the cylinder or of the capsule's segment), ``ellipsoid``
+    (``center``, ``radii``: semi-axes), ``halfspace`` (``point`` on its plane, unit ``normal``
+    toward the free side). ``rpy_deg``: roll, pitch, yaw [deg] of the shape's frame.
+    Motion (any shape): a constant ``velocity`` [m/s], or a ``path``. Shapes other than a
+    static sphere are flown by the ``braking`` formulation (the default) only."""
+
     center: list[float] = field(default_factory=list)
     radius: float = 0.0
+    shape: str = "sphere"
+    size: list[float] = field(default_factory=list)
+    length: float = 0.0
+    radii: list[float] = field(default_factory=list)
+    rpy_deg: list[float] = field(default_factory=lambda: [0.0, 0.0, 0.0])
+    point: list[float] = field(default_factory=list)
+    normal: list[float] = field(default_factory=list)
+    velocity: list[float] = field(default_factory=lambda: [0.0, 0.0, 0.0])
+    path: Optional[PathSection] = None
+
+    @property
+    def static_sphere(self) -> bool:
+        """A sphere that does not move: what every formulation flies."""
+        return self.shape == "sphere" and not any(self.velocity) and self.path is None
+
+    def top(self) -> float:
+        """[m] An upper bound on the highest point of the obstacle at ``t = 0`` (a half-space:
+        its point's height)."""
+        if self.shape == "halfspace":
+            return float(self.point[2])
+        reach = {"sphere": self.radius, "box": 0.5 * float(np.linalg.norm(self.size or [0.0])),
+                 "cylinder": math.hypot(self.radius, 0.5 * self.length),
+                 "capsule": self.radius + 0.5 * self.length,
+                 "ellipsoid": max(self.radii or [0.0])}.get(self.shape, 0.0)  # fmt: skip
+        c = self.path.positions[0] if self.path is not None and self.path.positions else self.center
+        return float(c[2]) + float(reach)
 
 
 @dataclass
@@ -283,12 +335,48 @@ class Scenario:
 
     # -- derived quantities ----------------------------------------------------------------
     @property
+    def spheres(self) -> list[int]:
+        """Indices of the static spheres in ``obstacles`` (what :attr:`centers` and
+        :attr:`radii` hold, and every formulation flies)."""
+        return [i for i, o in enumerate(self.obstacles) if o.static_sphere]
+
+    @property
     def centers(self) -> np.ndarray:
-        return np.array([o.center for o in self.obstacles], dtype=float).reshape(-1, 3)
+        """(N, 3) the static spheres' centres [m] (the other shapes: :meth:`shape_set`)."""
+        return np.array(
+            [o.center for o in self.obstacles if o.static_sphere], dtype=float
+        ).reshape(-1, 3)
 
     @property
     def radii(self) -> np.ndarray:
-        return np.array([o.radius for o in self.obstacles], dtype=float)
+        """(N,) the static spheres' radii [m]."""
+        return np.array([o.radius for o in self.obstacles if o.static_sphere], dtype=float)
+
+    @property
+    def shape_indices(self) -> list[int]:
+        """Indices of the obstacles that are not static spheres (:meth:`shape_set`)."""
+        return [i for i, o in enumerate(self.obstacles) if not o.static_sphere]
+
+    def shape_set(self, inflation: float = 0.0, static_only: bool = False):
+        """The obstacles that are not static spheres as a
+        :class:`~tcbf_drake.core.shapes.ShapeSet` inflated by ``inflation`` [m] (with
+        ``static_only``, the static ones only: the planner's)."""
+        from tcbf_drake.core.shapes import ShapeSet, shape_from_spec
+
+        kinds, centers, rots, dims, vels, paths, labels = [], [], [], [], [], [], []
+        for i in self.shape_indices:
+            o = self.obstacles[i]
+            moving = any(o.velocity) or o.path is not None
+            if static_only and moving:
+                continue
+            kind, c, Rm, d = shape_from_spec(o, f"obstacles[{i}]")
+            kinds.append(kind), centers.append(c), rots.append(Rm), dims.append(d)
+            vels.append(o.velocity)
+            paths.append(None if o.path is None else (o.path.times, o.path.positions))
+            labels.append(f"obstacles[{i}]")
+        if not kinds:
+            return ShapeSet.empty()
+        return ShapeSet(kinds, centers, rots, dims, inflation, vels, paths, labels)
 
     def vehicle_params(self) -> QuadrotorParams:
         v = self.vehicle
@@ -439,11 +527,7 @@ def validate_scenario(s: Scenario) -> Scenario:
         raise ScenarioError(f"bounds: upper {s.bounds.upper} must exceed lower {s.bounds.lower}")
     start, goal = _vec3(s.start, "start"), _vec3(s.goal, "goal")
     for i, ob in enumerate(s.obstacles):
-        _vec3(ob.center, f"obstacles[{i}].center")
-        if not (np.isfinite(ob.radius) and 0 < ob.radius <= MAX_COORDINATE_M):
-            raise ScenarioError(
-                f"obstacles[{i}].radius: must be in (0, {MAX_COORDINATE_M:g}] m, got {ob.radius}"
-            )
+        _validate_obstacle(ob, f"obstacles[{i}]")
     if s.duration is not None:
         _finite_in(s.duration, "duration", 0.0, MAX_DURATION_S, unit=" s")
     if s.filter.solver not in SOLVERS:
@@ -534,15 +618,109 @@ def validate_scenario(s: Scenario) -> Scenario:
                     "filter.margin) of a face of the bounds box, which bounds.keep_inside "
                     "makes an obstacle; move it inward or set bounds.keep_inside: false"
                 )
-        if len(s.obstacles):
+        if len(s.centers):
             d = np.linalg.norm(s.centers - p, axis=1) - rho
-            i = int(np.argmin(d))
-            if d[i] <= 0:
+            j = int(np.argmin(d))
+            if d[j] <= 0:
+                i = s.spheres[j]
                 raise ScenarioError(
                     f"{label}: {p.tolist()} is inside inflated obstacle obstacles[{i}] "
-                    f"(center {s.obstacles[i].center}, inflated radius {rho[i]:.3f} m)"
+                    f"(center {s.obstacles[i].center}, inflated radius {rho[j]:.3f} m)"
                 )
+        shapes = s.shape_set(inflation)
+        if len(shapes):
+            d = shapes.distance(p, 0.0)
+            j = int(np.argmin(d))
+            if d[j] <= 0:
+                raise ScenarioError(
+                    f"{label}: {p.tolist()} is inside inflated obstacle {shapes.labels[j]} (a "
+                    f"{s.obstacles[s.shape_indices[j]].shape}, at t = 0; {-d[j]:.3f} m inside "
+                    "its shell of body radius + filter.margin)"
+                )
+    if s.shape_indices and s.filter.formulation != "braking":
+        i = s.shape_indices[0]
+        raise ScenarioError(
+            f"obstacles[{i}]: a {'moving ' if s.obstacles[i].shape == 'sphere' else ''}"
+            f"{s.obstacles[i].shape} is flown by the braking formulation only (the rows of "
+            f"{s.filter.formulation!r} are written for static spheres); use "
+            "filter: {formulation: braking} (the default)"
+        )
     return s
+
+
+#: The fields each shape reads (the others must keep their defaults: a typo is an error).
+SHAPE_FIELDS = {
+    "sphere": ("center", "radius"),
+    "box": ("center", "size", "rpy_deg"),
+    "cylinder": ("center", "radius", "length", "rpy_deg"),
+    "capsule": ("center", "radius", "length", "rpy_deg"),
+    "ellipsoid": ("center", "radii", "rpy_deg"),
+    "halfspace": ("point", "normal"),
+}
+#: Most path points a moving obstacle may have.
+MAX_PATH_POINTS = 1000
+
+
+def _validate_obstacle(ob, label: str) -> None:
+    """One obstacle entry (:class:`Obstacle`): its shape, the fields it uses and only those,
+    sizes in ``(0, MAX_COORDINATE_M]``, positions in range, a unit normal, the motion."""
+    from tcbf_drake.core.shapes import shape_from_spec
+
+    if not isinstance(ob.shape, str) or ob.shape not in SHAPE_FIELDS:
+        raise ScenarioError(
+            f"{label}.shape: expected one of {list(SHAPE_FIELDS)}, got {show(ob.shape)}"
+        )
+    defaults = Obstacle()
+    used = SHAPE_FIELDS[ob.shape]
+    for f in ("center", "radius", "size", "length", "radii", "rpy_deg", "point", "normal"):
+        if f not in used and getattr(ob, f) != getattr(defaults, f):
+            raise ScenarioError(
+                f"{label}.{f}: a {ob.shape} has no {f!r} (its fields: {', '.join(used)})"
+            )
+    if not (ob.path is not None and "center" in used):
+        _vec3(ob.point if ob.shape == "halfspace" else ob.center,
+              f"{label}.{'point' if ob.shape == 'halfspace' else 'center'}")  # fmt: skip
+    elif ob.center:
+        raise ScenarioError(f"{label}: give either center or path, not both")
+    for f in ("radius", "length"):
+        if f in used and not (
+            isinstance(getattr(ob, f), int | float)
+            and np.isfinite(getattr(ob, f))
+            and 0 < getattr(ob, f) <= MAX_COORDINATE_M
+        ):
+            raise ScenarioError(
+                f"{label}.{f}: must be in (0, {MAX_COORDINATE_M:g}] m, got {show(getattr(ob, f))}"
+            )
+    for f in ("size", "radii"):
+        if f in used:
+            arr = _vec3(getattr(ob, f), f"{label}.{f}")
+            if np.any(arr <= 0):
+                raise ScenarioError(f"{label}.{f}: every entry must be > 0 m, got {getattr(ob, f)}")
+    if "rpy_deg" in used:
+        _vec3(ob.rpy_deg, f"{label}.rpy_deg")
+    vel = _vec3(ob.velocity, f"{label}.velocity")
+    if np.any(np.abs(vel) > 1e3):
+        raise ScenarioError(f"{label}.velocity: every entry must be within ±1000 m/s, got "
+                            f"{ob.velocity}")  # fmt: skip
+    if ob.path is not None:
+        if any(vel):
+            raise ScenarioError(f"{label}: give either velocity or path, not both")
+        times = ob.path.times
+        if not (2 <= len(times) <= MAX_PATH_POINTS) or len(ob.path.positions) != len(times):
+            raise ScenarioError(
+                f"{label}.path: expected 2 to {MAX_PATH_POINTS} times and as many positions, "
+                f"got {len(times)} times and {len(ob.path.positions)} positions"
+            )
+        for k, t in enumerate(times):
+            _finite_in(t, f"{label}.path.times[{k}]", -MAX_DURATION_S, MAX_DURATION_S,
+                       lo_open=False, unit=" s")  # fmt: skip
+            _vec3(ob.path.positions[k], f"{label}.path.positions[{k}]")
+        if not all(b > a for a, b in zip(times, times[1:], strict=False)):
+            raise ScenarioError(f"{label}.path.times: must increase, got {times}")
+    try:
+        shape_from_spec(ob, label)
+    except ValueError as e:
+        raise ScenarioError(str(e)) from None
 
 
 def _validate_braking(s: Scenario, params) -> None:

@@ -347,7 +347,7 @@ def first_collision(scenario, params, logs: dict):
     from tcbf_drake.metrics import clearances
 
     t, p = logs["state_t"], logs["state"][qs.P].T
-    hit = np.flatnonzero(clearances(scenario, params, p)[0].min(axis=1) < 0.0)
+    hit = np.flatnonzero(clearances(scenario, params, p, t)[0].min(axis=1) < 0.0)
     return None if not len(hit) else (float(t[hit[0]]), p[hit[0]].copy())
 
 

@@ -1,11 +1,13 @@
 """The braking-distance barrier of Σ1 (the 3D double integrator) under *bounded* acceleration,
-for spheres and half-spaces, and its rows on the abstract input: the Σ1 half of the ``braking``
+for spheres, half-spaces and the convex shapes of :mod:`tcbf_drake.core.shapes` (boxes,
+cylinders, capsules, ellipsoids, half-spaces; static or moving), and its rows on the abstract input: the Σ1 half of the ``braking``
 formulation (:mod:`tcbf_drake.safety.braking`).
 
 **Barrier.** For an obstacle ``i`` with signed distance ``s_i(p)`` to its inflated surface and
 outward unit normal ``n_i = ∇s_i`` (a sphere: ``s = ‖p − c‖ − ρ``, ``n = (p − c)/‖p − c‖``; a
-half-space ``{nᵀp ≤ o}`` kept outside: ``s = nᵀp − o``, ``n`` constant), the approach speed
-``u_i = −n_i·v`` and its smooth positive part ``Q_i = ½(u_i + √(u_i² + σ²)) ≥ max(0, u_i)``
+half-space ``{nᵀp ≤ o}`` kept outside: ``s = nᵀp − o``, ``n`` constant; any other convex shape:
+its signed distance, :mod:`tcbf_drake.core.shapes`), the approach speed ``u_i = −n_i·v`` (for a
+moving shape, of the relative velocity ``v − v_o``) and its smooth positive part ``Q_i = ½(u_i + √(u_i² + σ²)) ≥ max(0, u_i)``
 (``σ`` [m/s] a small smoothing speed),
 
     b1_i(p, v) = s_i(p) − Q_i² / (2 a_b),                                          (B1)
@@ -18,7 +20,8 @@ no authority over ``a`` exactly where the vehicle sits on the boundary, and a 50
 chatters there between "no constraint" and "brake at ``a_b``" (measured: a vehicle stopped in a
 wedge of three spheres was pushed 0.9 m into one). With ``G_i = Q_i Q'_i = Q_i²/√(u_i² + σ²)``
 (``Q' = dQ/du``) and the curvature term ``κ_i = (‖v‖² − (n_i·v)²)/‖p − c‖ ≥ 0`` of a sphere
-(``v·ṅ``; 0 for a half-space), along ``v̇ = a``
+(``v·ṅ``; 0 for a half-space; for the other shapes ``(v − v_o)ᵀ H (v − v_o)``, (S1) of
+:mod:`tcbf_drake.core.shapes`), along ``v̇ = a``
 
     ḃ1_i = −u_i + (G_i / a_b)(n_i·a + κ_i).                                         (B2)
 
@@ -55,6 +58,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from tcbf_drake.core.shapes import ShapeSet
+
 
 class BrakingBarrier:
     """The braking-distance barriers (B1) of spheres and half-spaces and their rows (B3).
@@ -63,17 +68,21 @@ class BrakingBarrier:
         centers: (N, 3) sphere centres [m].  radii: (N,) inflated radii ``ρ_i`` [m] (> 0).
         normals: (P, 3) outward unit normals of the kept half-spaces ``nᵀp ≥ o`` (or ``None``).
         offsets: (P,) their offsets ``o`` [m] (the inflation already included).
+        shapes: a :class:`~tcbf_drake.core.shapes.ShapeSet` (its inflation included) of the
+            other obstacles, static or moving (or ``None``).
         a_brake: the braking budget ``a_b`` [m/s²] (> 0).
         k: the class-K gain of ``α(s) = k s`` [1/s] (> 0).
         epsilon: ``ε`` [m/s²] ≥ 0, the realisation bound compensated in the rows.
         sigma: ``σ`` [m/s] > 0, the smoothing speed of ``Q``.
 
-    The rows are ordered spheres first, then half-spaces.
+    The rows are ordered spheres first, then half-spaces, then shapes. ``t`` [s] (the
+    methods' last argument) is the time the moving shapes are at.
     """
 
     def __init__(
-        self, centers, radii, normals=None, offsets=None, *, a_brake, k, epsilon=0.0, sigma=0.2
-    ):
+        self, centers, radii, normals=None, offsets=None, *, a_brake, k, epsilon=0.0, sigma=0.2,
+        shapes=None,
+    ):  # fmt: skip
         c = np.asarray(centers, dtype=float).reshape(-1, 3)
         r = np.asarray(radii, dtype=float).reshape(-1)
         if len(r) != len(c):
@@ -100,6 +109,9 @@ class BrakingBarrier:
         self.normals, self.offsets = n, o
         self.a_brake, self.k, self.epsilon = float(a_brake), float(k), float(epsilon)
         self.sigma = float(sigma)
+        if shapes is None:
+            shapes = ShapeSet.empty()
+        self.shapes = shapes
 
     @property
     def num_spheres(self) -> int:
@@ -107,9 +119,14 @@ class BrakingBarrier:
 
     @property
     def num_rows(self) -> int:
-        return len(self.radii) + len(self.offsets)
+        return len(self.radii) + len(self.offsets) + len(self.shapes)
 
-    def geometry(self, p, v):
+    @property
+    def time_varying(self) -> bool:
+        """Whether the rows depend on time (a shape moves)."""
+        return self.shapes.moving
+
+    def geometry(self, p, v, t=0.0):
         """``(s, n, u, κ)`` per row at ``(p, v)``: signed distance [m], unit normal (rows, 3),
         approach speed ``u = −n·v`` [m/s], curvature term ``κ`` [m/s²] (B2)."""
         p, v = np.asarray(p, dtype=float), np.asarray(v, dtype=float)
@@ -124,6 +141,10 @@ class BrakingBarrier:
         n = np.vstack([ns, self.normals])
         u = -np.concatenate([vn_s, self.normals @ v])
         kappa = np.concatenate([kappa_s, np.zeros(len(self.offsets))])
+        if len(self.shapes):
+            s2, n2, u2, k2 = self.shapes.geometry(p, v, t)
+            s, n = np.concatenate([s, s2]), np.vstack([n, n2])
+            u, kappa = np.concatenate([u, u2]), np.concatenate([kappa, k2])
         return s, n, u, kappa
 
     def _smooth(self, u):
@@ -138,17 +159,17 @@ class BrakingBarrier:
         Q, _ = self._smooth(np.asarray(u, dtype=float))
         return Q * Q / (2.0 * self.a_brake)
 
-    def value(self, p, v):
+    def value(self, p, v, t=0.0):
         """``b1_i`` (B1) [m] per row."""
-        s, _, u, _ = self.geometry(p, v)
+        s, _, u, _ = self.geometry(p, v, t)
         Q, _ = self._smooth(u)
         return s - Q * Q / (2.0 * self.a_brake)
 
-    def rows(self, p, v, epsilon=None):
+    def rows(self, p, v, epsilon=None, t=0.0):
         """``(A, b, b1)`` of (B3) on the acceleration ``a`` [m/s²]: ``A`` (rows, 3), ``b``,
         ``b1`` (rows,); ``epsilon`` overrides the barrier's ``ε``."""
         eps = self.epsilon if epsilon is None else float(epsilon)
-        s, n, u, kappa = self.geometry(p, v)
+        s, n, u, kappa = self.geometry(p, v, t)
         Q, G = self._smooth(u)
         b1 = s - Q * Q / (2.0 * self.a_brake)
         A = G[:, None] * n
@@ -157,9 +178,9 @@ class BrakingBarrier:
             b = b + G * eps
         return A, b, b1
 
-    def time_derivative(self, p, v, a):
+    def time_derivative(self, p, v, a, t=0.0):
         """``ḃ1_i`` (B2) along ``v̇ = a`` [m/s] (the reference the rows are tested against)."""
-        _, n, u, kappa = self.geometry(p, v)
+        _, n, u, kappa = self.geometry(p, v, t)
         _, G = self._smooth(u)
         return -u + (G / self.a_brake) * (n @ np.asarray(a, dtype=float) + kappa)
 

@@ -301,6 +301,11 @@ class ShapeSet:
             self.centers[i] = pos[0]
         self._out = np.empty((K, 6))
 
+    @classmethod
+    def empty(cls) -> ShapeSet:
+        """No shapes."""
+        return cls(np.zeros(0), np.zeros((0, 3)), np.zeros((0, 3, 3)), np.zeros((0, 3)))
+
     def __len__(self) -> int:
         return len(self.kinds)
 
@@ -438,7 +443,11 @@ def shape_from_spec(spec, label: str = "obstacle"):
         point = get("point") or get("center")
         return kind, np.asarray(point, dtype=float), rotation_to(normal), np.zeros(3)
     Rm = _rpy_matrix(rpy)
-    center = np.asarray(get("center"), dtype=float)
+    center = get("center")
+    path = get("path")
+    if (center is None or len(center) == 0) and path is not None:  # a path gives the centre
+        center = path["positions"][0] if isinstance(path, dict) else path.positions[0]
+    center = np.asarray(center, dtype=float)
     if kind == SPHERE:
         dims = np.array([positive("radius")[0], 0.0, 0.0])
     elif kind == BOX:

@@ -1,9 +1,11 @@
-"""RRT* path planning among spherical obstacles (Sec. 4.3), with OMPL.
+"""RRT* path planning among spheres and convex shapes (Sec. 4.3), with OMPL.
 
-The planner runs OMPL's ``RRTstar`` (Karaman & Frazzoli 2011) in a box with spheres
-inflated by the vehicle's body radius plus a margin. Validity checks are exact for spheres:
-states by point-versus-sphere and motions by segment-versus-sphere distance, vectorized over
-obstacles with numpy.
+The planner runs OMPL's ``RRTstar`` (Karaman & Frazzoli 2011) in a box with spheres and the
+static shapes of :mod:`tcbf_drake.core.shapes`, inflated by the vehicle's body radius plus a
+margin. Validity checks are exact for spheres: states by point-versus-sphere and motions by
+segment-versus-sphere distance, vectorized over obstacles with numpy; for the shapes, states by
+their signed distance and motions by :func:`segment_shapes_clear` (conservative, from the
+distance's Lipschitz bound). Moving obstacles are not planned around: they are the filter's.
 
 Determinism: OMPL's global seed can be set only once per process, before any sampling.
 Each plan therefore runs in a fresh child interpreter
@@ -59,6 +61,33 @@ def path_clearance(path, centers, radii) -> float:
     )
 
 
+#: [m] The shortest piece :func:`segment_shapes_clear` splits a motion into.
+SEGMENT_RESOLUTION = 1e-3
+
+
+def segment_shapes_clear(a, b, shapes, resolution: float = SEGMENT_RESOLUTION) -> bool:
+    """Whether the whole segment ``ab`` lies outside every (inflated) shape of ``shapes`` (a
+    :class:`~tcbf_drake.core.shapes.ShapeSet`). A signed distance is 1-Lipschitz, so a piece
+    whose midpoint is farther than its half length from every shape is clear; others are
+    halved, down to ``resolution`` [m], below which a piece that is not proved clear counts
+    as a collision (conservative: never a path through a shape)."""
+    if not len(shapes):
+        return True
+    stack = [(np.asarray(a, dtype=float), np.asarray(b, dtype=float))]
+    while stack:
+        a, b = stack.pop()
+        mid, half = 0.5 * (a + b), 0.5 * float(np.linalg.norm(b - a))
+        d = float(shapes.distance(mid).min())
+        if d <= 0.0:
+            return False
+        if d > half:
+            continue
+        if half < resolution:
+            return False
+        stack += [(a, mid), (mid, b)]
+    return True
+
+
 @dataclass
 class PlannerConfig:
     """RRT* settings.
@@ -79,8 +108,9 @@ class PlannerConfig:
 
 
 def plan_rrt_star(
-    lower, upper, start, goal, centers, radii, seed: int = 0, config: PlannerConfig | None = None
-) -> np.ndarray:
+    lower, upper, start, goal, centers, radii, seed: int = 0, config: PlannerConfig | None = None,
+    shapes=None,
+) -> np.ndarray:  # fmt: skip
     """Plan a collision-free polyline from ``start`` to ``goal``.
 
     Args:
@@ -88,6 +118,8 @@ def plan_rrt_star(
         start, goal: (3,) [m]; must be valid.
         centers: (N, 3) sphere centres [m].  radii: (N,) *inflated* radii [m].
         seed: seed of the sampler.  config: :class:`PlannerConfig`.
+        shapes: a :class:`~tcbf_drake.core.shapes.ShapeSet` of static shapes, *inflated*
+            (or ``None``).
 
     Returns:
         Waypoints (K, 3) from ``start`` to ``goal`` (K ≥ 2).
@@ -103,9 +135,12 @@ def plan_rrt_star(
     centers = np.asarray(centers, float).reshape(-1, 3)
     radii = np.asarray(radii, float).reshape(-1)
     start, goal = np.asarray(start, float), np.asarray(goal, float)
+    shape_data = _shape_data(shapes)
 
     def point_valid(p):
         if np.any(p < lower) or np.any(p > upper):
+            return False
+        if shapes is not None and len(shapes) and float(shapes.distance(p).min()) <= 0.0:
             return False
         return len(centers) == 0 or bool(np.all(np.sum((centers - p) ** 2, axis=1) > radii**2))
 
@@ -123,6 +158,7 @@ def plan_rrt_star(
         goal.tobytes(),
         centers.tobytes(),
         radii.tobytes(),
+        json.dumps(shape_data),
         int(seed),
         repr(config),
     )
@@ -137,6 +173,7 @@ def plan_rrt_star(
             "goal": goal.tolist(),
             "centers": centers.tolist(),
             "radii": radii.tolist(),
+            "shapes": shape_data,
             "seed": int(seed),
             "config": dataclasses.asdict(config),
         }
@@ -190,10 +227,11 @@ def _child_main() -> None:
     centers = np.asarray(req["centers"], dtype=float).reshape(-1, 3)
     radii = np.asarray(req["radii"], dtype=float).reshape(-1)
     try:
+        shapes = _shapes_of(req.get("shapes"))
         reply = [
             True,
             _plan_with_ompl(
-                *args, centers, radii, int(req["seed"]), PlannerConfig(**req["config"])
+                *args, centers, radii, int(req["seed"]), PlannerConfig(**req["config"]), shapes
             ),
             LAST_STATS,
         ]
@@ -206,7 +244,27 @@ def _child_main() -> None:
     os._exit(0)  # skip interpreter teardown (nanobind reports OMPL's Python subclasses)
 
 
-def _plan_with_ompl(lower, upper, start, goal, centers, radii, seed, config):
+def _shape_data(shapes):
+    """A static :class:`~tcbf_drake.core.shapes.ShapeSet` as JSON-ready lists (or ``None``)."""
+    if shapes is None or not len(shapes):
+        return None
+    if shapes.moving:
+        raise ValueError("plan_rrt_star: the planner's shapes must be static")
+    return {"kinds": shapes.kinds.tolist(), "centers": shapes.centers.tolist(),
+            "rotations": shapes.rotations.tolist(), "dims": shapes.dims.tolist(),
+            "inflation": shapes.inflation.tolist()}  # fmt: skip
+
+
+def _shapes_of(data):
+    if not data:
+        return None
+    from tcbf_drake.core.shapes import ShapeSet
+
+    return ShapeSet(data["kinds"], data["centers"], data["rotations"], data["dims"],
+                    data["inflation"])  # fmt: skip
+
+
+def _plan_with_ompl(lower, upper, start, goal, centers, radii, seed, config, shapes=None):
     from ompl import base as ob
     from ompl import geometric as og
     from ompl import util as ou
@@ -216,6 +274,8 @@ def _plan_with_ompl(lower, upper, start, goal, centers, radii, seed, config):
 
     def point_valid(p):
         if np.any(p < lower) or np.any(p > upper):
+            return False
+        if shapes is not None and float(shapes.distance(p).min()) <= 0.0:
             return False
         return len(centers) == 0 or bool(np.all(np.sum((centers - p) ** 2, axis=1) > radii**2))
 
@@ -242,10 +302,12 @@ def _plan_with_ompl(lower, upper, start, goal, centers, radii, seed, config):
             super().__init__(si_)
 
         def checkMotion(self, s1, s2):
-            if len(centers) == 0:
-                return True
             a = np.array([s1[0], s1[1], s1[2]])
             b = np.array([s2[0], s2[1], s2[2]])
+            if shapes is not None and not segment_shapes_clear(a, b, shapes):
+                return False
+            if len(centers) == 0:
+                return True
             return bool(np.all(segment_sphere_clearance(a, b, centers, radii) > 0.0))
 
     validity, motion = Validity(si), Motion(si)

@@ -309,15 +309,27 @@ class BrakingFormulation:
         self._mix = np.asarray(mixer_matrix(params), dtype=float)
         self._cos_env = math.cos(math.radians(gn.tilt_envelope_deg))
         self._cos_tilt = math.cos(math.radians(self.thrust_set.max_tilt_deg))
+        self._now = 0.0  # the time of the rows (rows())
 
     @property
     def epsilon(self) -> float:
         return self.barrier.epsilon
 
     # -- the protocol of TcbfFilter ---------------------------------------------------------
-    def rows(self, x2):
-        """``(A, b, b1)`` (B3) at ``(p, v) = Π(x2) = x2[0:6]``."""
-        return self.barrier.rows(x2[0:3], x2[3:6])
+    @property
+    def time_varying(self) -> bool:
+        """Whether the rows depend on time (a moving obstacle): the filter passes ``t``."""
+        return self.barrier.time_varying
+
+    def rows(self, x2, t=None):
+        """``(A, b, b1)`` (B3) at ``(p, v) = Π(x2) = x2[0:6]`` and time ``t`` [s] (the moving
+        obstacles' time; ``None``: the time of the last call that gave one, so that the
+        tick's later calls, :meth:`realise` and :meth:`neutral_nominal`, see the same rows)."""
+        if t is None:
+            t = self._now
+        else:
+            self._now = float(t)
+        return self.barrier.rows(x2[0:3], x2[3:6], t=t)
 
     def nominal(self, x2, u_nom, a_nom=None):
         """The hint ``a_nom`` if given (finite), else the intent read off ``u_nom``."""
@@ -440,6 +452,7 @@ class BrakingFormulation:
                 np.ascontiguousarray(bar.radii, dtype=float),
                 np.ascontiguousarray(bar.normals, dtype=float).reshape(-1, 3),
                 np.ascontiguousarray(bar.offsets, dtype=float),
+                bar.shapes.kernel_data(),
                 bar.a_brake,
                 bar.k,
                 bar.epsilon,

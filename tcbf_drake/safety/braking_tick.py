@@ -17,6 +17,7 @@ import math
 import numpy as np
 
 from tcbf_drake import kernels
+from tcbf_drake.core.shapes import ShapeSet, shape_geometry
 from tcbf_drake.kernels import (
     TICK_DONE,
     TICK_GENERAL,
@@ -41,14 +42,24 @@ def _mv(M, a0, a1, a2):
 
 
 @_jit
-def braking_rows(x2, c, rho, pn, po, a_b, k, eps, sigma, A, b, b1):
-    """Rows (B3) of :class:`~tcbf_drake.core.braking.BrakingBarrier`: spheres ``(c, rho)``
-    then half-spaces ``(pn, po)``."""
+def braking_rows(x2, t, c, rho, pn, po, shp, a_b, k, eps, sigma, A, b, b1):
+    """Rows (B3) of :class:`~tcbf_drake.core.braking.BrakingBarrier`: spheres ``(c, rho)``,
+    half-spaces ``(pn, po)``, then the shapes ``shp`` (:meth:`~tcbf_drake.core.shapes.ShapeSet.
+    kernel_data`) at time ``t``."""
     vx, vy, vz = x2[3], x2[4], x2[5]
     vv = vx * vx + vy * vy + vz * vz
     N = c.shape[0]
-    for i in range(N + pn.shape[0]):
-        if i < N:
+    P = N + pn.shape[0]
+    K = shp[0].shape[0]
+    geo = np.empty((K, 6))
+    if K:
+        shape_geometry(x2[0:3], x2[3:6], t, shp[0], shp[1], shp[2], shp[3], shp[4], shp[5],
+                       shp[6], shp[7], shp[8], geo)  # fmt: skip
+    for i in range(P + K):
+        if i >= P:
+            j = i - P
+            s, n0, n1, n2, vn, kap = geo[j, 0], geo[j, 1], geo[j, 2], geo[j, 3], -geo[j, 4], geo[j, 5]
+        elif i < N:
             d0, d1, d2 = x2[0] - c[i, 0], x2[1] - c[i, 1], x2[2] - c[i, 2]
             nd = math.sqrt(d0 * d0 + d1 * d1 + d2 * d2)
             if nd > 0.0:
@@ -212,7 +223,8 @@ def _envelope(x2, J, Jinv, cos_env, rate_env, k, C, d):
 
 @_jit
 def braking_tick(
-    x2, u_nom, a_in, has_a, mem, c, rho, pn, po, a_b, k, eps, sigma, G, h, center, reach, kappa,
+    x2, u_nom, a_in, has_a, mem, t, c, rho, pn, po, shp, a_b, k, eps, sigma, G, h, center, reach,
+    kappa,
     beta, max_step, m, g, J, Jinv, kR, kW, cap, ff, dt, f_lo, f_hi, rise, fall, tau, cos_tilt,
     cos_env, rate_env, k_env, Minv, w2_lo, w2_hi, obs, d_cap, f_max, kf, row_cos, tol, V, prune,
     full,
@@ -231,7 +243,7 @@ def braking_tick(
         wn[0], wn[1], wn[2] = a_in[0], a_in[1], a_in[2]
     else:
         _intent(x2, u_nom, m, g, J, Jinv, tau, cos_tilt, wn)
-    braking_rows(x2, c, rho, pn, po, a_b, k, eps, sigma, A, b, b1)
+    braking_rows(x2, t, c, rho, pn, po, shp, a_b, k, eps, sigma, A, b, b1)
     total = u_sum + wn[0] + wn[1] + wn[2] + mem[0] + mem[1] + mem[2] + mem[3]
     for i in range(x2.shape[0]):
         total += x2[i]
@@ -392,7 +404,8 @@ def warm_up() -> None:
     pn, po = np.array([[0.0, 0.0, 1.0]]), np.zeros(1)
     G, h = np.ones((2, 3)), np.ones(2)
     braking_tick(
-        x, np.ones(4), np.zeros(3), True, np.zeros(17), c, rho, pn, po, 3.0, 2.0, 1.0, 0.2, G,
+        x, np.ones(4), np.zeros(3), True, np.zeros(17), 0.0, c, rho, pn, po,
+        ShapeSet.empty().kernel_data(), 3.0, 2.0, 1.0, 0.2, G,
         h, np.zeros(3), np.ones(3), 0.5, 1.0, 0.1, 0.5, 9.81, J, J, 300.0, 35.0, 5.0, 0.04, 0.002,
         1.0, 40.0, 0.2, 0.01, 0.1, 0.7, 0.5, 15.0, 20.0, np.eye(4), 0.1, 2.0, 0.02, 19.6,
         50.0, np.ones(4), 0.34, 1e-6, np.ones((3, 3)), True, True, np.zeros((2, 3)), np.zeros(2),

@@ -312,6 +312,8 @@ class TcbfFilter(LeafSystem):
         self._solver, self._opts = _solver_and_options(self.config.solver)
         self._active_set = self.config.solver == "active_set"
         self._with_correction = hasattr(form, "rows_and_correction")
+        # formulations whose rows depend on time (moving obstacles) get it as ``rows(x2, t=t)``
+        self._timed = bool(getattr(form, "time_varying", False))
         # rows of the QP: the N barrier rows, and up to N tangent cuts per round
         self._row_capacity = N * (1 + MAX_CUT_ROUNDS) if self._with_correction else N
         self._hard = _Qp(m, self._row_capacity, self.G, self.h)
@@ -480,7 +482,7 @@ class TcbfFilter(LeafSystem):
         ok = u is not None and bool(np.all(np.isfinite(u))) and self._residual(A, b, u) <= tol
         return u, ok
 
-    def _run_fused(self, x2, u_nom, a_nom, memory=None):
+    def _run_fused(self, x2, u_nom, a_nom, memory=None, t=0.0):
         """The compiled whole tick (:func:`tcbf_drake.kernels.acceleration_tick`,
         :func:`~tcbf_drake.kernels.paper_tick` or
         :func:`~tcbf_drake.safety.braking_tick.braking_tick`): ``(u_safe,
@@ -498,7 +500,7 @@ class TcbfFilter(LeafSystem):
         if kind == "braking":
             mem = self.formulation.initial_memory if memory is None else memory
             mem = np.array(mem, dtype=float)  # writable: a read-only array is another Numba type
-            code = braking_tick(x2, u_nom, a, has_a, mem, *args, *self._work, u, tel)
+            code = braking_tick(x2, u_nom, a, has_a, mem, float(t), *args, *self._work, u, tel)
         else:
             code = kernels.acceleration_tick(x2, u_nom, a, has_a, *args, *self._work, u, tel)
         return (u, tel) if code == kernels.TICK_DONE else None
@@ -630,7 +632,7 @@ class TcbfFilter(LeafSystem):
             return w
         return u_nom_finite if self.m == self.m2 else np.zeros(self.m)
 
-    def _tick(self, x2, u_nom, a_nom, u_prev, memory=None) -> tuple:
+    def _tick(self, x2, u_nom, a_nom, u_prev, memory=None, t=0.0) -> tuple:
         """One tick: ``(u_safe, status, slack, min_b2, active_rows, intervention,
         u_nom_sampled, b2, qp_solution, realisation_error, memory)`` (see :meth:`filter`;
         ``memory`` is ``None`` for formulations without one)."""
@@ -652,6 +654,8 @@ class TcbfFilter(LeafSystem):
                 args = (x2, form.initial_input if u_prev is None else np.asarray(u_prev, float))
             if self._with_correction:
                 A, b, b2, correction = form.rows_and_correction(*args)
+            elif self._timed:
+                A, b, b2 = form.rows(*args, t=t)
             else:
                 A, b, b2 = form.rows(*args)
             # one reduction: a sum is finite iff every term is (or overflows, → fallback)
@@ -807,22 +811,23 @@ class TcbfFilter(LeafSystem):
         )
 
     def step(
-        self, x2, u_nom, a_nom=None, u_prev=None, memory=None
+        self, x2, u_nom, a_nom=None, u_prev=None, memory=None, t=0.0
     ) -> tuple[np.ndarray, np.ndarray]:
         """One tick: ``(u_safe, telemetry)``, the latter in :attr:`telemetry_layout` order (what
         the discrete update writes). The compiled whole tick when it applies (the nominal
         passes, or the hard stage solves the QP), else the general path :meth:`_tick`.
         ``memory``: the formulation's memory from the previous tick (the ``memory`` entry of
-        the previous telemetry; ``None``: its ``initial_memory``)."""
+        the previous telemetry; ``None``: its ``initial_memory``). ``t`` [s]: the time, for
+        formulations whose rows move (``time_varying``; the others ignore it)."""
         if type(x2) is not np.ndarray or x2.dtype != float:
             x2 = np.asarray(x2, dtype=float)
         if type(u_nom) is not np.ndarray or u_nom.dtype != float:
             u_nom = np.asarray(u_nom, dtype=float)
         if self._fused is not None and x2.shape == (self.formulation.num_x2,):
-            done = self._run_fused(x2, u_nom, a_nom, memory)
+            done = self._run_fused(x2, u_nom, a_nom, memory, t)
             if done is not None:
                 return done
-        out = self._tick(x2, u_nom, a_nom, u_prev, memory)
+        out = self._tick(x2, u_nom, a_nom, u_prev, memory, t)
         t = np.empty(self._telemetry_size)
         t[0:5] = out[1:6]
         L = self.telemetry_layout
@@ -834,7 +839,7 @@ class TcbfFilter(LeafSystem):
             t[L["memory"]] = out[10]
         return out[0], t
 
-    def filter(self, x2, u_nom, a_nom=None, u_prev=None, memory=None) -> dict:
+    def filter(self, x2, u_nom, a_nom=None, u_prev=None, memory=None, t=0.0) -> dict:
         """Run one tick of the filter (:meth:`step`); returns a dict with the output values
         (all finite): ``u_safe`` and the :attr:`telemetry_layout` entries (scalars as floats).
 
@@ -842,12 +847,12 @@ class TcbfFilter(LeafSystem):
         ``None`` lets the formulation derive it from ``u_nom``). ``u_prev``: the input applied
         at the previous tick, for formulations with ``uses_previous_input`` (``None``: their
         ``initial_input``; ignored by the others)."""
-        u, t = self.step(x2, u_nom, a_nom, u_prev, memory)
+        u, tel = self.step(x2, u_nom, a_nom, u_prev, memory, t)
         out = {"u_safe": u}
         vectors = ("b2", "u_nom_sampled", "qp_solution", "memory")
         for name, sl in self.telemetry_layout.items():
             out[name] = (
-                float(t[sl][0]) if sl.stop - sl.start == 1 and name not in vectors else t[sl]
+                float(tel[sl][0]) if sl.stop - sl.start == 1 and name not in vectors else tel[sl]
             )
         return out
 
@@ -861,8 +866,9 @@ class TcbfFilter(LeafSystem):
             memory = context.get_discrete_state(self._t_group).value()[
                 self.telemetry_layout["memory"]
             ]
-        u, t = self.step(
-            self._state.Eval(context), self._u_nom.Eval(context), a_nom, u_prev, memory
+        u, tel = self.step(
+            self._state.Eval(context), self._u_nom.Eval(context), a_nom, u_prev, memory,
+            context.get_time(),
         )
         discrete_state.get_mutable_vector(self._u_group).SetFromVector(u)
-        discrete_state.get_mutable_vector(self._t_group).SetFromVector(t)
+        discrete_state.get_mutable_vector(self._t_group).SetFromVector(tel)
