@@ -911,6 +911,15 @@ def load_scenario(path) -> Scenario:
     return validate_scenario(scenario)
 
 
+def shipped_names(spheres_only: bool = False) -> tuple[str, ...]:
+    """The shipped scenarios' names, sorted; with ``spheres_only``, those whose obstacles are
+    all static spheres (what every formulation flies; the others need ``braking``)."""
+    names = sorted(q.stem for q in scenarios_dir().glob("*.yaml"))
+    if spheres_only:
+        names = [n for n in names if not load_scenario(n).shape_indices]
+    return tuple(names)
+
+
 def default_scenario_path() -> Path:
     """The default scenario, ``models/scenarios/forest_demo.yaml``."""
     return scenarios_dir() / "forest_demo.yaml"

@@ -36,6 +36,7 @@ import numpy as np
 from pydrake.geometry import Box, Cylinder, Meshcat, MeshcatParams, Rgba, Sphere
 from pydrake.math import RigidTransform, RotationMatrix
 
+from tcbf_drake.core.shapes import HALFSPACE
 from tcbf_drake.metrics import STATUS_NAMES, tick_status
 from tcbf_drake.quadrotor import state as qs
 
@@ -47,6 +48,10 @@ ORANGE = Rgba(1.0, 0.5, 0.0, 1.0)
 PURPLE_BODY = Rgba(0.55, 0.0, 0.85, 0.25)
 MAGENTA = Rgba(1.0, 0.0, 1.0, 0.9)
 SHELL = Rgba(0.0, 0.75, 0.85, 0.22)
+#: A half-space (a ceiling, a wall of infinite extent) and its shell: faint, the camera often
+#: looks through them.
+PLANE = Rgba(0.85, 0.1, 0.1, 0.12)
+PLANE_SHELL = Rgba(0.0, 0.75, 0.85, 0.06)
 START = Rgba(0.0, 0.55, 1.0, 1.0)
 GOAL = Rgba(0.0, 0.45, 0.1, 1.0)
 COMMANDED = Rgba(0.1, 0.3, 1.0, 1.0)
@@ -266,6 +271,8 @@ def frame_camera(meshcat: Meshcat, scenario, points=()) -> None:
     pts += [
         c + s * r for c, r in zip(scenario.centers, scenario.radii, strict=True) for s in (-1, 1)
     ]
+    shapes = scenario.shape_set()
+    pts += [c for c, k in zip(shapes.center_at(0.0), shapes.kinds, strict=True) if k != HALFSPACE]
     pts += list(np.asarray(points, float).reshape(-1, 3))
     pts = np.array(pts)
     lo, hi = pts.min(axis=0), pts.max(axis=0)
@@ -311,6 +318,7 @@ def draw_scene(
         # both are translucent and share a centre: draw each shell after its obstacle, or the
         # shell's depth hides the obstacle (three.js sorts equal depths arbitrarily)
         meshcat.SetProperty(f"{path}/<object>", "renderOrder", 1.0)
+    draw_shapes(meshcat, scenario, params.body_radius + scenario.filter.margin)
     meshcat.SetObject(LEGEND["start"], Box(0.2, 0.2, 0.2), START)
     meshcat.SetTransform(LEGEND["start"], RigidTransform(np.asarray(scenario.start, float)))
     meshcat.SetObject(LEGEND["goal"], Sphere(0.15), GOAL)
@@ -329,6 +337,68 @@ def draw_scene(
         for item in _flight_marks(scenario, nav, runs, style):
             meshcat.SetObject(item.path, item.shape, item.rgba)
             meshcat.SetTransform(item.path, RigidTransform(item.position))
+
+
+def _shape_paths(scenario):
+    """``[(obstacle index, obstacle path, shell path)]`` of the shapes (:func:`draw_shapes`)."""
+    return [(i, f"{LEGEND['obstacles']}/shape_{i}", f"{LEGEND['shells']}/shape_{i}")
+            for i in scenario.shape_indices]  # fmt: skip
+
+
+def _halfspace_slab(scenario, shapes, j, inflation):
+    """``(Box, RigidTransform)`` drawing half-space ``j`` (grown by ``inflation``) as a thin
+    square slab through the bounds box: its plane, seen from the free side."""
+    lo, hi = np.asarray(scenario.bounds.lower, float), np.asarray(scenario.bounds.upper, float)
+    side = float(np.linalg.norm(hi - lo))
+    X = shapes.pose(j, 0.0, inflation)
+    n = X.rotation().matrix()[:, 2]
+    mid = 0.5 * (lo + hi)
+    foot = mid - float(n @ (mid - X.translation())) * n  # the box's middle, onto the plane
+    thick = 0.01
+    return Box(side, side, thick), RigidTransform(X.rotation(), foot - 0.5 * thick * n)
+
+
+def draw_shapes(meshcat: Meshcat, scenario, inflation: float) -> None:
+    """Draw the scenario's shapes other than static spheres (:meth:`~tcbf_drake.scenario.
+    Scenario.shape_set`) in red and their shells grown by ``inflation`` [m] in translucent
+    cyan, at ``t = 0``, each under a frame whose translation :func:`animate_flights` moves for
+    moving obstacles (its child ``shape`` holds the rotation). A half-space is drawn as a thin
+    slab across the bounds box (the shell: its plane moved by ``inflation``)."""
+    shapes = scenario.shape_set()
+    for j, (_, path, shell) in enumerate(_shape_paths(scenario)):
+        centre = shapes.center_at(0.0)[j]
+        for where, grow, rgba in ((path, 0.0, RED), (shell, inflation, SHELL)):
+            if shapes.kinds[j] == HALFSPACE:
+                shape, X = _halfspace_slab(scenario, shapes, j, grow)
+                meshcat.SetObject(f"{where}/shape", shape, PLANE if rgba is RED else PLANE_SHELL)
+                meshcat.SetTransform(f"{where}/shape", X)
+                continue
+            meshcat.SetObject(f"{where}/shape", shapes.drake_shape(j, grow), rgba)
+            meshcat.SetTransform(f"{where}/shape", RigidTransform(RotationMatrix(
+                shapes.rotations[j])))  # fmt: skip
+            meshcat.SetTransform(where, RigidTransform(centre))
+        meshcat.SetProperty(f"{shell}/shape/<object>", "renderOrder", 1.0)
+
+
+def animate_obstacles(animation, scenario, t) -> int:
+    """Move the moving shapes of :func:`draw_shapes` in ``animation`` at the times ``t``
+    (e.g. the flight's sample times); returns the number of moving obstacles."""
+    shapes = scenario.shape_set()
+    moving = [j for j in range(len(shapes))
+              if shapes.path_counts[j] or np.any(shapes.velocities[j])]  # fmt: skip
+    if not moving:
+        return 0
+    t = np.asarray(t, dtype=float)
+    centres = np.array([shapes.center_at(x) for x in t])  # (T, K, 3)
+    paths = _shape_paths(scenario)
+    for j in moving:
+        _, path, shell = paths[j]
+        P = centres[:, j, :]
+        if shapes.kinds[j] == HALFSPACE:  # the slab's frame is at the plane's point: move it
+            P = P - centres[0, j, :]
+        for where in (path, shell):
+            _animate_positions(animation, where, t, P)
+    return len(moving)
 
 
 # -- the flights' marks --------------------------------------------------------------------------
@@ -445,6 +515,10 @@ def animate_flights(meshcat: Meshcat, animation, scenario, nav, runs: dict, styl
     style = style or ReplayStyle()
     drawn = {}
     frame = animation.frame
+    run = runs.get("filtered") or next(iter(runs.values()))
+    moved = animate_obstacles(animation, scenario, run.logs["state_t"])
+    if moved:
+        drawn["moving_obstacles"] = moved
     for item in _flight_marks(scenario, nav, runs, style):
         meshcat.SetObject(item.path, item.shape, item.rgba)
         meshcat.SetTransform(item.path, RigidTransform(item.position))
@@ -505,7 +579,8 @@ def animate_vehicle(meshcat, animation, path, logs, rgba, params, body_alpha=0.3
 def pin_height(scenario) -> float:
     """[m] a pin's length: from the start's height to 0.3 m above the tallest obstacle, at
     least 0.5 m and at most the box's height."""
-    top = max((o.center[2] + o.radius for o in scenario.obstacles), default=scenario.start[2])
+    top = max((o.top() for o in scenario.obstacles if o.shape != "halfspace"),
+              default=scenario.start[2])  # fmt: skip
     box = float(scenario.bounds.upper[2] - scenario.bounds.lower[2])
     return float(min(box, max(0.5, top + 0.3 - scenario.start[2])))
 

@@ -14,12 +14,11 @@ import numpy as np
 import pytest
 
 from tcbf_drake.flight import GOAL_TOLERANCE, fly_both
-from tcbf_drake.resources import scenarios_dir
-from tcbf_drake.scenario import load_scenario
+from tcbf_drake.scenario import load_scenario, shipped_names
 
 pytestmark = pytest.mark.slow
 
-SCENARIOS = tuple(sorted(p.stem for p in scenarios_dir().glob("*.yaml")))
+SCENARIOS = shipped_names(spheres_only=True)  # its rows are for static spheres
 STRAIGHT = tuple(n for n in SCENARIOS if load_scenario(n).planner.algorithm == "straight")
 
 _CACHE: dict = {}

@@ -16,12 +16,11 @@ import numpy as np
 import pytest
 
 from tcbf_drake.flight import GOAL_TOLERANCE, fly
-from tcbf_drake.resources import scenarios_dir
-from tcbf_drake.scenario import load_scenario
+from tcbf_drake.scenario import load_scenario, shipped_names
 
 pytestmark = pytest.mark.slow
 
-SCENARIOS = tuple(sorted(p.stem for p in scenarios_dir().glob("*.yaml")))
+SCENARIOS = shipped_names(spheres_only=True)  # its rows are for static spheres
 #: Known limitations of the backstep formulation (README, "Known limitations"): safe, but the
 #: vehicle does not reach the goal within the scenario's duration.
 STOPS_SHORT = {"forest_d", "overhang"}

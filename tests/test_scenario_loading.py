@@ -52,6 +52,14 @@ SHIPPED = (
     "straight_sphere_below",
     "straight_offset_head_on",
     "straight_wall",
+    "shapes_poles",
+    "shapes_capsules",
+    "shapes_low_ceiling",
+    "shapes_ellipsoid",
+    "shapes_doorway",
+    "moving_crossing",
+    "moving_door",
+    "moving_head_on",
 )
 
 
