@@ -617,7 +617,8 @@ def braking_rows(scenario: Scenario, params: QuadrotorParams, input_set: str, *,
         sc.filter.braking = dataclasses.replace(sc.filter.braking, thrust_floor=float(rotor_floor))
     form = make_braking(sc, params)
     bar = form.barrier
-    N, P = bar.num_spheres, len(bar.offsets)
+    N, P, K = bar.num_spheres, len(bar.offsets), len(bar.shapes)
+    shapes = bar.shapes
     lo = np.asarray(scenario.bounds.lower, dtype=float)
     hi = np.asarray(scenario.bounds.upper, dtype=float)
 
@@ -630,6 +631,15 @@ def braking_rows(scenario: Scenario, params: QuadrotorParams, input_set: str, *,
         s = bar.braking_distance(-(n * v).sum(axis=1))
         return bar.centers[i] + (bar.radii[i] + s)[:, None] * n
 
+    def on_shape(j, p, v):
+        """``p`` (3,) moved onto ``b1 = 0`` of shape ``j`` along its normal (``None`` inside
+        the un-inflated shape, where the normal ray does not reach the surface)."""
+        sd, n, _, _ = shapes.geometry(p, v)
+        if sd[j] <= -shapes.inflation[j]:
+            return None
+        u = -float(n[j] @ (v - shapes.velocities[j]))
+        return p + (float(bar.braking_distance(u)) - sd[j]) * n[j]
+
     def sample(count, rng, box):
         safe_only = box.get("safe_only", True)
         parts, have = [], 0
@@ -638,12 +648,19 @@ def braking_rows(scenario: Scenario, params: QuadrotorParams, input_set: str, *,
             spd, tlt, rte = box["speed_max"], box["tilt_max_deg"], box["rate_max"]
             X, _ = _draw(rng, np.zeros((1, 3)), np.ones(1), 1.0, [], batch, spd, tlt, rte,
                          0.0, 0.0, 0.0)  # fmt: skip
-            obst = rng.integers(N + P, size=batch)
+            obst = rng.integers(N + P + K, size=batch)
             dirs = _unit_vectors(rng, batch)
             v = X[:, qs.V]
+            keep_shape = np.ones(batch, dtype=bool)
             for i in np.unique(obst):
                 sel = obst == i
-                if i < N:
+                if i >= N + P:
+                    for k in np.flatnonzero(sel):
+                        p = on_shape(i - N - P, rng.uniform(lo, hi), v[k])
+                        keep_shape[k] = p is not None
+                        if p is not None:
+                            X[k, 0:3] = p
+                elif i < N:
                     X[sel, 0:3] = place(i, dirs[sel], v[sel])
                 else:  # a kept half-space n·p ≥ o: a point of the box at n·p = o + s
                     nrm = bar.normals[i - N]
@@ -651,7 +668,7 @@ def braking_rows(scenario: Scenario, params: QuadrotorParams, input_set: str, *,
                     s = bar.braking_distance(-(v[sel] @ nrm))
                     p += (bar.offsets[i - N] + s - p @ nrm)[:, None] * nrm
                     X[sel, 0:3] = p
-            keep = np.ones(batch, dtype=bool)
+            keep = keep_shape.copy()
             if safe_only:
                 b1 = np.array([bar.value(x[0:3], x[3:6]) for x in X])
                 b1[np.arange(batch), obst] = 0.0
@@ -687,7 +704,12 @@ def braking_rows(scenario: Scenario, params: QuadrotorParams, input_set: str, *,
                 v = v * (self.speed_max / sp)
             x = x0.copy()
             x[3:6] = v
-            if i < N:
+            if i >= N + P:
+                p = on_shape(i - N - P, np.clip(x0[0:3] + z[0:3], lo, hi), v)
+                if p is None:
+                    return None
+                x[0:3] = p
+            elif i < N:
                 n = x0[0:3] - bar.centers[i]
                 n = n / np.linalg.norm(n) + z[0:3]
                 n = n / np.linalg.norm(n)
@@ -714,7 +736,9 @@ def braking_rows(scenario: Scenario, params: QuadrotorParams, input_set: str, *,
         "epsilon_braking": bar.epsilon,
         "k_brake": bar.k,
         "inscribed_radius": form.inscribed_radius,
-        "rows": {"spheres": N, "half_spaces": P},
+        "rows": {"spheres": N, "half_spaces": P, "shapes": K}
+        if K
+        else {"spheres": N, "half_spaces": P},
     }
     G = h = None
     if input_set == "rotor":
@@ -756,7 +780,7 @@ def _describe_state(x, scenario, params, row, k_b1):
     """Readable numbers of a state for the report (obstacle ``row``'s d, b1, angle)."""
     x = np.asarray(x, dtype=float)
     p, v = x[qs.P], x[qs.V]
-    if row >= len(scenario.centers):  # a half-space row (the floor): its own numbers
+    if row >= len(scenario.centers):  # a half-space (the floor) or shape row: its own numbers
         R = x[qs.R].reshape(3, 3)
         return {
             "obstacle": int(row),
@@ -937,7 +961,7 @@ def format_report(doc: dict) -> str:
             f"  worst sample: margin {_fmt_margin(w['margin'])} on row {w['row']} "
             f"(sample {w['index']}), angle {w['angle_deg']:.2f} deg, tilt {w['tilt_deg']:.2f} deg, "
             f"|v| {w['speed']:.3f} m/s"
-            + (f", b1 {w['b1']:.2e}" if "b1" in w else ", a half-space row"),
+            + (f", b1 {w['b1']:.2e}" if "b1" in w else ", a half-space or shape row"),
             f"    p {_fmt_vec(w['p'])}  v {_fmt_vec(w['v'])}  Omega {_fmt_vec(w['Omega'])}",
             f"    R e3 {_fmt_vec(np.asarray(w['R'])[:, 2])}"
             + (
@@ -967,7 +991,7 @@ def format_report(doc: dict) -> str:
             f"  falsifier: {fz['starts']} descents, {fz['evaluations']} evaluations: margin "
             f"{_fmt_margin(fz['margin'])} on row {fz['row']} ({word} the sampled worst), angle "
             f"{fz['angle_deg']:.2f} deg, tilt {fz['tilt_deg']:.2f} deg"
-            + (f", b1 {fz['b1']:.2e}" if "b1" in fz else ", a half-space row")
+            + (f", b1 {fz['b1']:.2e}" if "b1" in fz else ", a half-space or shape row")
         )
     lines.append("  result: " + ("VIOLATED" if doc["violated"] else "no violation found"))
     return "\n".join(lines)

@@ -12,8 +12,9 @@ Why: a tick of the default flight is ~30 Python callbacks' worth of small-array 
 nanoseconds and what remains is the callback itself (``python -m benchmarks.flight_profile``).
 
 Kernels compile on first use (≈ 0.5 s each) and are cached on disk (Numba's cache, in
-``NUMBA_CACHE_DIR``; this module sets it to ``~/.cache/tcbf_drake/numba`` when unset, so that
-nothing is written next to the sources).
+``NUMBA_CACHE_DIR``; this module sets it to ``~/.cache/tcbf_drake/numba/<digest>`` when unset,
+so that nothing is written next to the sources, and a folder per digest of the sources, so that
+an edit of a called kernel's module is never served from a stale cache).
 """
 
 from __future__ import annotations
@@ -26,10 +27,30 @@ from pathlib import Path
 import numpy as np
 
 
+def _sources_digest() -> str:
+    """A digest of the package's Python sources. Numba's cache checks only the file that
+    defines a compiled function, not the files of the compiled functions it calls (a tick in
+    ``safety/braking_tick.py`` inlines the distances of ``core/shapes.py``): so the cache lives
+    in a folder per digest, and any edit of any source starts a fresh cache."""
+    import hashlib
+
+    root = Path(__file__).resolve().parent
+    h = hashlib.sha256()
+    for path in sorted(root.rglob("*.py")):
+        try:
+            h.update(str(path.relative_to(root)).encode())
+            h.update(path.read_bytes())
+        except OSError:
+            continue
+    return h.hexdigest()[:16]
+
+
 def _cache_dir() -> str:
-    """``~/.cache/tcbf_drake/numba``, or a temporary folder when that is not writable."""
+    """``~/.cache/tcbf_drake/numba/<digest of the sources>``, or a temporary folder when that
+    is not writable."""
+    digest = _sources_digest()
     for base in (Path.home() / ".cache", Path(tempfile.gettempdir())):
-        path = base / "tcbf_drake" / "numba"
+        path = base / "tcbf_drake" / "numba" / digest
         try:
             path.mkdir(parents=True, exist_ok=True)
             if os.access(path, os.W_OK):

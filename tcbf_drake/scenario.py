@@ -343,9 +343,9 @@ class Scenario:
     @property
     def centers(self) -> np.ndarray:
         """(N, 3) the static spheres' centres [m] (the other shapes: :meth:`shape_set`)."""
-        return np.array(
-            [o.center for o in self.obstacles if o.static_sphere], dtype=float
-        ).reshape(-1, 3)
+        return np.array([o.center for o in self.obstacles if o.static_sphere], dtype=float).reshape(
+            -1, 3
+        )
 
     @property
     def radii(self) -> np.ndarray:

@@ -5,9 +5,9 @@ derivative in time."""
 
 import numpy as np
 import pytest
-from scipy.optimize import brentq
 from pydrake.geometry import SceneGraph
 from pydrake.systems.framework import DiagramBuilder
+from scipy.optimize import brentq
 
 from tcbf_drake.core.shapes import (
     BOX,
@@ -105,8 +105,14 @@ def test_distances_and_gradients_equal_drakes_query_outside_every_shape():
         assert np.allclose(n[outside & ell], ref_g[k][outside & ell], atol=5e-3, rtol=0)
         for i in np.flatnonzero(outside & ell):
             assert s[i] == pytest.approx(_ellipsoid_reference(shapes, i, p), abs=1e-9)
-            fd = [(_ellipsoid_reference(shapes, i, p + 1e-6 * e)
-                   - _ellipsoid_reference(shapes, i, p - 1e-6 * e)) / 2e-6 for e in np.eye(3)]
+            fd = [
+                (
+                    _ellipsoid_reference(shapes, i, p + 1e-6 * e)
+                    - _ellipsoid_reference(shapes, i, p - 1e-6 * e)
+                )
+                / 2e-6
+                for e in np.eye(3)
+            ]
             assert np.allclose(n[i], fd, atol=1e-6)
     # every kind was hit outside, many times
     hits = [(ref_d[:, np.asarray(shapes.kinds) == kind] > 0).sum() for kind in range(6)]
@@ -215,7 +221,9 @@ def test_specs_are_read_and_bad_ones_name_the_field():
         {"shape": "box", "center": [1, 2, 3], "size": [0.4, 2, 3], "rpy_deg": [0, 0, 90]}
     )
     assert kind == BOX and np.allclose(d, [0.2, 1, 1.5]) and np.allclose(R[:, 0], [0, 1, 0])
-    kind, c, R, _ = shape_from_spec({"shape": "halfspace", "point": [0, 0, 3], "normal": [0, 0, -1]})
+    kind, c, R, _ = shape_from_spec(
+        {"shape": "halfspace", "point": [0, 0, 3], "normal": [0, 0, -1]}
+    )
     assert kind == HALFSPACE and np.allclose(R[:, 2], [0, 0, -1]) and np.allclose(c, [0, 0, 3])
     with pytest.raises(ValueError, match=r"o\.size: expected 3 positive numbers"):
         shape_from_spec({"shape": "box", "center": [0, 0, 0], "size": [1, 0, 1]}, "o")

@@ -1,14 +1,14 @@
 """The braking-distance barrier of Σ1 (the 3D double integrator) under *bounded* acceleration,
 for spheres, half-spaces and the convex shapes of :mod:`tcbf_drake.core.shapes` (boxes,
-cylinders, capsules, ellipsoids, half-spaces; static or moving), and its rows on the abstract input: the Σ1 half of the ``braking``
-formulation (:mod:`tcbf_drake.safety.braking`).
+cylinders, capsules, ellipsoids, half-spaces; static or moving), and its rows on the abstract
+input: the Σ1 half of the ``braking`` formulation (:mod:`tcbf_drake.safety.braking`).
 
 **Barrier.** For an obstacle ``i`` with signed distance ``s_i(p)`` to its inflated surface and
 outward unit normal ``n_i = ∇s_i`` (a sphere: ``s = ‖p − c‖ − ρ``, ``n = (p − c)/‖p − c‖``; a
 half-space ``{nᵀp ≤ o}`` kept outside: ``s = nᵀp − o``, ``n`` constant; any other convex shape:
 its signed distance, :mod:`tcbf_drake.core.shapes`), the approach speed ``u_i = −n_i·v`` (for a
-moving shape, of the relative velocity ``v − v_o``) and its smooth positive part ``Q_i = ½(u_i + √(u_i² + σ²)) ≥ max(0, u_i)``
-(``σ`` [m/s] a small smoothing speed),
+moving shape, of the relative velocity ``v − v_o``) and its smooth positive part
+``Q_i = ½(u_i + √(u_i² + σ²)) ≥ max(0, u_i)`` (``σ`` [m/s] a small smoothing speed),
 
     b1_i(p, v) = s_i(p) − Q_i² / (2 a_b),                                          (B1)
 

@@ -324,8 +324,10 @@ class ShapeSet:
 
     def kernel_data(self) -> tuple:
         """The arrays :func:`shape_geometry` takes after ``(p, v, t)``."""
-        return (self.kinds, self.centers, self.rotations, self.dims, self.inflation,
-                self.velocities, self.path_times, self.path_positions, self.path_counts)  # fmt: skip
+        return (
+            self.kinds, self.centers, self.rotations, self.dims, self.inflation,
+            self.velocities, self.path_times, self.path_positions, self.path_counts,
+        )  # fmt: skip
 
     def geometry(self, p, v, t=0.0):
         """``(s, n, u, κ)`` per shape: (K,), (K, 3), (K,), (K,) (module docstring)."""
@@ -390,8 +392,10 @@ class ShapeSet:
         return RigidTransform(RotationMatrix(Rm), c)
 
 
-def register_in_scene_graph(scene_graph, shapes: ShapeSet, source_name="tcbf_obstacles",
-                            t: float = 0.0, inflation: float = 0.0, roles=("proximity",)):  # fmt: skip
+def register_in_scene_graph(
+    scene_graph, shapes: ShapeSet, source_name="tcbf_obstacles", t: float = 0.0,
+    inflation: float = 0.0, roles=("proximity",),
+):  # fmt: skip
     """Register every shape of ``shapes`` as an anchored geometry of ``scene_graph`` at its pose
     at time ``t`` (grown by ``inflation`` [m], :meth:`ShapeSet.drake_shape`), with proximity
     (and, with ``"illustration"`` in ``roles``, illustration) properties; returns the

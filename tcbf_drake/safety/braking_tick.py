@@ -58,7 +58,14 @@ def braking_rows(x2, t, c, rho, pn, po, shp, a_b, k, eps, sigma, A, b, b1):
     for i in range(P + K):
         if i >= P:
             j = i - P
-            s, n0, n1, n2, vn, kap = geo[j, 0], geo[j, 1], geo[j, 2], geo[j, 3], -geo[j, 4], geo[j, 5]
+            s, n0, n1, n2, vn, kap = (
+                geo[j, 0],
+                geo[j, 1],
+                geo[j, 2],
+                geo[j, 3],
+                -geo[j, 4],
+                geo[j, 5],
+            )
         elif i < N:
             d0, d1, d2 = x2[0] - c[i, 0], x2[1] - c[i, 1], x2[2] - c[i, 2]
             nd = math.sqrt(d0 * d0 + d1 * d1 + d2 * d2)

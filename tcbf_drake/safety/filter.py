@@ -867,7 +867,11 @@ class TcbfFilter(LeafSystem):
                 self.telemetry_layout["memory"]
             ]
         u, tel = self.step(
-            self._state.Eval(context), self._u_nom.Eval(context), a_nom, u_prev, memory,
+            self._state.Eval(context),
+            self._u_nom.Eval(context),
+            a_nom,
+            u_prev,
+            memory,
             context.get_time(),
         )
         discrete_state.get_mutable_vector(self._u_group).SetFromVector(u)
