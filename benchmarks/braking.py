@@ -31,9 +31,8 @@ from pathlib import Path
 import numpy as np
 
 from tcbf_drake.builder import make_formulation, make_transfer
-from tcbf_drake.resources import scenarios_dir
 from tcbf_drake.safety.filter import FilterConfig, TcbfFilter
-from tcbf_drake.scenario import load_scenario
+from tcbf_drake.scenario import load_scenario, shipped_names
 from tcbf_drake.simulate import fly
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
@@ -140,10 +139,12 @@ def fly_one(job) -> dict:
 
 
 def bench_table(quick, formulations=FORMULATIONS, workers=1) -> dict:
-    names = sorted(p.stem for p in scenarios_dir().glob("*.yaml"))
-    if quick:
-        names = names[:3]
-    jobs = [(form, ctrl, n) for form in formulations for ctrl in CONTROLLERS for n in names]
+    def names_of(form):  # the sphere-only formulations fly the sphere-only worlds
+        names = shipped_names(spheres_only=form != "braking")
+        return names[:3] if quick else names
+
+    jobs = [(form, ctrl, n) for form in formulations for ctrl in CONTROLLERS
+            for n in names_of(form)]  # fmt: skip
     if workers > 1:
         from concurrent.futures import ProcessPoolExecutor
 
