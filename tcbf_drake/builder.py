@@ -18,13 +18,14 @@ from __future__ import annotations
 import warnings
 import weakref
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 from pydrake.geometry import MeshcatVisualizer, MeshcatVisualizerParams, Role, SceneGraph
 from pydrake.systems.framework import Diagram, DiagramBuilder, LeafSystem
 from pydrake.systems.primitives import (
     ConstantVectorSource,
+    Demultiplexer,
     DiscreteTimeDelay,
     LogVectorOutput,
     Multiplexer,
@@ -159,13 +160,22 @@ def make_braking(scenario: Scenario, params: QuadrotorParams):
     """The ``braking`` formulation (:mod:`tcbf_drake.safety.braking`) on the scenario's
     inflated spheres, the floor and (with ``bounds.keep_inside``) the other faces of the box,
     and its other shapes, static or moving (:meth:`~tcbf_drake.scenario.Scenario.shape_set`),
-    each inflated by the body radius and ``filter.margin``; its ``ε`` is
+    each inflated by the body radius and ``filter.margin`` (with ``filter.braking.
+    broad_phase_rows`` rows or more, the broad phase on: :mod:`tcbf_drake.core.broad_phase`);
+    its ``ε`` is
     ``filter.braking.epsilon + disturbances.bound``."""
     sec, g = scenario.filter, scenario.filter.braking
     inflation = params.body_radius + sec.margin
     normals, offsets = bounds_half_spaces(
         scenario.bounds.lower, scenario.bounds.upper, inflation, scenario.bounds.keep_inside
     )
+    thrust_set = braking_thrust_set(params, g, sec.rotor_floor, sec.max_tilt_deg)
+    shapes = scenario.shape_set(inflation)
+    rows = len(scenario.centers) + len(offsets) + len(shapes)
+    reach_accel = 0.0  # the broad phase's a_r: the thrust-vector set's largest ‖a‖, 1% over
+    if g.broad_phase_rows and rows >= g.broad_phase_rows:
+        vertices = thrust_set.polytope(params.mass, params.gravity, params.max_thrust)[2]
+        reach_accel = 1.01 * float(np.max(np.linalg.norm(vertices, axis=1)))
     barrier = BrakingBarrier(
         scenario.centers.reshape(-1, 3),
         scenario.inflated_radii(params),
@@ -175,9 +185,9 @@ def make_braking(scenario: Scenario, params: QuadrotorParams):
         k=g.k_brake,
         epsilon=g.epsilon + scenario.disturbances.bound,
         sigma=g.speed_smoothing,
-        shapes=scenario.shape_set(inflation),
+        shapes=shapes,
+        reach_accel=reach_accel,
     )
-    thrust_set = braking_thrust_set(params, g, sec.rotor_floor, sec.max_tilt_deg)
     return BrakingFormulation(
         barrier, params, period=1.0 / sec.rate, gains=g, thrust_set=thrust_set
     )
@@ -280,29 +290,119 @@ EXPORTED_OUTPUTS = {
 }
 
 
+#: Signals wider than this many numbers (a row per obstacle: the filter's ``b2``, the witness's
+#: ``witness_b2``) go to a second logger sampled every :data:`WIDE_LOG_PERIOD` seconds, so that a
+#: flight among thousands of obstacles logs megabytes, not gigabytes; their minimum is logged at
+#: every tick (``min_b2``, ``witness_min_b2``).
+WIDE_SIGNAL = 64
+WIDE_LOG_PERIOD = 0.1
+
+
 @dataclass
 class Telemetry:
-    """The navigation diagram's one logger: every logged signal goes through one C++
+    """The navigation diagram's loggers: every logged signal goes through one C++
     ``Multiplexer`` into one ``VectorLogSink`` (named ``telemetry``), sampled at the log
     period; ``layout[name]`` is the rows of signal ``name`` (:data:`~tcbf_drake.metrics.
-    SIGNALS`) in the logged vector."""
+    SIGNALS`) in the logged vector. Signals wider than :data:`WIDE_SIGNAL` go instead to
+    ``wide_sink`` (named ``telemetry_wide``, every :data:`WIDE_LOG_PERIOD` s), rows
+    ``wide_layout[name]``."""
 
     sink: VectorLogSink
     layout: dict[str, slice]
+    wide_sink: WideRecorder | None = None
+    wide_layout: dict[str, slice] = field(default_factory=dict)
 
 
-def _add_telemetry(builder, logged, period: float) -> Telemetry:
-    """Multiplex ``logged`` (``[({name: rows within the port}, port), ...]``) into one logger."""
-    mux = builder.AddNamedSystem("telemetry_mux", Multiplexer([port.size() for _, port in logged]))
+def _split_wide(builder, logged):
+    """``(narrow, wide)`` lists of ``logged``'s entries: a port that holds a signal wider than
+    :data:`WIDE_SIGNAL` is cut by a C++ ``Demultiplexer`` into its named pieces (in the order of
+    its rows, which must cover it without gaps), each piece going to the list of its width."""
+    narrow, wide = [], []
+    for k, (names, port) in enumerate(logged):
+        if max(r.stop - r.start for r in names.values()) <= WIDE_SIGNAL:
+            narrow.append((names, port))
+            continue
+        pieces = sorted(names.items(), key=lambda item: item[1].start)
+        sizes = [r.stop - r.start for _, r in pieces]
+        if pieces[0][1].start != 0 or sum(sizes) != port.size() or any(
+            a[1].stop != b[1].start for a, b in zip(pieces, pieces[1:], strict=False)
+        ):
+            raise ValueError(f"telemetry: the rows of {sorted(names)} do not tile their port")
+        demux = builder.AddNamedSystem(f"telemetry_split_{k}", Demultiplexer(sizes))
+        builder.Connect(port, demux.get_input_port(0))
+        for i, ((name, _), size) in enumerate(zip(pieces, sizes, strict=True)):
+            entry = ({name: slice(0, size)}, demux.get_output_port(i))
+            (wide if size > WIDE_SIGNAL else narrow).append(entry)
+    return narrow, wide
+
+
+def _mux_and_log(builder, logged, period: float, name: str):
+    mux = builder.AddNamedSystem(f"{name}_mux", Multiplexer([port.size() for _, port in logged]))
     layout, start = {}, 0
     for i, (names, port) in enumerate(logged):
         builder.Connect(port, mux.get_input_port(i))
-        for name, rows in names.items():
-            layout[name] = slice(start + rows.start, start + rows.stop)
+        for key, rows in names.items():
+            layout[key] = slice(start + rows.start, start + rows.stop)
         start += port.size()
     sink = LogVectorOutput(mux.get_output_port(), builder, period)
-    sink.set_name("telemetry")
-    return Telemetry(sink, layout)
+    sink.set_name(name)
+    return sink, layout
+
+
+class WideRecorder(LeafSystem):
+    """A logger for wide signals: records its input every ``period`` seconds into a list that
+    an initialization event clears (so a re-simulated diagram records afresh). Drake's
+    ``VectorLogSink`` reserves 1000 samples at context creation (160 MB for a 20 000-number
+    signal); this keeps only the samples taken. ``FindLog(context)`` returns itself, with the
+    ``data()`` (size × K) and ``sample_times()`` (K,) of a ``VectorLog``."""
+
+    def __init__(self, size: int, period: float):
+        super().__init__()
+        self._in = self.DeclareVectorInputPort("data", size)
+        self.DeclarePeriodicPublishEvent(period, 0.0, self._record)
+        self.DeclareInitializationPublishEvent(self._restart)
+        self._size = size
+        self._t, self._x = [], []
+
+    def _restart(self, context):
+        self._t, self._x = [], []
+        self._record(context)
+
+    def _record(self, context):
+        if self._t and context.get_time() <= self._t[-1]:
+            return
+        self._t.append(context.get_time())
+        self._x.append(np.array(self._in.Eval(context), dtype=float))
+
+    def FindLog(self, context):
+        return self
+
+    def data(self) -> np.ndarray:
+        return np.array(self._x).T if self._x else np.zeros((self._size, 0))
+
+    def sample_times(self) -> np.ndarray:
+        return np.array(self._t)
+
+
+def _add_telemetry(builder, logged, period: float) -> Telemetry:
+    """Multiplex ``logged`` (``[({name: rows within the port}, port), ...]``) into one logger
+    (and the wide signals into a second, slower one: :class:`Telemetry`)."""
+    narrow, wide = _split_wide(builder, logged)
+    sink, layout = _mux_and_log(builder, narrow, period, "telemetry")
+    if not wide:
+        return Telemetry(sink, layout)
+    mux = builder.AddNamedSystem("telemetry_wide_mux", Multiplexer([p.size() for _, p in wide]))
+    wide_layout, start = {}, 0
+    for i, (names, port) in enumerate(wide):
+        builder.Connect(port, mux.get_input_port(i))
+        for key, rows in names.items():
+            wide_layout[key] = slice(start + rows.start, start + rows.stop)
+        start += port.size()
+    recorder = builder.AddNamedSystem(
+        "telemetry_wide", WideRecorder(start, max(period, WIDE_LOG_PERIOD))
+    )
+    builder.Connect(mux.get_output_port(), recorder.get_input_port())
+    return Telemetry(sink, layout, recorder, wide_layout)
 
 
 # controllers already placed in a navigation diagram (a LeafSystem has one owner)
@@ -559,9 +659,17 @@ def MakeNavigationDiagram(
     if filt is not None:  # without the filter, u_applied is the held u_nom, logged above
         logged.append(({"u_applied": slice(0, 4)}, u_out))
     N = transfer.num_constraints
-    logged.append(
-        ({"witness_V": slice(0, 1), "witness_b2": slice(1, 1 + N)}, monitor.get_V_b2_output_port())
-    )
+    if N > WIDE_SIGNAL:  # the minimum at every tick, every row at the wide logger's rate
+        logged.append(
+            ({"witness_V": slice(0, 1), "witness_min_b2": slice(1, 2)},
+             monitor.get_V_min_b2_output_port())
+        )  # fmt: skip
+        logged.append(({"witness_b2": slice(0, N)}, monitor.get_b2_output_port()))
+    else:
+        logged.append(
+            ({"witness_V": slice(0, 1), "witness_b2": slice(1, 1 + N)},
+             monitor.get_V_b2_output_port())
+        )  # fmt: skip
     telemetry = _add_telemetry(inner, logged, log_period)
     if filt is None:
         telemetry.layout["u_applied"] = telemetry.layout["u_nom"]

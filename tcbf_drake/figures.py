@@ -21,7 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
-from tcbf_drake.metrics import STATUS_NAMES, clearances, tick_status
+from tcbf_drake.metrics import STATUS_NAMES, min_clearances, tick_status
 from tcbf_drake.quadrotor import state as qs
 
 #: Shading of the status spans: status name -> (colour, alpha). "nominal" is not shaded.
@@ -89,10 +89,7 @@ def figure_barriers(scenario, nav, runs: dict, *, linthresh: float = 0.1):
             lw=1.6,
             label=f"{name} flight: min_i b2,i",
         )
-        true_c, infl_c = (
-            c.min(axis=1)
-            for c in clearances(scenario, params, logs["state"][qs.P].T, logs["state_t"])
-        )
+        true_c, infl_c = min_clearances(scenario, params, logs["state"][qs.P].T, logs["state_t"])
         ax[1].plot(
             logs["state_t"],
             true_c,

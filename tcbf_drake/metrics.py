@@ -51,6 +51,22 @@ def clearances(scenario, params, positions, times=None) -> tuple[np.ndarray, np.
     return np.hstack(true), np.hstack(infl)
 
 
+def min_clearances(scenario, params, positions, times=None, chunk: int = 500_000):
+    """``(true, inflated)``, each (K,): the smallest clearance over the obstacles of
+    :func:`clearances` at each position, computed in chunks of about ``chunk`` numbers so that
+    a flight among thousands of obstacles needs megabytes, not a (K, N) matrix."""
+    p = np.asarray(positions, dtype=float).reshape(-1, 3)
+    n = max(1, len(scenario.centers) + len(scenario.shape_indices))
+    step = max(1, chunk // n)
+    true, infl = np.empty(len(p)), np.empty(len(p))
+    times = None if times is None else np.asarray(times, dtype=float)
+    for k in range(0, len(p), step):
+        sl = slice(k, k + step)
+        a, b = clearances(scenario, params, p[sl], None if times is None else times[sl])
+        true[sl], infl[sl] = a.min(axis=1), b.min(axis=1)
+    return true, infl
+
+
 @dataclass(frozen=True)
 class FlightMetrics:
     """The metrics of one flight (one RUN record of ``metrics.json``).
@@ -160,11 +176,11 @@ class FlightMetrics:
         X, t = logs.state, logs.t("state")
         p = X[qs.P].T
         params = nav.params
-        clear_true, clear_infl = clearances(scenario, params, p, t)
+        clear_true, clear_infl = min_clearances(scenario, params, p, t)
         if not len(scenario.centers):
             b2 = np.full(len(t), np.inf)
         else:  # the witness block's b2, logged every tick (else computed from the states)
-            b2 = logs.signals.get("witness_b2")
+            b2 = logs.signals.get("witness_min_b2", logs.signals.get("witness_b2"))
             b2 = nav.transfer.values(X.T) if b2 is None else b2
         interv = np.linalg.norm(logs.u_applied - logs.u_nom, axis=0)
         R = X[qs.R].T.reshape(-1, 3, 3)
@@ -242,11 +258,15 @@ SIGNALS = {
     "min_b2": ("m²/s", "min over rows of the barrier the formulation keeps"),
     "active_rows": ("1", "number of active barrier rows"),
     "intervention": ("N, N m", "‖u_safe − u_nom‖"),
-    "b2": ("m²/s", "the barrier the formulation keeps, per obstacle"),
+    "b2": ("m²/s", "the barrier the formulation keeps, per obstacle (among more than 64 rows: "
+           "every 0.1 s; under the broad phase, far rows report a lower bound)"),
     "qp_solution": ("decision units", "the QP's decision w (a [m/s²] or (κ f, M))"),
     "realisation_error": ("decision units", "the formulation's realisation error"),
     "witness_V": ("m²/s²", "V(Π(x2), x2), the simulation function at the witness (eq. 4)"),
-    "witness_b2": ("m²/s", "the paper's transferred barrier b2 per obstacle, eq. (8)"),
+    "witness_b2": ("m²/s", "the paper's transferred barrier b2 per obstacle, eq. (8) (among "
+                   "more than 64 obstacles: every 0.1 s)"),
+    "witness_min_b2": ("m²/s", "min over obstacles of witness_b2, at every tick (logged "
+                       "instead of it among more than 64 obstacles)"),
     "wind": ("m/s", "the wind velocity w = mean + gust, world frame"),
     "disturbance_estimate": ("m/s²", "the disturbance monitor's estimate d̂"),
     "certificate_violated": ("1", "1 where ‖d̂‖ exceeds the certificate's bound"),

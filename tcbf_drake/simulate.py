@@ -91,7 +91,13 @@ def _logs(nav, context) -> FlightLogs:
     signals = {name: data[rows].copy() for name, rows in nav.telemetry.layout.items()}
     u_mixer = signals.pop("u_mixer", signals["u_applied"])
     signals["saturated"] = nav.mixer.saturation_of(u_mixer)
-    return FlightLogs(signals, {name: t for name in signals}, filtered=nav.filter is not None)
+    times = {name: t for name in signals}
+    if nav.telemetry.wide_sink is not None:  # the per-obstacle signals, sampled slower
+        wide = nav.telemetry.wide_sink.FindLog(context)
+        wdata, wt = wide.data(), wide.sample_times().copy()
+        for name, rows in nav.telemetry.wide_layout.items():
+            signals[name], times[name] = wdata[rows].copy(), wt
+    return FlightLogs(signals, times, filtered=nav.filter is not None)
 
 
 def simulate(

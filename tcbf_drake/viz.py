@@ -414,10 +414,10 @@ class _Mark:
 def first_collision(scenario, params, logs: dict):
     """``(t, p)`` where the flight in ``logs`` first has negative true clearance to an
     obstacle (body radius included), or ``None``."""
-    from tcbf_drake.metrics import clearances
+    from tcbf_drake.metrics import min_clearances
 
     t, p = logs["state_t"], logs["state"][qs.P].T
-    hit = np.flatnonzero(clearances(scenario, params, p, t)[0].min(axis=1) < 0.0)
+    hit = np.flatnonzero(min_clearances(scenario, params, p, t)[0] < 0.0)
     return None if not len(hit) else (float(t[hit[0]]), p[hit[0]].copy())
 
 

@@ -471,7 +471,7 @@ def test_certify_reports_a_floor_row_in_words(head_on):
     _, doc = __import__("tcbf_drake.certify").certify.certify(head_on, "braking", samples=200)
     doc["worst"].update(d)
     doc["worst"].pop("b1", None)
-    assert "a half-space row" in format_report(doc)
+    assert "a half-space or shape row" in format_report(doc)
 
 
 @pytest.mark.parametrize(

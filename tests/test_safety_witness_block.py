@@ -52,13 +52,14 @@ def test_ports(transfer):
     assert block.num_input_ports() == 1
     assert block.get_input_port(0).get_name() == "state"
     assert block.get_state_input_port().size() == 18
-    sizes = {"x1_bar": 6, "V": 1, "grad_x2_V": 18, "D_pi": 6 * 18, "b2": 12, "V_b2": 13}
+    sizes = {"x1_bar": 6, "V": 1, "grad_x2_V": 18, "D_pi": 6 * 18, "b2": 12, "V_b2": 13,
+             "V_min_b2": 2}  # fmt: skip
     for name, size in sizes.items():
         port = getattr(block, f"get_{name}_output_port")()
         assert port.get_name() == name
         assert port.size() == size
     assert block.get_evaluation_output_port().get_name() == "evaluation"
-    assert block.num_output_ports() == 7
+    assert block.num_output_ports() == 8
 
 
 def test_outputs_equal_transfer_evaluate(transfer):

@@ -58,6 +58,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from tcbf_drake.core.broad_phase import ObstacleGrid, reach
 from tcbf_drake.core.shapes import ShapeSet
 
 
@@ -70,6 +71,9 @@ class BrakingBarrier:
         offsets: (P,) their offsets ``o`` [m] (the inflation already included).
         shapes: a :class:`~tcbf_drake.core.shapes.ShapeSet` (its inflation included) of the
             other obstacles, static or moving (or ``None``).
+        reach_accel: ``a_r`` [m/s²] > 0 turns the broad phase of
+            :mod:`tcbf_drake.core.broad_phase` on: the rows of obstacles farther than the reach
+            ``S`` report ``b1`` as its lower bound ``B*`` (:meth:`candidates`); 0: off.
         a_brake: the braking budget ``a_b`` [m/s²] (> 0).
         k: the class-K gain of ``α(s) = k s`` [1/s] (> 0).
         epsilon: ``ε`` [m/s²] ≥ 0, the realisation bound compensated in the rows.
@@ -81,7 +85,7 @@ class BrakingBarrier:
 
     def __init__(
         self, centers, radii, normals=None, offsets=None, *, a_brake, k, epsilon=0.0, sigma=0.2,
-        shapes=None,
+        shapes=None, reach_accel=0.0,
     ):  # fmt: skip
         c = np.asarray(centers, dtype=float).reshape(-1, 3)
         r = np.asarray(radii, dtype=float).reshape(-1)
@@ -112,6 +116,44 @@ class BrakingBarrier:
         if shapes is None:
             shapes = ShapeSet.empty()
         self.shapes = shapes
+        if not (np.isfinite(reach_accel) and reach_accel >= 0):
+            raise ValueError(
+                f"BrakingBarrier: reach_accel must be finite and >= 0, got {reach_accel}"
+            )
+        self.reach_accel = float(reach_accel)
+        self.grid = self._grid() if self.reach_accel > 0 else None
+        self.obstacle_speed = shapes.max_speed()
+
+    def _grid(self):
+        """The broad phase's :class:`~tcbf_drake.core.broad_phase.ObstacleGrid`: the spheres
+        and the static bounded shapes in the grid, the half-spaces always, the moving shapes
+        one by one."""
+        N, P, sh = len(self.radii), len(self.offsets), self.shapes
+        bound = sh.bound_radii()
+        moving = sh.moving_mask()
+        static = np.flatnonzero(~moving & np.isfinite(bound))
+        planes = np.flatnonzero(~np.isfinite(bound))
+        mov = np.flatnonzero(moving & np.isfinite(bound))
+        return ObstacleGrid(
+            np.vstack([self.centers, sh.centers[static]]),
+            np.concatenate([self.radii, bound[static]]),
+            np.concatenate([np.arange(N), N + P + static]),
+            always=np.concatenate([N + np.arange(P), N + P + planes]),
+            moving=N + P + mov,
+            moving_radii=bound[mov],
+        )
+
+    def candidates(self, p, v, t=0.0):
+        """``(rows, B*)``: the sorted rows that may matter at ``(p, v, t)`` under the broad
+        phase, and the lower bound ``B*`` of every other row's ``b1``
+        (:mod:`tcbf_drake.core.broad_phase`); every row and ``inf`` with it off."""
+        if self.grid is None:
+            return np.arange(self.num_rows), np.inf
+        speed = float(np.linalg.norm(v)) + self.obstacle_speed
+        S, bstar = reach(speed, self.a_brake, self.k, self.epsilon, self.sigma, self.reach_accel)
+        N, P = len(self.radii), len(self.offsets)
+        mc = self.shapes.center_at(t)[self.grid.moving - N - P]
+        return self.grid.query(p, S, mc), bstar
 
     @property
     def num_spheres(self) -> int:
@@ -176,6 +218,11 @@ class BrakingBarrier:
         b = -self.a_brake * (self.k * b1 - u) - G * kappa
         if eps:
             b = b + G * eps
+        if self.grid is not None:  # the broad phase: far rows report their lower bound
+            rows, bstar = self.candidates(p, v, t)
+            far = np.ones(len(b1), dtype=bool)
+            far[rows] = False
+            b1 = np.where(far, bstar, b1)
         return A, b, b1
 
     def time_derivative(self, p, v, a, t=0.0):

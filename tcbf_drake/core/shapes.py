@@ -205,28 +205,39 @@ def _center_at(i, t, centers, vel, ptimes, ppos, pcount):
 
 
 @_jit
+def shape_geometry_one(i, p, v, t, kinds, centers, R, dims, infl, vel, ptimes, ppos, pcount):
+    """``(s, n0, n1, n2, u, κ)`` of shape ``i`` (:func:`shape_geometry`)."""
+    c0, c1, c2, o0, o1, o2 = _center_at(i, t, centers, vel, ptimes, ppos, pcount)
+    e0, e1, e2 = p[0] - c0, p[1] - c1, p[2] - c2
+    r0, r1, r2 = v[0] - o0, v[1] - o1, v[2] - o2
+    q0 = R[i, 0, 0] * e0 + R[i, 1, 0] * e1 + R[i, 2, 0] * e2  # Rᵀ e
+    q1 = R[i, 0, 1] * e0 + R[i, 1, 1] * e1 + R[i, 2, 1] * e2
+    q2 = R[i, 0, 2] * e0 + R[i, 1, 2] * e1 + R[i, 2, 2] * e2
+    w0 = R[i, 0, 0] * r0 + R[i, 1, 0] * r1 + R[i, 2, 0] * r2
+    w1 = R[i, 0, 1] * r0 + R[i, 1, 1] * r1 + R[i, 2, 1] * r2
+    w2 = R[i, 0, 2] * r0 + R[i, 1, 2] * r1 + R[i, 2, 2] * r2
+    sd, m0, m1, m2, kap = _local(kinds[i], q0, q1, q2, w0, w1, w2,
+                                 dims[i, 0], dims[i, 1], dims[i, 2])  # fmt: skip
+    return (
+        sd - infl[i],
+        R[i, 0, 0] * m0 + R[i, 0, 1] * m1 + R[i, 0, 2] * m2,  # R n_local
+        R[i, 1, 0] * m0 + R[i, 1, 1] * m1 + R[i, 1, 2] * m2,
+        R[i, 2, 0] * m0 + R[i, 2, 1] * m1 + R[i, 2, 2] * m2,
+        -(m0 * w0 + m1 * w1 + m2 * w2),
+        kap,
+    )
+
+
+@_jit
 def shape_geometry(p, v, t, kinds, centers, R, dims, infl, vel, ptimes, ppos, pcount, out):
     """``(s, n, u, κ)`` of every shape into ``out`` (K, 6: ``s`` [m] to the shape inflated by
     ``infl``, ``n`` (3), ``u = −n·(v − v_o)`` [m/s], ``κ`` [m/s²]) at position ``p``, velocity
     ``v`` and time ``t`` (module docstring, (S1))."""
     for i in range(kinds.shape[0]):
-        c0, c1, c2, o0, o1, o2 = _center_at(i, t, centers, vel, ptimes, ppos, pcount)
-        e0, e1, e2 = p[0] - c0, p[1] - c1, p[2] - c2
-        r0, r1, r2 = v[0] - o0, v[1] - o1, v[2] - o2
-        q0 = R[i, 0, 0] * e0 + R[i, 1, 0] * e1 + R[i, 2, 0] * e2  # Rᵀ e
-        q1 = R[i, 0, 1] * e0 + R[i, 1, 1] * e1 + R[i, 2, 1] * e2
-        q2 = R[i, 0, 2] * e0 + R[i, 1, 2] * e1 + R[i, 2, 2] * e2
-        w0 = R[i, 0, 0] * r0 + R[i, 1, 0] * r1 + R[i, 2, 0] * r2
-        w1 = R[i, 0, 1] * r0 + R[i, 1, 1] * r1 + R[i, 2, 1] * r2
-        w2 = R[i, 0, 2] * r0 + R[i, 1, 2] * r1 + R[i, 2, 2] * r2
-        sd, m0, m1, m2, kap = _local(kinds[i], q0, q1, q2, w0, w1, w2,
-                                     dims[i, 0], dims[i, 1], dims[i, 2])  # fmt: skip
-        out[i, 0] = sd - infl[i]
-        out[i, 1] = R[i, 0, 0] * m0 + R[i, 0, 1] * m1 + R[i, 0, 2] * m2  # R n_local
-        out[i, 2] = R[i, 1, 0] * m0 + R[i, 1, 1] * m1 + R[i, 1, 2] * m2
-        out[i, 3] = R[i, 2, 0] * m0 + R[i, 2, 1] * m1 + R[i, 2, 2] * m2
-        out[i, 4] = -(m0 * w0 + m1 * w1 + m2 * w2)
-        out[i, 5] = kap
+        g = shape_geometry_one(i, p, v, t, kinds, centers, R, dims, infl, vel, ptimes, ppos,
+                               pcount)  # fmt: skip
+        for j in range(6):
+            out[i, j] = g[j]
 
 
 def _rpy_matrix(rpy_deg) -> np.ndarray:
@@ -308,6 +319,33 @@ class ShapeSet:
 
     def __len__(self) -> int:
         return len(self.kinds)
+
+    def bound_radii(self) -> np.ndarray:
+        """(K,) [m] each shape's bounding-sphere radius about its centre, inflation included
+        (``inf`` for a half-space)."""
+        d = self.dims
+        r = np.select(
+            [self.kinds == SPHERE, self.kinds == BOX, self.kinds == CYLINDER,
+             self.kinds == CAPSULE, self.kinds == ELLIPSOID],
+            [d[:, 0], np.linalg.norm(d, axis=1), np.hypot(d[:, 0], d[:, 1]), d[:, 0] + d[:, 1],
+             d.max(axis=1)],
+            np.inf,
+        )  # fmt: skip
+        return r + self.inflation
+
+    def moving_mask(self) -> np.ndarray:
+        """(K,) whether each shape moves."""
+        return (self.path_counts > 0) | np.any(self.velocities != 0, axis=1)
+
+    def max_speed(self) -> float:
+        """[m/s] the fastest any shape moves (constant velocities and path segments)."""
+        top = float(np.max(np.linalg.norm(self.velocities, axis=1), initial=0.0))
+        for i in np.flatnonzero(self.path_counts):
+            P = self.path_counts[i]
+            steps = np.diff(self.path_positions[i, :P], axis=0)
+            dt = np.diff(self.path_times[i, :P])
+            top = max(top, float(np.max(np.linalg.norm(steps, axis=1) / dt)))
+        return top
 
     @property
     def moving(self) -> bool:

@@ -101,6 +101,7 @@ import numpy as np
 from tcbf_drake.core.braking import BrakingBarrier
 from tcbf_drake.quadrotor.params import mixer_matrix
 from tcbf_drake.safety import braking_tick, ldp  # noqa: F401 (registers its warm-up)
+from tcbf_drake.safety.braking_tick import NO_GRID
 from tcbf_drake.safety.formulations import (
     ThrustVectorSet,
     _e_R,
@@ -182,6 +183,9 @@ class BrakingGains:
         disturbance_tau: ``τ_d`` [s] of the disturbance observer of the owned realisation
             (module docstring); 0 disables the compensation (``d̂ = 0``).
         disturbance_cap: [m/s²] the largest ``‖d̂‖`` the realisation compensates.
+        broad_phase_rows: with at least this many rows the compiled tick computes only the
+            rows that can matter (:mod:`tcbf_drake.core.broad_phase`; the others report a
+            lower bound of their ``b1``); 0: never.
     """
 
     a_brake: float = 3.0
@@ -205,6 +209,7 @@ class BrakingGains:
     thrust_ceiling: float = 2.0
     disturbance_tau: float = 0.1
     disturbance_cap: float = 19.62
+    broad_phase_rows: int = 64
 
     def validate(self) -> None:
         for name in (
@@ -236,6 +241,11 @@ class BrakingGains:
             value = getattr(self, name)
             if not (isinstance(value, int | float) and math.isfinite(value) and value >= 0):
                 raise ValueError(f"BrakingGains: {name} must be finite and >= 0, got {value!r}")
+        n = self.broad_phase_rows
+        if isinstance(n, bool) or not isinstance(n, int) or not 0 <= n <= 10**9:
+            raise ValueError(
+                f"BrakingGains: broad_phase_rows must be an integer >= 0, got {n!r}"
+            )
         if not 0 < self.tilt_envelope_deg < 90:
             raise ValueError(
                 f"BrakingGains: tilt_envelope_deg must be in (0, 90), got {self.tilt_envelope_deg}"
@@ -453,6 +463,9 @@ class BrakingFormulation:
                 np.ascontiguousarray(bar.normals, dtype=float).reshape(-1, 3),
                 np.ascontiguousarray(bar.offsets, dtype=float),
                 bar.shapes.kernel_data(),
+                NO_GRID if bar.grid is None else bar.grid.kernel_data(),
+                bar.reach_accel,
+                bar.obstacle_speed,
                 bar.a_brake,
                 bar.k,
                 bar.epsilon,

@@ -17,7 +17,8 @@ import math
 import numpy as np
 
 from tcbf_drake import kernels
-from tcbf_drake.core.shapes import ShapeSet, shape_geometry
+from tcbf_drake.core.broad_phase import ObstacleGrid, candidates, reach
+from tcbf_drake.core.shapes import ShapeSet, _center_at, shape_geometry_one
 from tcbf_drake.kernels import (
     TICK_DONE,
     TICK_GENERAL,
@@ -42,57 +43,72 @@ def _mv(M, a0, a1, a2):
 
 
 @_jit
+def _braking_row(i, slot, x2, t, c, rho, pn, po, shp, a_b, k, eps, sigma, A, b, b1):
+    """Row ``i`` (B3) of :class:`~tcbf_drake.core.braking.BrakingBarrier` into ``A[slot]``,
+    ``b[slot]``, ``b1[slot]``."""
+    vx, vy, vz = x2[3], x2[4], x2[5]
+    N = c.shape[0]
+    P = N + pn.shape[0]
+    if i >= P:
+        s, n0, n1, n2, u, kap = shape_geometry_one(
+            i - P, x2[0:3], x2[3:6], t, shp[0], shp[1], shp[2], shp[3], shp[4], shp[5], shp[6],
+            shp[7], shp[8],
+        )  # fmt: skip
+        vn = -u
+    elif i < N:
+        d0, d1, d2 = x2[0] - c[i, 0], x2[1] - c[i, 1], x2[2] - c[i, 2]
+        nd = math.sqrt(d0 * d0 + d1 * d1 + d2 * d2)
+        if nd > 0.0:
+            n0, n1, n2 = d0 / nd, d1 / nd, d2 / nd
+            safe = nd
+        else:
+            n0, n1, n2, safe = 0.0, 0.0, 1.0, 1.0
+        vn = n0 * vx + n1 * vy + n2 * vz
+        kap = max(0.0, (vx * vx + vy * vy + vz * vz) - vn * vn) / safe
+        s = nd - rho[i]
+    else:
+        j = i - N
+        n0, n1, n2 = pn[j, 0], pn[j, 1], pn[j, 2]
+        vn = n0 * vx + n1 * vy + n2 * vz
+        kap = 0.0
+        s = n0 * x2[0] + n1 * x2[1] + n2 * x2[2] - po[j]
+    u = -vn
+    r = math.sqrt(u * u + sigma * sigma)
+    Q = 0.5 * (u + r)
+    G = Q * Q / r
+    b1[slot] = s - Q * Q / (2.0 * a_b)
+    A[slot, 0], A[slot, 1], A[slot, 2] = G * n0, G * n1, G * n2
+    bi = -a_b * (k * b1[slot] - u) - G * kap
+    if eps != 0.0:
+        bi = bi + G * eps
+    b[slot] = bi
+
+
+@_jit
 def braking_rows(x2, t, c, rho, pn, po, shp, a_b, k, eps, sigma, A, b, b1):
     """Rows (B3) of :class:`~tcbf_drake.core.braking.BrakingBarrier`: spheres ``(c, rho)``,
     half-spaces ``(pn, po)``, then the shapes ``shp`` (:meth:`~tcbf_drake.core.shapes.ShapeSet.
     kernel_data`) at time ``t``."""
-    vx, vy, vz = x2[3], x2[4], x2[5]
-    vv = vx * vx + vy * vy + vz * vz
-    N = c.shape[0]
-    P = N + pn.shape[0]
-    K = shp[0].shape[0]
-    geo = np.empty((K, 6))
-    if K:
-        shape_geometry(x2[0:3], x2[3:6], t, shp[0], shp[1], shp[2], shp[3], shp[4], shp[5],
-                       shp[6], shp[7], shp[8], geo)  # fmt: skip
-    for i in range(P + K):
-        if i >= P:
-            j = i - P
-            s, n0, n1, n2, vn, kap = (
-                geo[j, 0],
-                geo[j, 1],
-                geo[j, 2],
-                geo[j, 3],
-                -geo[j, 4],
-                geo[j, 5],
-            )
-        elif i < N:
-            d0, d1, d2 = x2[0] - c[i, 0], x2[1] - c[i, 1], x2[2] - c[i, 2]
-            nd = math.sqrt(d0 * d0 + d1 * d1 + d2 * d2)
-            if nd > 0.0:
-                n0, n1, n2 = d0 / nd, d1 / nd, d2 / nd
-                safe = nd
-            else:
-                n0, n1, n2, safe = 0.0, 0.0, 1.0, 1.0
-            vn = n0 * vx + n1 * vy + n2 * vz
-            kap = max(0.0, vv - vn * vn) / safe
-            s = nd - rho[i]
-        else:
-            j = i - N
-            n0, n1, n2 = pn[j, 0], pn[j, 1], pn[j, 2]
-            vn = n0 * vx + n1 * vy + n2 * vz
-            kap = 0.0
-            s = n0 * x2[0] + n1 * x2[1] + n2 * x2[2] - po[j]
-        u = -vn
-        r = math.sqrt(u * u + sigma * sigma)
-        Q = 0.5 * (u + r)
-        G = Q * Q / r
-        b1[i] = s - Q * Q / (2.0 * a_b)
-        A[i, 0], A[i, 1], A[i, 2] = G * n0, G * n1, G * n2
-        bi = -a_b * (k * b1[i] - u) - G * kap
-        if eps != 0.0:
-            bi = bi + G * eps
-        b[i] = bi
+    for i in range(c.shape[0] + pn.shape[0] + shp[0].shape[0]):
+        _braking_row(i, i, x2, t, c, rho, pn, po, shp, a_b, k, eps, sigma, A, b, b1)
+
+
+@_jit
+def braking_candidates(x2, t, grid, shp, N, P, a_b, k, eps, sigma, a_r, vo_max, out):
+    """:meth:`BrakingBarrier.candidates`: ``(count, B*)`` with the sorted candidate rows in
+    ``out`` (:mod:`tcbf_drake.core.broad_phase`)."""
+    v0, v1, v2 = x2[3], x2[4], x2[5]
+    speed = math.sqrt(v0 * v0 + v1 * v1 + v2 * v2) + vo_max
+    S, bstar = reach(speed, a_b, k, eps, sigma, a_r)
+    moving = grid[9]
+    mc = np.empty((moving.shape[0], 3))
+    for j in range(moving.shape[0]):
+        c0, c1, c2, _, _, _ = _center_at(moving[j] - N - P, t, shp[1], shp[5], shp[6], shp[7],
+                                         shp[8])  # fmt: skip
+        mc[j, 0], mc[j, 1], mc[j, 2] = c0, c1, c2
+    n = candidates(x2[0:3], S, grid[0], grid[1], grid[2], grid[3], grid[4], grid[5], grid[6],
+                   grid[7], grid[8], moving, mc, grid[10], out)  # fmt: skip
+    return n, bstar
 
 
 @_jit
@@ -230,18 +246,18 @@ def _envelope(x2, J, Jinv, cos_env, rate_env, k, C, d):
 
 @_jit
 def braking_tick(
-    x2, u_nom, a_in, has_a, mem, t, c, rho, pn, po, shp, a_b, k, eps, sigma, G, h, center, reach,
-    kappa,
+    x2, u_nom, a_in, has_a, mem, t, c, rho, pn, po, shp, grid, a_r, vo_max, a_b, k, eps, sigma,
+    G, h, center, reach, kappa,
     beta, max_step, m, g, J, Jinv, kR, kW, cap, ff, dt, f_lo, f_hi, rise, fall, tau, cos_tilt,
     cos_env, rate_env, k_env, Minv, w2_lo, w2_hi, obs, d_cap, f_max, kf, row_cos, tol, V, prune,
     full,
-    A, b, b1, u_out, tel,
+    A, b, b1, cand, tel_work, u_out, tel,
 ):  # fmt: skip
     """One tick of the braking formulation's filter for the common cases (module docstring).
     Writes ``u_out`` (4) and the telemetry ``tel`` (status, slack, min_b2, active_rows,
     intervention, u_nom (4), b2 (N), qp_solution (3), realisation_error, memory (17)) and
     returns :data:`TICK_DONE`, or returns :data:`TICK_GENERAL`."""
-    N = A.shape[0]
+    N_all = A.shape[0]
     u_sum = u_nom[0] + u_nom[1] + u_nom[2] + u_nom[3]
     if not math.isfinite(u_sum):
         return TICK_GENERAL
@@ -250,17 +266,6 @@ def braking_tick(
         wn[0], wn[1], wn[2] = a_in[0], a_in[1], a_in[2]
     else:
         _intent(x2, u_nom, m, g, J, Jinv, tau, cos_tilt, wn)
-    braking_rows(x2, t, c, rho, pn, po, shp, a_b, k, eps, sigma, A, b, b1)
-    total = u_sum + wn[0] + wn[1] + wn[2] + mem[0] + mem[1] + mem[2] + mem[3]
-    for i in range(x2.shape[0]):
-        total += x2[i]
-    for i in range(N):
-        total += A[i, 0] + A[i, 1] + A[i, 2] + b[i] + b1[i]
-    if not math.isfinite(total):
-        return TICK_GENERAL
-    for j in range(3):
-        if abs(wn[j] - center[j]) > reach[j]:
-            return TICK_GENERAL
     # observe(): the disturbance estimate after this tick's measurement, and compensation()
     dh = np.empty(3)
     dh[0], dh[1], dh[2] = mem[14], mem[15], mem[16]
@@ -280,6 +285,48 @@ def braking_tick(
     if nd > d_cap:
         for j in range(3):
             dc[j] = dh[j] * (d_cap / nd)
+    # the rows: every one, or (broad phase, a_r > 0) the candidates only, compacted, when every
+    # acceleration the tick compares is within a_r (core/broad_phase.py)
+    n_rows, bstar, compact = N_all, np.inf, False
+    if a_r > 0.0:
+        n_c, bstar = braking_candidates(x2, t, grid, shp, c.shape[0], pn.shape[0], a_b, k, eps,
+                                        sigma, a_r, vo_max, cand)  # fmt: skip
+        fm = u_nom[0] / m
+        q0, q1, q2 = fm * x2[8] + dc[0], fm * x2[11] + dc[1], (fm * x2[14] + dc[2]) - g
+        within = (
+            math.sqrt(wn[0] * wn[0] + wn[1] * wn[1] + wn[2] * wn[2]) <= a_r
+            and math.sqrt(q0 * q0 + q1 * q1 + q2 * q2) <= a_r
+            and g + math.sqrt(dc[0] * dc[0] + dc[1] * dc[1] + dc[2] * dc[2]) < a_r
+        )
+        if within and n_c < N_all:
+            for j in range(n_c):
+                _braking_row(cand[j], j, x2, t, c, rho, pn, po, shp, a_b, k, eps, sigma, A, b,
+                             b1)  # fmt: skip
+            n_rows, compact = n_c, True
+        else:
+            braking_rows(x2, t, c, rho, pn, po, shp, a_b, k, eps, sigma, A, b, b1)
+            far = np.ones(N_all, dtype=np.bool_)
+            for j in range(n_c):
+                far[cand[j]] = False
+            for i in range(N_all):
+                if far[i]:
+                    b1[i] = bstar  # the reported lower bound (as the Python rows do)
+    else:
+        braking_rows(x2, t, c, rho, pn, po, shp, a_b, k, eps, sigma, A, b, b1)
+    full_A, full_b, full_b1 = A, b, b1
+    A, b, b1 = full_A[:n_rows], full_b[:n_rows], full_b1[:n_rows]
+    telc = tel_work[: 30 + n_rows] if compact else tel[: 30 + N_all]
+    N = n_rows
+    total = u_sum + wn[0] + wn[1] + wn[2] + mem[0] + mem[1] + mem[2] + mem[3]
+    for i in range(x2.shape[0]):
+        total += x2[i]
+    for i in range(N):
+        total += A[i, 0] + A[i, 1] + A[i, 2] + b[i] + b1[i]
+    if not math.isfinite(total):
+        return TICK_GENERAL
+    for j in range(3):
+        if abs(wn[j] - center[j]) > reach[j]:
+            return TICK_GENERAL
     feasible = True
     for i in range(N):
         if b[i] - (A[i, 0] * wn[0] + A[i, 1] * wn[1] + A[i, 2] * wn[2]) > 0.0:
@@ -372,30 +419,44 @@ def braking_tick(
                         break
         if not math.isfinite(u_out[0] + u_out[1] + u_out[2] + u_out[3]):
             return TICK_GENERAL
-    acceleration_telemetry(x2, u_nom, u_out, w, A, b, b1, m, g, tol, tel)  # passed: 0 exactly
+    acceleration_telemetry(x2, u_nom, u_out, w, A, b, b1, m, g, tol, telc)  # passed: 0 exactly
     fm = u_out[0] / m  # the realisation error with the compensated estimate (error_of)
     e0 = (fm * x2[8] - w[0]) + dc[0]
     e1 = (fm * x2[11] - w[1]) + dc[1]
     e2 = ((fm * x2[14] - w[2]) - g) + dc[2]
     err = math.sqrt(e0 * e0 + e1 * e1 + e2 * e2)
-    tel[12 + N] = err if math.isfinite(err) else 1e300
-    tel[13 + N] = lam_new
-    tel[14 + N], tel[15 + N], tel[16 + N] = tgt[0], tgt[1], tgt[2]
-    tel[17 + N], tel[18 + N], tel[19 + N] = w[0], w[1], w[2]
+    telc[12 + N] = err if math.isfinite(err) else 1e300
+    telc[13 + N] = lam_new
+    telc[14 + N], telc[15 + N], telc[16 + N] = tgt[0], tgt[1], tgt[2]
+    telc[17 + N], telc[18 + N], telc[19 + N] = w[0], w[1], w[2]
     if not passed and has_prev:  # the feed-forward's low-passed command (smoothed_command)
         for j in range(3):
-            tel[17 + N + j] = mem[4 + j] + ff * (w[j] - mem[4 + j])
+            telc[17 + N + j] = mem[4 + j] + ff * (w[j] - mem[4 + j])
     f_real = 0.0  # realised_thrust(u_out): the mixer's clip
     for i in range(4):
         w2i = Minv[i, 0] * u_out[0] + Minv[i, 1] * u_out[1] + Minv[i, 2] * u_out[2]
         w2i = min(max(w2i + Minv[i, 3] * u_out[3], 0.0), w2_hi)
         f_real += kf[i] * w2i
     for j in range(3):
-        tel[20 + N + j] = x2[3 + j]
-        tel[23 + N + j] = x2[8 + 3 * j]
-        tel[27 + N + j] = dh[j]
-    tel[26 + N] = f_real if math.isfinite(f_real) else 0.0  # 0: the observer skips a tick
+        telc[20 + N + j] = x2[3 + j]
+        telc[23 + N + j] = x2[8 + 3 * j]
+        telc[27 + N + j] = dh[j]
+    telc[26 + N] = f_real if math.isfinite(f_real) else 0.0  # 0: the observer skips a tick
+    if compact:  # scatter: the candidates' b1 to their rows, the lower bound B* elsewhere
+        for j in range(9):
+            tel[j] = telc[j]
+        for i in range(N_all):
+            tel[9 + i] = bstar
+        for j in range(n_rows):
+            tel[9 + cand[j]] = telc[9 + j]
+        for j in range(21):
+            tel[9 + N_all + j] = telc[9 + n_rows + j]
+        tel[2] = min(telc[2], bstar)
     return TICK_DONE
+
+
+#: The grid argument of :func:`braking_tick` with the broad phase off (``a_r = 0``).
+NO_GRID = ObstacleGrid(np.zeros((0, 3)), np.zeros(0), np.zeros(0)).kernel_data()
 
 
 def warm_up() -> None:
@@ -412,11 +473,11 @@ def warm_up() -> None:
     G, h = np.ones((2, 3)), np.ones(2)
     braking_tick(
         x, np.ones(4), np.zeros(3), True, np.zeros(17), 0.0, c, rho, pn, po,
-        ShapeSet.empty().kernel_data(), 3.0, 2.0, 1.0, 0.2, G,
+        ShapeSet.empty().kernel_data(), NO_GRID, 0.0, 0.0, 3.0, 2.0, 1.0, 0.2, G,
         h, np.zeros(3), np.ones(3), 0.5, 1.0, 0.1, 0.5, 9.81, J, J, 300.0, 35.0, 5.0, 0.04, 0.002,
         1.0, 40.0, 0.2, 0.01, 0.1, 0.7, 0.5, 15.0, 20.0, np.eye(4), 0.1, 2.0, 0.02, 19.6,
         50.0, np.ones(4), 0.34, 1e-6, np.ones((3, 3)), True, True, np.zeros((2, 3)), np.zeros(2),
-        np.zeros(2), np.zeros(4), np.zeros(32),
+        np.zeros(2), np.zeros(2, dtype=np.int64), np.zeros(32), np.zeros(4), np.zeros(32),
     )  # fmt: skip
 
 

@@ -375,6 +375,8 @@ class TcbfFilter(LeafSystem):
             elif kind == "paper" and m == 4:
                 self._fused = (kind, (*args, self.G, self.h, center, reach, tol, *solve))
             self._work = (np.empty((N, m)), np.empty(N), np.empty(N))
+            # the braking tick's broad phase: candidate rows, compacted telemetry
+            self._braking_work = (np.empty(N, dtype=np.int64), np.empty(self._telemetry_size))
             self._no_a = np.zeros(3)
         self._state = self.DeclareVectorInputPort("state", n2)
         self._u_nom = self.DeclareVectorInputPort("u_nom", m2)
@@ -500,7 +502,8 @@ class TcbfFilter(LeafSystem):
         if kind == "braking":
             mem = self.formulation.initial_memory if memory is None else memory
             mem = np.array(mem, dtype=float)  # writable: a read-only array is another Numba type
-            code = braking_tick(x2, u_nom, a, has_a, mem, float(t), *args, *self._work, u, tel)
+            code = braking_tick(x2, u_nom, a, has_a, mem, float(t), *args, *self._work,
+                                *self._braking_work, u, tel)  # fmt: skip
         else:
             code = kernels.acceleration_tick(x2, u_nom, a, has_a, *args, *self._work, u, tel)
         return (u, tel) if code == kernels.TICK_DONE else None

@@ -68,6 +68,9 @@ class WitnessMapBlock(LeafSystem):
             self._calc_V_b2,
             prerequisites_of_calc={self._state.ticket()},
         )
+        self._ports["V_min_b2"] = self.DeclareVectorOutputPort(
+            "V_min_b2", 2, self._calc_V_min_b2, prerequisites_of_calc={self._state.ticket()}
+        )
         self._ports["evaluation"] = self.DeclareAbstractOutputPort(
             "evaluation",
             object_value,
@@ -80,6 +83,12 @@ class WitnessMapBlock(LeafSystem):
         out = output.get_mutable_value()
         out[0] = V_bar
         out[1:] = b2
+
+    def _calc_V_min_b2(self, context, output):
+        V_bar, b2 = self.transfer.V_and_b2(self._state.Eval(context))
+        out = output.get_mutable_value()
+        out[0] = V_bar
+        out[1] = float(np.min(b2)) if len(b2) else np.inf
 
     def _calc_eval(self, context, value):
         value.set_value(self.transfer.evaluate(self._state.Eval(context)))
@@ -116,3 +125,7 @@ class WitnessMapBlock(LeafSystem):
 
     def get_V_b2_output_port(self):
         return self._ports["V_b2"]
+
+    def get_V_min_b2_output_port(self):
+        """``(V̄, min_i b2_i)``: what the logger records at every tick among many obstacles."""
+        return self._ports["V_min_b2"]
