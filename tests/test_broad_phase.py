@@ -8,10 +8,10 @@ import numpy as np
 import pytest
 from pydrake.math import RollPitchYaw
 
-from tcbf_drake.builder import make_braking
+from tcbf_drake.builder import WIDE_LOG_PERIOD, make_braking
 from tcbf_drake.core.broad_phase import ObstacleGrid
 from tcbf_drake.safety.filter import TcbfFilter
-from tcbf_drake.scenario import load_scenario
+from tcbf_drake.scenario import Obstacle, load_scenario
 from tcbf_drake.simulate import fly
 
 
@@ -91,3 +91,36 @@ def test_a_flight_with_the_broad_phase_equals_the_flight_without():
     assert np.all(m_on <= m_off + 1e-9)
     near = m_off < 0.1
     assert near.any() and np.allclose(m_on[near], m_off[near], atol=1e-9)
+
+
+def _forest(count, seed=0):
+    """``head_on`` in a 200 m × 200 m world with ``count`` more spheres of 0.3 m around it."""
+    s = load_scenario("head_on")
+    rng = np.random.default_rng(seed)
+    s.bounds.lower, s.bounds.upper = [0, 0, 0], [200, 200, 6]
+    s.start, s.goal = [90.0, 100.0, 2.0], [110.0, 100.0, 2.0]
+    obs = []
+    while len(obs) < count:
+        c = rng.uniform([0, 0, 0.5], [200, 200, 5.5])
+        if min(np.linalg.norm(c - s.start), np.linalg.norm(c - s.goal)) > 3.0:
+            obs.append(Obstacle(center=c.tolist(), radius=0.3))
+    s.obstacles = s.obstacles[:0] + [Obstacle(center=[100.0, 100.0, 2.0], radius=0.8)] + obs
+    return s
+
+
+def test_many_obstacles_log_their_rows_every_tenth_of_a_second_and_the_minimum_every_tick():
+    s = _forest(300)
+    s.duration = 2.0
+    result, nav = fly(s, controller="lqr")
+    assert nav.filter.formulation.barrier.grid is not None  # 307 rows: the broad phase is on
+    logs = result.logs
+    b2, t_b2 = logs.signals["b2"], logs.t("b2")
+    assert b2.shape[0] == 307 and len(t_b2) == 21  # every 0.1 s, from t = 0
+    np.testing.assert_allclose(np.diff(t_b2), WIDE_LOG_PERIOD, atol=1e-9)
+    assert len(logs.t("min_b2")) > 900  # every tick
+    wm, t_wm = logs.signals["witness_min_b2"][0], logs.t("witness_min_b2")
+    w, t_w = logs.signals["witness_b2"], logs.t("witness_b2")
+    for k, t in enumerate(t_w):  # the logged minimum is the minimum of the logged rows
+        j = int(np.argmin(np.abs(t_wm - t)))
+        assert abs(t_wm[j] - t) < 1e-9 and wm[j] == pytest.approx(w[:, k].min(), abs=1e-12)
+    assert result.metrics.min_b2 == pytest.approx(wm.min())

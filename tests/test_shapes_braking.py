@@ -82,7 +82,7 @@ def test_compiled_rows_equal_the_python_rows_with_shapes():
         t = float(rng.uniform(0, 5))
         A, b, b1 = np.empty((n, 3)), np.empty(n), np.empty(n)
         braking_rows(x2, t, bar.centers, bar.radii, bar.normals, bar.offsets,
-                     bar.shapes.kernel_data(), bar.a_brake, bar.k, bar.epsilon, bar.sigma,
+                     *bar.shapes.kernel_data(), bar.a_brake, bar.k, bar.epsilon, bar.sigma,
                      A, b, b1)  # fmt: skip
         A0, b0, b10 = bar.rows(x2[0:3], x2[3:6], t=t)
         np.testing.assert_allclose(A, A0, atol=1e-12)

@@ -46,41 +46,58 @@ def reach(speed, a_b, k, eps, sigma, a_r):
 
 
 @_jit
-def candidates(p, S, origin, cell, dims, start, items, ic, ir, r_max, always, moving, mc,
-               mr, out):  # fmt: skip
+def candidates(p, S, gf, gi, mc, out):
     """Fill ``out`` with the sorted rows that may matter at ``p`` (module docstring) and return
-    their number: the grid's items within ``S``, every row of ``always`` (half-spaces), and the
-    moving obstacles ``moving`` (rows) whose bounding spheres (centres ``mc`` (M, 3) at ``t``,
-    from the caller; radii ``mr``) come within ``S``."""
+    their number: the grid's items within ``S``, every row of the always-checked ones
+    (half-spaces), and the moving obstacles whose bounding spheres (centres ``mc`` (M, 3) now,
+    from the caller) come within ``S``. ``gf, gi``: :meth:`ObstacleGrid.kernel_data`."""
+    nx, ny, nz = gi[0], gi[1], gi[2]
+    n_cells, n_items, n_always, n_moving = gi[3], gi[4], gi[5], gi[6]
+    o_start = 7
+    o_items = o_start + n_cells + 1
+    o_always = o_items + n_items
+    o_moving = o_always + n_always
+    cell, r_max = gf[3], gf[4]
+    o_ic = 5
+    o_ir = o_ic + 3 * n_items
+    o_mr = o_ir + n_items
     n = 0
     reachm = S + r_max
-    lo0 = max(0, int(math.floor((p[0] - reachm - origin[0]) / cell)))
-    lo1 = max(0, int(math.floor((p[1] - reachm - origin[1]) / cell)))
-    lo2 = max(0, int(math.floor((p[2] - reachm - origin[2]) / cell)))
-    hi0 = min(dims[0] - 1, int(math.floor((p[0] + reachm - origin[0]) / cell)))
-    hi1 = min(dims[1] - 1, int(math.floor((p[1] + reachm - origin[1]) / cell)))
-    hi2 = min(dims[2] - 1, int(math.floor((p[2] + reachm - origin[2]) / cell)))
+    lo0 = max(0, int(math.floor((p[0] - reachm - gf[0]) / cell)))
+    lo1 = max(0, int(math.floor((p[1] - reachm - gf[1]) / cell)))
+    lo2 = max(0, int(math.floor((p[2] - reachm - gf[2]) / cell)))
+    hi0 = min(nx - 1, int(math.floor((p[0] + reachm - gf[0]) / cell)))
+    hi1 = min(ny - 1, int(math.floor((p[1] + reachm - gf[1]) / cell)))
+    hi2 = min(nz - 1, int(math.floor((p[2] + reachm - gf[2]) / cell)))
     for i0 in range(lo0, hi0 + 1):
         for i1 in range(lo1, hi1 + 1):
-            base = (i0 * dims[1] + i1) * dims[2]
+            base = (i0 * ny + i1) * nz
             for c in range(base + lo2, base + hi2 + 1):
-                for j in range(start[c], start[c + 1]):
-                    d0, d1, d2 = p[0] - ic[j, 0], p[1] - ic[j, 1], p[2] - ic[j, 2]
-                    lim = S + ir[j]
+                for j in range(gi[o_start + c], gi[o_start + c + 1]):
+                    k = o_ic + 3 * j
+                    d0, d1, d2 = p[0] - gf[k], p[1] - gf[k + 1], p[2] - gf[k + 2]
+                    lim = S + gf[o_ir + j]
                     if lim > 0.0 and d0 * d0 + d1 * d1 + d2 * d2 < lim * lim:
-                        out[n] = items[j]
+                        out[n] = gi[o_items + j]
                         n += 1
-    for j in range(always.shape[0]):
-        out[n] = always[j]
+    for j in range(n_always):
+        out[n] = gi[o_always + j]
         n += 1
-    for j in range(moving.shape[0]):
+    for j in range(n_moving):
         d0, d1, d2 = p[0] - mc[j, 0], p[1] - mc[j, 1], p[2] - mc[j, 2]
-        lim = S + mr[j]
+        lim = S + gf[o_mr + j]
         if lim > 0.0 and d0 * d0 + d1 * d1 + d2 * d2 < lim * lim:
-            out[n] = moving[j]
+            out[n] = gi[o_moving + j]
             n += 1
     out[:n].sort()
     return n
+
+
+@_jit
+def moving_rows(gi):
+    """The rows of the moving obstacles in :meth:`ObstacleGrid.kernel_data`'s integers."""
+    start = 7 + gi[3] + 1 + gi[4] + gi[5]
+    return gi[start : start + gi[6]]
 
 
 class ObstacleGrid:
@@ -121,17 +138,22 @@ class ObstacleGrid:
         self.size = len(rows) + len(self.always) + len(self.moving)
 
     def kernel_data(self) -> tuple:
-        """The arguments of :func:`candidates` after ``(p, S)``, with the moving obstacles'
-        radii last (the caller puts their centres before them)."""
-        return (self.origin, self.cell, self.dims, self.start, self.items, self.item_centers,
-                self.item_radii, self.r_max, self.always, self.moving,
-                self.moving_radii)  # fmt: skip
+        """``(gf, gi)``, the two arrays :func:`candidates` takes: the floats ``[origin (3),
+        cell, r_max, item centres (3 M), item radii (M), moving radii]`` and the integers
+        ``[nx, ny, nz, cells, M, always, moving, start (cells + 1), items (M), always rows,
+        moving rows]`` (two arrays: each argument of a compiled call costs its unboxing)."""
+        gf = np.concatenate([self.origin, [self.cell, self.r_max],
+                             self.item_centers.reshape(-1), self.item_radii, self.moving_radii])
+        gi = np.concatenate([self.dims, [len(self.start) - 1, len(self.items), len(self.always),
+                             len(self.moving)], self.start, self.items, self.always,
+                             self.moving]).astype(np.int64)  # fmt: skip
+        return np.ascontiguousarray(gf, dtype=float), np.ascontiguousarray(gi)
 
     def query(self, p, S, moving_centers=None) -> np.ndarray:
         """The candidate rows at ``p`` for the reach ``S`` (``moving_centers``: (M, 3) the moving
         obstacles' centres now)."""
         out = np.empty(self.size, dtype=np.int64)
         mc = np.zeros((len(self.moving), 3)) if moving_centers is None else moving_centers
-        n = candidates(np.asarray(p, dtype=float), float(S), *self.kernel_data()[:10],
-                       np.ascontiguousarray(mc, dtype=float), self.moving_radii, out)  # fmt: skip
+        n = candidates(np.asarray(p, dtype=float), float(S), *self.kernel_data(),
+                       np.ascontiguousarray(mc, dtype=float), out)  # fmt: skip
         return out[:n].copy()

@@ -180,62 +180,70 @@ def _local(kind, q0, q1, q2, w0, w1, w2, d0, d1, d2):
     return q2, 0.0, 0.0, 1.0, 0.0  # HALFSPACE
 
 
+#: Columns of a shape's row in the packed float array (:meth:`ShapeSet.kernel_data`): the
+#: centre (3), the rotation row-major (9), the sizes (3), the inflation (1), the velocity (3).
+PACKED_COLUMNS = 19
+
+
 @_jit
-def _center_at(i, t, centers, vel, ptimes, ppos, pcount):
+def _center_at(i, t, sf, si, pt, pp):
     """The centre and velocity of shape ``i`` at time ``t`` (module docstring, *Motion*)."""
-    P = pcount[i]
+    P = si[i, 1]
     if P == 0:
-        return (centers[i, 0] + vel[i, 0] * t, centers[i, 1] + vel[i, 1] * t,
-                centers[i, 2] + vel[i, 2] * t, vel[i, 0], vel[i, 1], vel[i, 2])  # fmt: skip
-    if t <= ptimes[i, 0]:
-        return ppos[i, 0, 0], ppos[i, 0, 1], ppos[i, 0, 2], 0.0, 0.0, 0.0
-    if t >= ptimes[i, P - 1]:
-        return ppos[i, P - 1, 0], ppos[i, P - 1, 1], ppos[i, P - 1, 2], 0.0, 0.0, 0.0
+        return (sf[i, 0] + sf[i, 16] * t, sf[i, 1] + sf[i, 17] * t, sf[i, 2] + sf[i, 18] * t,
+                sf[i, 16], sf[i, 17], sf[i, 18])  # fmt: skip
+    if t <= pt[i, 0]:
+        return pp[i, 0, 0], pp[i, 0, 1], pp[i, 0, 2], 0.0, 0.0, 0.0
+    if t >= pt[i, P - 1]:
+        return pp[i, P - 1, 0], pp[i, P - 1, 1], pp[i, P - 1, 2], 0.0, 0.0, 0.0
     j = 0
-    while ptimes[i, j + 1] < t:
+    while pt[i, j + 1] < t:
         j += 1
-    dt = ptimes[i, j + 1] - ptimes[i, j]
-    f = (t - ptimes[i, j]) / dt
-    v0 = (ppos[i, j + 1, 0] - ppos[i, j, 0]) / dt
-    v1 = (ppos[i, j + 1, 1] - ppos[i, j, 1]) / dt
-    v2 = (ppos[i, j + 1, 2] - ppos[i, j, 2]) / dt
-    return (ppos[i, j, 0] + f * (ppos[i, j + 1, 0] - ppos[i, j, 0]),
-            ppos[i, j, 1] + f * (ppos[i, j + 1, 1] - ppos[i, j, 1]),
-            ppos[i, j, 2] + f * (ppos[i, j + 1, 2] - ppos[i, j, 2]), v0, v1, v2)  # fmt: skip
+    dt = pt[i, j + 1] - pt[i, j]
+    f = (t - pt[i, j]) / dt
+    v0 = (pp[i, j + 1, 0] - pp[i, j, 0]) / dt
+    v1 = (pp[i, j + 1, 1] - pp[i, j, 1]) / dt
+    v2 = (pp[i, j + 1, 2] - pp[i, j, 2]) / dt
+    return (pp[i, j, 0] + f * (pp[i, j + 1, 0] - pp[i, j, 0]),
+            pp[i, j, 1] + f * (pp[i, j + 1, 1] - pp[i, j, 1]),
+            pp[i, j, 2] + f * (pp[i, j + 1, 2] - pp[i, j, 2]), v0, v1, v2)  # fmt: skip
 
 
 @_jit
-def shape_geometry_one(i, p, v, t, kinds, centers, R, dims, infl, vel, ptimes, ppos, pcount):
+def shape_geometry_one(i, p, v, t, sf, si, pt, pp):
     """``(s, n0, n1, n2, u, κ)`` of shape ``i`` (:func:`shape_geometry`)."""
-    c0, c1, c2, o0, o1, o2 = _center_at(i, t, centers, vel, ptimes, ppos, pcount)
+    c0, c1, c2, o0, o1, o2 = _center_at(i, t, sf, si, pt, pp)
     e0, e1, e2 = p[0] - c0, p[1] - c1, p[2] - c2
     r0, r1, r2 = v[0] - o0, v[1] - o1, v[2] - o2
-    q0 = R[i, 0, 0] * e0 + R[i, 1, 0] * e1 + R[i, 2, 0] * e2  # Rᵀ e
-    q1 = R[i, 0, 1] * e0 + R[i, 1, 1] * e1 + R[i, 2, 1] * e2
-    q2 = R[i, 0, 2] * e0 + R[i, 1, 2] * e1 + R[i, 2, 2] * e2
-    w0 = R[i, 0, 0] * r0 + R[i, 1, 0] * r1 + R[i, 2, 0] * r2
-    w1 = R[i, 0, 1] * r0 + R[i, 1, 1] * r1 + R[i, 2, 1] * r2
-    w2 = R[i, 0, 2] * r0 + R[i, 1, 2] * r1 + R[i, 2, 2] * r2
-    sd, m0, m1, m2, kap = _local(kinds[i], q0, q1, q2, w0, w1, w2,
-                                 dims[i, 0], dims[i, 1], dims[i, 2])  # fmt: skip
+    R00, R01, R02 = sf[i, 3], sf[i, 4], sf[i, 5]
+    R10, R11, R12 = sf[i, 6], sf[i, 7], sf[i, 8]
+    R20, R21, R22 = sf[i, 9], sf[i, 10], sf[i, 11]
+    q0 = R00 * e0 + R10 * e1 + R20 * e2  # Rᵀ e
+    q1 = R01 * e0 + R11 * e1 + R21 * e2
+    q2 = R02 * e0 + R12 * e1 + R22 * e2
+    w0 = R00 * r0 + R10 * r1 + R20 * r2
+    w1 = R01 * r0 + R11 * r1 + R21 * r2
+    w2 = R02 * r0 + R12 * r1 + R22 * r2
+    sd, m0, m1, m2, kap = _local(si[i, 0], q0, q1, q2, w0, w1, w2,
+                                 sf[i, 12], sf[i, 13], sf[i, 14])  # fmt: skip
     return (
-        sd - infl[i],
-        R[i, 0, 0] * m0 + R[i, 0, 1] * m1 + R[i, 0, 2] * m2,  # R n_local
-        R[i, 1, 0] * m0 + R[i, 1, 1] * m1 + R[i, 1, 2] * m2,
-        R[i, 2, 0] * m0 + R[i, 2, 1] * m1 + R[i, 2, 2] * m2,
+        sd - sf[i, 15],
+        R00 * m0 + R01 * m1 + R02 * m2,  # R n_local
+        R10 * m0 + R11 * m1 + R12 * m2,
+        R20 * m0 + R21 * m1 + R22 * m2,
         -(m0 * w0 + m1 * w1 + m2 * w2),
         kap,
     )
 
 
 @_jit
-def shape_geometry(p, v, t, kinds, centers, R, dims, infl, vel, ptimes, ppos, pcount, out):
+def shape_geometry(p, v, t, sf, si, pt, pp, out):
     """``(s, n, u, κ)`` of every shape into ``out`` (K, 6: ``s`` [m] to the shape inflated by
-    ``infl``, ``n`` (3), ``u = −n·(v − v_o)`` [m/s], ``κ`` [m/s²]) at position ``p``, velocity
-    ``v`` and time ``t`` (module docstring, (S1))."""
-    for i in range(kinds.shape[0]):
-        g = shape_geometry_one(i, p, v, t, kinds, centers, R, dims, infl, vel, ptimes, ppos,
-                               pcount)  # fmt: skip
+    its inflation, ``n`` (3), ``u = −n·(v − v_o)`` [m/s], ``κ`` [m/s²]) at position ``p``,
+    velocity ``v`` and time ``t`` (module docstring, (S1)); ``sf, si, pt, pp``:
+    :meth:`ShapeSet.kernel_data`."""
+    for i in range(si.shape[0]):
+        g = shape_geometry_one(i, p, v, t, sf, si, pt, pp)
         for j in range(6):
             out[i, j] = g[j]
 
@@ -310,7 +318,7 @@ class ShapeSet:
             self.path_positions[i, : len(times)] = pos
             self.path_counts[i] = len(times)
             self.centers[i] = pos[0]
-        self._out = np.empty((K, 6))
+        self._packed = None
 
     @classmethod
     def empty(cls) -> ShapeSet:
@@ -357,15 +365,27 @@ class ShapeSet:
         out = object.__new__(ShapeSet)
         out.__dict__.update(self.__dict__)
         out.inflation = np.broadcast_to(np.asarray(inflation, dtype=float), (len(self),)).copy()
-        out._out = np.empty((len(self), 6))
+        out._packed = None
         return out
 
     def kernel_data(self) -> tuple:
-        """The arrays :func:`shape_geometry` takes after ``(p, v, t)``."""
-        return (
-            self.kinds, self.centers, self.rotations, self.dims, self.inflation,
-            self.velocities, self.path_times, self.path_positions, self.path_counts,
-        )  # fmt: skip
+        """The four arrays :func:`shape_geometry` takes after ``(p, v, t)``: the packed floats
+        (K, :data:`PACKED_COLUMNS`), the integers (K, 2: kind, path length), the path times
+        (K, P) and positions (K, P, 3). Four arrays, not nine: each argument of a compiled
+        call costs its unboxing at every tick."""
+        if self._packed is None:
+            K = len(self)
+            sf = np.empty((K, PACKED_COLUMNS))
+            sf[:, 0:3] = self.centers
+            sf[:, 3:12] = self.rotations.reshape(K, 9)
+            sf[:, 12:15] = self.dims
+            sf[:, 15] = self.inflation
+            sf[:, 16:19] = self.velocities
+            si = np.ascontiguousarray(np.column_stack([self.kinds, self.path_counts]),
+                                      dtype=np.int64).reshape(K, 2)  # fmt: skip
+            self._packed = (sf, si, np.ascontiguousarray(self.path_times),
+                            np.ascontiguousarray(self.path_positions))  # fmt: skip
+        return self._packed
 
     def geometry(self, p, v, t=0.0):
         """``(s, n, u, κ)`` per shape: (K,), (K, 3), (K,), (K,) (module docstring)."""
@@ -393,8 +413,7 @@ class ShapeSet:
     def center_at(self, t) -> np.ndarray:
         """(K, 3) centres at time ``t`` (a half-space: its point)."""
         out = np.empty((len(self), 3))
-        args = (self.centers, self.velocities, self.path_times, self.path_positions,
-                self.path_counts)  # fmt: skip
+        args = self.kernel_data()
         for i in range(len(self)):
             out[i] = _center_at(i, float(t), *args)[:3]
         return out

@@ -17,7 +17,7 @@ import math
 import numpy as np
 
 from tcbf_drake import kernels
-from tcbf_drake.core.broad_phase import ObstacleGrid, candidates, reach
+from tcbf_drake.core.broad_phase import ObstacleGrid, candidates, moving_rows, reach
 from tcbf_drake.core.shapes import ShapeSet, _center_at, shape_geometry_one
 from tcbf_drake.kernels import (
     TICK_DONE,
@@ -43,71 +43,73 @@ def _mv(M, a0, a1, a2):
 
 
 @_jit
-def _braking_row(i, slot, x2, t, c, rho, pn, po, shp, a_b, k, eps, sigma, A, b, b1):
-    """Row ``i`` (B3) of :class:`~tcbf_drake.core.braking.BrakingBarrier` into ``A[slot]``,
-    ``b[slot]``, ``b1[slot]``."""
+def braking_rows_at(rows, n, x2, t, c, rho, pn, po, sf, si, pt, pp, a_b, k, eps, sigma, A, b,
+                    b1):  # fmt: skip
+    """Rows (B3) of :class:`~tcbf_drake.core.braking.BrakingBarrier` into ``A[:n], b[:n],
+    b1[:n]``: row ``rows[j]`` in slot ``j`` (``rows = None``: row ``j``). Rows: spheres
+    ``(c, rho)``, half-spaces ``(pn, po)``, then the shapes ``sf, si, pt, pp``
+    (:meth:`~tcbf_drake.core.shapes.ShapeSet.kernel_data`) at time ``t``. One loop with the row
+    inline (a call per row cost 0.3 µs a row)."""
     vx, vy, vz = x2[3], x2[4], x2[5]
+    vv = vx * vx + vy * vy + vz * vz
     N = c.shape[0]
     P = N + pn.shape[0]
-    if i >= P:
-        s, n0, n1, n2, u, kap = shape_geometry_one(
-            i - P, x2[0:3], x2[3:6], t, shp[0], shp[1], shp[2], shp[3], shp[4], shp[5], shp[6],
-            shp[7], shp[8],
-        )  # fmt: skip
-        vn = -u
-    elif i < N:
-        d0, d1, d2 = x2[0] - c[i, 0], x2[1] - c[i, 1], x2[2] - c[i, 2]
-        nd = math.sqrt(d0 * d0 + d1 * d1 + d2 * d2)
-        if nd > 0.0:
-            n0, n1, n2 = d0 / nd, d1 / nd, d2 / nd
-            safe = nd
+    for slot in range(n):
+        i = slot if rows is None else rows[slot]
+        if i >= P:
+            s, n0, n1, n2, u, kap = shape_geometry_one(i - P, x2[0:3], x2[3:6], t, sf, si, pt, pp)
+            vn = -u
+        elif i < N:
+            d0, d1, d2 = x2[0] - c[i, 0], x2[1] - c[i, 1], x2[2] - c[i, 2]
+            nd = math.sqrt(d0 * d0 + d1 * d1 + d2 * d2)
+            if nd > 0.0:
+                n0, n1, n2 = d0 / nd, d1 / nd, d2 / nd
+                safe = nd
+            else:
+                n0, n1, n2, safe = 0.0, 0.0, 1.0, 1.0
+            vn = n0 * vx + n1 * vy + n2 * vz
+            kap = max(0.0, vv - vn * vn) / safe
+            s = nd - rho[i]
         else:
-            n0, n1, n2, safe = 0.0, 0.0, 1.0, 1.0
-        vn = n0 * vx + n1 * vy + n2 * vz
-        kap = max(0.0, (vx * vx + vy * vy + vz * vz) - vn * vn) / safe
-        s = nd - rho[i]
-    else:
-        j = i - N
-        n0, n1, n2 = pn[j, 0], pn[j, 1], pn[j, 2]
-        vn = n0 * vx + n1 * vy + n2 * vz
-        kap = 0.0
-        s = n0 * x2[0] + n1 * x2[1] + n2 * x2[2] - po[j]
-    u = -vn
-    r = math.sqrt(u * u + sigma * sigma)
-    Q = 0.5 * (u + r)
-    G = Q * Q / r
-    b1[slot] = s - Q * Q / (2.0 * a_b)
-    A[slot, 0], A[slot, 1], A[slot, 2] = G * n0, G * n1, G * n2
-    bi = -a_b * (k * b1[slot] - u) - G * kap
-    if eps != 0.0:
-        bi = bi + G * eps
-    b[slot] = bi
+            j = i - N
+            n0, n1, n2 = pn[j, 0], pn[j, 1], pn[j, 2]
+            vn = n0 * vx + n1 * vy + n2 * vz
+            kap = 0.0
+            s = n0 * x2[0] + n1 * x2[1] + n2 * x2[2] - po[j]
+        u = -vn
+        r = math.sqrt(u * u + sigma * sigma)
+        Q = 0.5 * (u + r)
+        G = Q * Q / r
+        b1[slot] = s - Q * Q / (2.0 * a_b)
+        A[slot, 0], A[slot, 1], A[slot, 2] = G * n0, G * n1, G * n2
+        bi = -a_b * (k * b1[slot] - u) - G * kap
+        if eps != 0.0:
+            bi = bi + G * eps
+        b[slot] = bi
 
 
 @_jit
-def braking_rows(x2, t, c, rho, pn, po, shp, a_b, k, eps, sigma, A, b, b1):
-    """Rows (B3) of :class:`~tcbf_drake.core.braking.BrakingBarrier`: spheres ``(c, rho)``,
-    half-spaces ``(pn, po)``, then the shapes ``shp`` (:meth:`~tcbf_drake.core.shapes.ShapeSet.
-    kernel_data`) at time ``t``."""
-    for i in range(c.shape[0] + pn.shape[0] + shp[0].shape[0]):
-        _braking_row(i, i, x2, t, c, rho, pn, po, shp, a_b, k, eps, sigma, A, b, b1)
+def braking_rows(x2, t, c, rho, pn, po, sf, si, pt, pp, a_b, k, eps, sigma, A, b, b1):
+    """Every row (B3) of :class:`~tcbf_drake.core.braking.BrakingBarrier`
+    (:func:`braking_rows_at`)."""
+    braking_rows_at(None, c.shape[0] + pn.shape[0] + si.shape[0], x2, t, c, rho, pn, po, sf, si,
+                    pt, pp, a_b, k, eps, sigma, A, b, b1)  # fmt: skip
 
 
 @_jit
-def braking_candidates(x2, t, grid, shp, N, P, a_b, k, eps, sigma, a_r, vo_max, out):
+def braking_candidates(x2, t, gf, gi, sf, si, pt, pp, N, P, a_b, k, eps, sigma, a_r, vo_max,
+                       out):  # fmt: skip
     """:meth:`BrakingBarrier.candidates`: ``(count, B*)`` with the sorted candidate rows in
     ``out`` (:mod:`tcbf_drake.core.broad_phase`)."""
     v0, v1, v2 = x2[3], x2[4], x2[5]
     speed = math.sqrt(v0 * v0 + v1 * v1 + v2 * v2) + vo_max
     S, bstar = reach(speed, a_b, k, eps, sigma, a_r)
-    moving = grid[9]
+    moving = moving_rows(gi)
     mc = np.empty((moving.shape[0], 3))
     for j in range(moving.shape[0]):
-        c0, c1, c2, _, _, _ = _center_at(moving[j] - N - P, t, shp[1], shp[5], shp[6], shp[7],
-                                         shp[8])  # fmt: skip
+        c0, c1, c2, _, _, _ = _center_at(moving[j] - N - P, t, sf, si, pt, pp)
         mc[j, 0], mc[j, 1], mc[j, 2] = c0, c1, c2
-    n = candidates(x2[0:3], S, grid[0], grid[1], grid[2], grid[3], grid[4], grid[5], grid[6],
-                   grid[7], grid[8], moving, mc, grid[10], out)  # fmt: skip
+    n = candidates(x2[0:3], S, gf, gi, mc, out)
     return n, bstar
 
 
@@ -246,8 +248,8 @@ def _envelope(x2, J, Jinv, cos_env, rate_env, k, C, d):
 
 @_jit
 def braking_tick(
-    x2, u_nom, a_in, has_a, mem, t, c, rho, pn, po, shp, grid, a_r, vo_max, a_b, k, eps, sigma,
-    G, h, center, reach, kappa,
+    x2, u_nom, a_in, has_a, mem, t, c, rho, pn, po, sf, si, pt, pp, gf, gi, a_r, vo_max, a_b, k,
+    eps, sigma, G, h, center, reach, kappa,
     beta, max_step, m, g, J, Jinv, kR, kW, cap, ff, dt, f_lo, f_hi, rise, fall, tau, cos_tilt,
     cos_env, rate_env, k_env, Minv, w2_lo, w2_hi, obs, d_cap, f_max, kf, row_cos, tol, V, prune,
     full,
@@ -289,8 +291,8 @@ def braking_tick(
     # acceleration the tick compares is within a_r (core/broad_phase.py)
     n_rows, bstar, compact = N_all, np.inf, False
     if a_r > 0.0:
-        n_c, bstar = braking_candidates(x2, t, grid, shp, c.shape[0], pn.shape[0], a_b, k, eps,
-                                        sigma, a_r, vo_max, cand)  # fmt: skip
+        n_c, bstar = braking_candidates(x2, t, gf, gi, sf, si, pt, pp, c.shape[0], pn.shape[0],
+                                        a_b, k, eps, sigma, a_r, vo_max, cand)  # fmt: skip
         fm = u_nom[0] / m
         q0, q1, q2 = fm * x2[8] + dc[0], fm * x2[11] + dc[1], (fm * x2[14] + dc[2]) - g
         within = (
@@ -299,12 +301,11 @@ def braking_tick(
             and g + math.sqrt(dc[0] * dc[0] + dc[1] * dc[1] + dc[2] * dc[2]) < a_r
         )
         if within and n_c < N_all:
-            for j in range(n_c):
-                _braking_row(cand[j], j, x2, t, c, rho, pn, po, shp, a_b, k, eps, sigma, A, b,
-                             b1)  # fmt: skip
+            braking_rows_at(cand, n_c, x2, t, c, rho, pn, po, sf, si, pt, pp, a_b, k, eps, sigma,
+                            A, b, b1)  # fmt: skip
             n_rows, compact = n_c, True
         else:
-            braking_rows(x2, t, c, rho, pn, po, shp, a_b, k, eps, sigma, A, b, b1)
+            braking_rows(x2, t, c, rho, pn, po, sf, si, pt, pp, a_b, k, eps, sigma, A, b, b1)
             far = np.ones(N_all, dtype=np.bool_)
             for j in range(n_c):
                 far[cand[j]] = False
@@ -312,7 +313,7 @@ def braking_tick(
                 if far[i]:
                     b1[i] = bstar  # the reported lower bound (as the Python rows do)
     else:
-        braking_rows(x2, t, c, rho, pn, po, shp, a_b, k, eps, sigma, A, b, b1)
+        braking_rows(x2, t, c, rho, pn, po, sf, si, pt, pp, a_b, k, eps, sigma, A, b, b1)
     full_A, full_b, full_b1 = A, b, b1
     A, b, b1 = full_A[:n_rows], full_b[:n_rows], full_b1[:n_rows]
     telc = tel_work[: 30 + n_rows] if compact else tel[: 30 + N_all]
@@ -473,7 +474,7 @@ def warm_up() -> None:
     G, h = np.ones((2, 3)), np.ones(2)
     braking_tick(
         x, np.ones(4), np.zeros(3), True, np.zeros(17), 0.0, c, rho, pn, po,
-        ShapeSet.empty().kernel_data(), NO_GRID, 0.0, 0.0, 3.0, 2.0, 1.0, 0.2, G,
+        *ShapeSet.empty().kernel_data(), *NO_GRID, 0.0, 0.0, 3.0, 2.0, 1.0, 0.2, G,
         h, np.zeros(3), np.ones(3), 0.5, 1.0, 0.1, 0.5, 9.81, J, J, 300.0, 35.0, 5.0, 0.04, 0.002,
         1.0, 40.0, 0.2, 0.01, 0.1, 0.7, 0.5, 15.0, 20.0, np.eye(4), 0.1, 2.0, 0.02, 19.6,
         50.0, np.ones(4), 0.34, 1e-6, np.ones((3, 3)), True, True, np.zeros((2, 3)), np.zeros(2),
