@@ -8,7 +8,8 @@ and ``shapes.md``:
 * **tick**: for each world and N, a filtered flight with the LQR nominal (broad phase on) is
   recorded tick by tick (state, ``u_nom``, the filter's memory, the time); then
   ``TcbfFilter.step`` of the same formulation with the broad phase on and off is timed on those
-  ticks (CPU time, ``time.thread_time``), interleaved and repeated; median and p99, and the
+  ticks (CPU time, ``time.thread_time``), in whole passes over the ticks, on and off
+  alternating, repeated; median and p99, and the
   share of ticks whose ``u_safe`` agrees (to 1e-9) between the two. The worlds keep the same
   density (one pole per 20 m², one shelf per 40 m²) and grow in area with N, the vehicle
   crossing the middle: the nearby obstacles stay about the same, the total grows.
@@ -97,23 +98,23 @@ def bench_tick(kind, count, repeats):
     params = s.vehicle_params()
     on = TcbfFilter(make_braking(s, params), config=s.filter.config())
     off = TcbfFilter(make_braking(s_off, params), config=s_off.filter.config())
+    # whole passes over the ticks, on and off alternating (their order swapped every repeat):
+    # interleaving tick by tick would let the 10 000-row tick flush the caches of the other
     times = {"on": [], "off": []}
-    agree = 0
+    outs = {}
     for rep in range(repeats):
-        for x2, u, a, m, t in ticks:
-            for name, f in (
-                (("on", on), ("off", off)) if rep % 2 == 0 else (("off", off), ("on", on))
-            ):
+        order = (("on", on), ("off", off)) if rep % 2 == 0 else (("off", off), ("on", on))
+        for name, f in order:
+            us = []
+            for x2, u, a, m, t in ticks:
                 c0 = time.thread_time_ns()
                 out = f.step(x2, u, a, None, m, t)
-                times[name].append((time.thread_time_ns() - c0) / 1e3)
+                us.append((time.thread_time_ns() - c0) / 1e3)
                 if rep == 0:
-                    if name == "on":
-                        u_on = out[0]
-                    else:
-                        u_off = out[0]
-            if rep == 0:
-                agree += int(np.allclose(u_on, u_off, atol=1e-9))
+                    outs.setdefault(name, []).append(out[0].copy())
+            times[name] += us
+    agree = sum(int(np.allclose(a, b, atol=1e-9)) for a, b in zip(outs["on"], outs["off"],
+                                                                 strict=True))  # fmt: skip
     met = result.metrics
     row = {"world": kind, "obstacles": count, "ticks": len(ticks),
            "flight": {"safe": met.safe, "reached_goal": met.reached_goal,
@@ -133,7 +134,21 @@ def bench_memory(count=10000):
     sizes, wall time."""
     with tempfile.TemporaryDirectory() as tmp:
         path = Path(tmp) / f"poles_{count}.yaml"
-        path.write_text(world("poles", count).to_yaml())
+        w = world("poles", count)
+        lines = [  # compact (a dumped scenario writes every default field: over the 1 MB cap)
+            f"name: {w.name}",
+            f"bounds: {{lower: {w.bounds.lower}, upper: {w.bounds.upper}}}",
+            f"start: {w.start}",
+            f"goal: {w.goal}",
+            f"duration: {w.duration}",
+            "planner: {algorithm: straight, v_max: 1.5, a_max: 2.0}",
+            "obstacles:",
+        ] + [
+            f"  - {{shape: cylinder, center: [{o.center[0]:.3f}, {o.center[1]:.3f}, "
+            f"{o.center[2]}], radius: {o.radius}, length: {o.length}}}"
+            for o in w.obstacles
+        ]
+        path.write_text("\n".join(lines) + "\n")
         out = Path(tmp) / "out"
         code = (
             "import resource, sys\n"
@@ -188,8 +203,9 @@ def worlds_markdown(res) -> str:
              "|---|---|---|---|---|---|---|---|---|"]  # fmt: skip
     for r in res["flights"]:
         label = "nominal (SE(3))" if r["controller"] == "nominal" else r["controller"]
+        safe = f"{r['safe']}" + ("" if r["safe"] else f" ({r['unsafe_reason']})")
         lines.append(
-            f"| {r['world']} | {label} | {r['safe']}{' (' + r['unsafe_reason'] + ')' if not r['safe'] else ''} | "
+            f"| {r['world']} | {label} | {safe} | "
             f"{r['min_clearance_true']:+.3f} | {r['min_clearance_inflated']:+.3f} | "
             f"{r['reached_goal']} ({r['final_goal_error']:.2f}) | {r['slack_ticks']} | "
             f"{r['qp_failures']} | {r['max_tilt_deg']:.0f} |"
@@ -227,6 +243,9 @@ def main(argv=None):
     ap.add_argument("--quick", action="store_true")
     ap.add_argument("--no-memory", action="store_true")
     ap.add_argument("--worlds", action="store_true", help="only the shipped shape worlds")
+    ap.add_argument(
+        "--ticks-from", default=None, help="an earlier run's log: reuse its JSON tick rows"
+    )
     args = ap.parse_args(argv)
     from tcbf_drake import kernels
 
@@ -242,7 +261,11 @@ def main(argv=None):
         return
     sizes = SIZES[:2] if args.quick else SIZES
     res = {"machine": machine(), "tick": []}
-    for kind in ("poles", "shelves"):
+    if args.ticks_from:
+        for line in Path(args.ticks_from).read_text().splitlines():
+            if line.startswith('{"world"'):
+                res["tick"].append(json.loads(line))
+    for kind in ("poles", "shelves") if not args.ticks_from else ():
         for n in sizes:
             row = bench_tick(kind, n, 2 if args.quick else 6)
             print(json.dumps(row), flush=True)

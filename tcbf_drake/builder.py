@@ -324,8 +324,10 @@ def _split_wide(builder, logged):
             continue
         pieces = sorted(names.items(), key=lambda item: item[1].start)
         sizes = [r.stop - r.start for _, r in pieces]
-        if pieces[0][1].start != 0 or sum(sizes) != port.size() or any(
-            a[1].stop != b[1].start for a, b in zip(pieces, pieces[1:], strict=False)
+        if (
+            pieces[0][1].start != 0
+            or sum(sizes) != port.size()
+            or any(a[1].stop != b[1].start for a, b in zip(pieces, pieces[1:], strict=False))
         ):
             raise ValueError(f"telemetry: the rows of {sorted(names)} do not tile their port")
         demux = builder.AddNamedSystem(f"telemetry_split_{k}", Demultiplexer(sizes))

@@ -26,21 +26,25 @@ LOSS_OF_CONTROL_TILT_DEG = 90.0
 INTERVENTION_EPS = 1e-9  # [input units] "the filter changed the input"
 
 
-def clearances(scenario, params, positions, times=None) -> tuple[np.ndarray, np.ndarray]:
+def clearances(
+    scenario, params, positions, times=None, shapes=None
+) -> tuple[np.ndarray, np.ndarray]:
     """``(true, inflated)``, each (K, N): the body sphere's clearance ``sd_i(p_k) − r_B`` and
     the inflated one ``sd_i(p_k) − r_B − margin`` for positions (K, 3) at ``times`` (K,; the
     moving obstacles' time, default 0) and the scenario's N obstacles (one column of +inf
     without any); ``sd_i`` is the signed distance to the true, un-inflated obstacle: the
     static spheres first (``‖p − c_i‖ − r_i``), then the other shapes
     (:meth:`~tcbf_drake.scenario.Scenario.shape_set`, the distances checked against Drake's
-    ``ComputeSignedDistanceToPoint`` in tests/test_shapes.py)."""
+    ``ComputeSignedDistanceToPoint`` in tests/test_shapes.py; ``shapes``: that set inflated by
+    the body radius, when the caller has it)."""
     p = np.asarray(positions, dtype=float).reshape(-1, 3)
     true, infl = [], []
     if len(scenario.centers):
         dist = np.linalg.norm(p[:, None, :] - scenario.centers[None, :, :], axis=2)
         true.append(dist - scenario.radii[None, :] - params.body_radius)
         infl.append(dist - scenario.inflated_radii(params)[None, :])
-    shapes = scenario.shape_set(params.body_radius)
+    if shapes is None:
+        shapes = scenario.shape_set(params.body_radius)
     if len(shapes):
         sd = shapes.distances(p, np.zeros(len(p)) if times is None else times)
         true.append(sd)
@@ -60,9 +64,10 @@ def min_clearances(scenario, params, positions, times=None, chunk: int = 500_000
     step = max(1, chunk // n)
     true, infl = np.empty(len(p)), np.empty(len(p))
     times = None if times is None else np.asarray(times, dtype=float)
+    shapes = scenario.shape_set(params.body_radius)  # once: 10 000 shapes take 0.5 s to build
     for k in range(0, len(p), step):
         sl = slice(k, k + step)
-        a, b = clearances(scenario, params, p[sl], None if times is None else times[sl])
+        a, b = clearances(scenario, params, p[sl], None if times is None else times[sl], shapes)
         true[sl], infl[sl] = a.min(axis=1), b.min(axis=1)
     return true, infl
 
@@ -258,15 +263,24 @@ SIGNALS = {
     "min_b2": ("m²/s", "min over rows of the barrier the formulation keeps"),
     "active_rows": ("1", "number of active barrier rows"),
     "intervention": ("N, N m", "‖u_safe − u_nom‖"),
-    "b2": ("m²/s", "the barrier the formulation keeps, per obstacle (among more than 64 rows: "
-           "every 0.1 s; under the broad phase, far rows report a lower bound)"),
+    "b2": (
+        "m²/s",
+        "the barrier the formulation keeps, per obstacle (among more than 64 rows: "
+        "every 0.1 s; under the broad phase, far rows report a lower bound)",
+    ),
     "qp_solution": ("decision units", "the QP's decision w (a [m/s²] or (κ f, M))"),
     "realisation_error": ("decision units", "the formulation's realisation error"),
     "witness_V": ("m²/s²", "V(Π(x2), x2), the simulation function at the witness (eq. 4)"),
-    "witness_b2": ("m²/s", "the paper's transferred barrier b2 per obstacle, eq. (8) (among "
-                   "more than 64 obstacles: every 0.1 s)"),
-    "witness_min_b2": ("m²/s", "min over obstacles of witness_b2, at every tick (logged "
-                       "instead of it among more than 64 obstacles)"),
+    "witness_b2": (
+        "m²/s",
+        "the paper's transferred barrier b2 per obstacle, eq. (8) (among "
+        "more than 64 obstacles: every 0.1 s)",
+    ),
+    "witness_min_b2": (
+        "m²/s",
+        "min over obstacles of witness_b2, at every tick (logged "
+        "instead of it among more than 64 obstacles)",
+    ),
     "wind": ("m/s", "the wind velocity w = mean + gust, world frame"),
     "disturbance_estimate": ("m/s²", "the disturbance monitor's estimate d̂"),
     "certificate_violated": ("1", "1 where ‖d̂‖ exceeds the certificate's bound"),

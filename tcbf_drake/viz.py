@@ -308,7 +308,10 @@ def draw_scene(
     else:
         meshcat.SetCameraPose(np.asarray(camera[0], float), np.asarray(camera[1], float))
     rho = scenario.inflated_radii(params)
+    keep_spheres, keep_shapes = drawn_obstacles(scenario, nav)
     for i, (c, r) in enumerate(zip(scenario.centers, scenario.radii, strict=True)):
+        if i not in keep_spheres:
+            continue
         path = f"{LEGEND['obstacles']}/{i}"
         meshcat.SetObject(path, Sphere(float(r)), RED)
         meshcat.SetTransform(path, RigidTransform(c))
@@ -318,7 +321,7 @@ def draw_scene(
         # both are translucent and share a centre: draw each shell after its obstacle, or the
         # shell's depth hides the obstacle (three.js sorts equal depths arbitrarily)
         meshcat.SetProperty(f"{path}/<object>", "renderOrder", 1.0)
-    draw_shapes(meshcat, scenario, params.body_radius + scenario.filter.margin)
+    draw_shapes(meshcat, scenario, params.body_radius + scenario.filter.margin, keep_shapes)
     meshcat.SetObject(LEGEND["start"], Box(0.2, 0.2, 0.2), START)
     meshcat.SetTransform(LEGEND["start"], RigidTransform(np.asarray(scenario.start, float)))
     meshcat.SetObject(LEGEND["goal"], Sphere(0.15), GOAL)
@@ -358,14 +361,48 @@ def _halfspace_slab(scenario, shapes, j, inflation):
     return Box(side, side, thick), RigidTransform(X.rotation(), foot - 0.5 * thick * n)
 
 
-def draw_shapes(meshcat: Meshcat, scenario, inflation: float) -> None:
+#: The most obstacles a replay draws (each is two meshcat objects, the obstacle and its shell; a
+#: replay of 10 000 took minutes to write): beyond it, the ones nearest the planned path, and
+#: every moving one.
+REPLAY_MAX_OBSTACLES = 400
+
+
+def drawn_obstacles(scenario, nav, limit: int = REPLAY_MAX_OBSTACLES):
+    """``(spheres, shapes)``: the sets of indices (into ``scenario.centers`` and into
+    ``scenario.shape_set()``) that a replay draws: all of them up to ``limit``, else the
+    ``limit`` nearest the planned trajectory (by centre, less the bounding radius) and the
+    moving ones."""
+    shapes = scenario.shape_set()
+    N, K = len(scenario.centers), len(shapes)
+    if N + K <= limit:
+        return set(range(N)), set(range(K))
+    traj = nav.plan.trajectory
+    path = traj.vector_values(np.linspace(traj.start_time(), traj.end_time(), 200)).T
+    centres = np.vstack([scenario.centers, shapes.center_at(0.0)])
+    radii = np.concatenate([scenario.radii, np.minimum(shapes.bound_radii(), 1e6)])
+    gap = np.full(len(centres), np.inf)
+    for k in range(0, len(path), 20):
+        d = np.linalg.norm(centres[:, None, :] - path[None, k : k + 20, :], axis=2).min(axis=1)
+        gap = np.minimum(gap, d - radii)
+    moving = set(np.flatnonzero(shapes.moving_mask()).tolist())
+    planes = set(np.flatnonzero(shapes.kinds == HALFSPACE).tolist())
+    nearest = np.argsort(gap, kind="stable")[:limit]
+    keep_spheres = {int(i) for i in nearest if i < N}
+    keep_shapes = {int(i - N) for i in nearest if i >= N} | moving | planes
+    return keep_spheres, keep_shapes
+
+
+def draw_shapes(meshcat: Meshcat, scenario, inflation: float, keep=None) -> None:
     """Draw the scenario's shapes other than static spheres (:meth:`~tcbf_drake.scenario.
     Scenario.shape_set`) in red and their shells grown by ``inflation`` [m] in translucent
     cyan, at ``t = 0``, each under a frame whose translation :func:`animate_flights` moves for
     moving obstacles (its child ``shape`` holds the rotation). A half-space is drawn as a thin
-    slab across the bounds box (the shell: its plane moved by ``inflation``)."""
+    slab across the bounds box (the shell: its plane moved by ``inflation``). ``keep``: the
+    indices to draw (default all; :func:`drawn_obstacles`)."""
     shapes = scenario.shape_set()
     for j, (_, path, shell) in enumerate(_shape_paths(scenario)):
+        if keep is not None and j not in keep:
+            continue
         centre = shapes.center_at(0.0)[j]
         for where, grow, rgba in ((path, 0.0, RED), (shell, inflation, SHELL)):
             if shapes.kinds[j] == HALFSPACE:

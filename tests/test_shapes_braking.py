@@ -267,3 +267,22 @@ def plan_only(scenario):
     from types import SimpleNamespace
 
     return SimpleNamespace(params=scenario.vehicle_params(), plan=plan_nominal(scenario))
+
+
+def test_a_replay_of_many_obstacles_draws_those_nearest_the_path_and_every_moving_one():
+    from tcbf_drake.scenario import Obstacle
+    from tcbf_drake.viz import REPLAY_MAX_OBSTACLES, drawn_obstacles
+
+    s = load_scenario("head_on")
+    rng = np.random.default_rng(3)
+    s.bounds.upper = [60.0, 60.0, 4.0]
+    far = [Obstacle(center=[*rng.uniform(12, 60, 2), 2.0], radius=0.2) for _ in range(600)]
+    mover = Obstacle(center=[50.0, 50.0, 2.0], radius=0.3, velocity=[0.0, -1.0, 0.0])
+    s.obstacles = s.obstacles + far + [mover]
+    spheres, shapes = drawn_obstacles(s, plan_only(s))
+    assert len(spheres) == REPLAY_MAX_OBSTACLES and shapes == {0}  # the mover, far as it is
+    assert 0 in spheres  # head_on's sphere sits on the path
+    d = np.linalg.norm(s.centers[:, :2] - [5.0, 5.0], axis=1)
+    assert int(np.argmax(d)) not in spheres
+    few = load_scenario("moving_door")
+    assert drawn_obstacles(few, plan_only(few)) == (set(), {0, 1, 2})

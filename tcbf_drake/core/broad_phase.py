@@ -142,8 +142,15 @@ class ObstacleGrid:
         cell, r_max, item centres (3 M), item radii (M), moving radii]`` and the integers
         ``[nx, ny, nz, cells, M, always, moving, start (cells + 1), items (M), always rows,
         moving rows]`` (two arrays: each argument of a compiled call costs its unboxing)."""
-        gf = np.concatenate([self.origin, [self.cell, self.r_max],
-                             self.item_centers.reshape(-1), self.item_radii, self.moving_radii])
+        gf = np.concatenate(
+            [
+                self.origin,
+                [self.cell, self.r_max],
+                self.item_centers.reshape(-1),
+                self.item_radii,
+                self.moving_radii,
+            ]
+        )
         gi = np.concatenate([self.dims, [len(self.start) - 1, len(self.items), len(self.always),
                              len(self.moving)], self.start, self.items, self.always,
                              self.moving]).astype(np.int64)  # fmt: skip

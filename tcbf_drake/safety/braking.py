@@ -4,9 +4,11 @@ attitude envelope on the moments, the floor as an obstacle, and a continuous han
 
 The QP (solved by :class:`~tcbf_drake.safety.filter.TcbfFilter`) is on the abstract input
 ``a`` [m/s²] with the braking-distance rows (B3) of :mod:`tcbf_drake.core.braking`, one per
-inflated sphere and per kept half-space (the floor always; the other faces of the bounds box
-with ``keep_inside``), over the :class:`~tcbf_drake.safety.formulations.ThrustVectorSet`. The
-builder checks that the set contains the ball ``‖a‖ ≤ a_b + ε`` (every row feasible alone).
+inflated sphere, per kept half-space (the floor always; the other faces of the bounds box
+with ``keep_inside``) and per other shape, static or moving (:mod:`tcbf_drake.core.shapes`;
+the moving ones' rows read the time, which the filter passes: :attr:`time_varying`), over
+the :class:`~tcbf_drake.safety.formulations.ThrustVectorSet`. The builder checks that the set
+contains the ball ``‖a‖ ≤ a_b + ε`` (every row feasible alone).
 
 **The nominal acceleration** ``a_nom`` is a *hint*: the controller's ``a_nom`` output when it
 has one, else the acceleration its command intends, read off ``u_nom`` by predicting the body
@@ -243,9 +245,7 @@ class BrakingGains:
                 raise ValueError(f"BrakingGains: {name} must be finite and >= 0, got {value!r}")
         n = self.broad_phase_rows
         if isinstance(n, bool) or not isinstance(n, int) or not 0 <= n <= 10**9:
-            raise ValueError(
-                f"BrakingGains: broad_phase_rows must be an integer >= 0, got {n!r}"
-            )
+            raise ValueError(f"BrakingGains: broad_phase_rows must be an integer >= 0, got {n!r}")
         if not 0 < self.tilt_envelope_deg < 90:
             raise ValueError(
                 f"BrakingGains: tilt_envelope_deg must be in (0, 90), got {self.tilt_envelope_deg}"
