@@ -338,7 +338,8 @@ def _split_wide(builder, logged):
     return narrow, wide
 
 
-def _mux_and_log(builder, logged, period: float, name: str):
+def _mux(builder, logged, name: str):
+    """``(output port, layout)`` of one C++ ``Multiplexer`` over ``logged``'s ports."""
     mux = builder.AddNamedSystem(f"{name}_mux", Multiplexer([port.size() for _, port in logged]))
     layout, start = {}, 0
     for i, (names, port) in enumerate(logged):
@@ -346,9 +347,7 @@ def _mux_and_log(builder, logged, period: float, name: str):
         for key, rows in names.items():
             layout[key] = slice(start + rows.start, start + rows.stop)
         start += port.size()
-    sink = LogVectorOutput(mux.get_output_port(), builder, period)
-    sink.set_name(name)
-    return sink, layout
+    return mux.get_output_port(), layout
 
 
 class WideRecorder(LeafSystem):
@@ -390,20 +389,16 @@ def _add_telemetry(builder, logged, period: float) -> Telemetry:
     """Multiplex ``logged`` (``[({name: rows within the port}, port), ...]``) into one logger
     (and the wide signals into a second, slower one: :class:`Telemetry`)."""
     narrow, wide = _split_wide(builder, logged)
-    sink, layout = _mux_and_log(builder, narrow, period, "telemetry")
+    out, layout = _mux(builder, narrow, "telemetry")
+    sink = LogVectorOutput(out, builder, period)
+    sink.set_name("telemetry")
     if not wide:
         return Telemetry(sink, layout)
-    mux = builder.AddNamedSystem("telemetry_wide_mux", Multiplexer([p.size() for _, p in wide]))
-    wide_layout, start = {}, 0
-    for i, (names, port) in enumerate(wide):
-        builder.Connect(port, mux.get_input_port(i))
-        for key, rows in names.items():
-            wide_layout[key] = slice(start + rows.start, start + rows.stop)
-        start += port.size()
+    out, wide_layout = _mux(builder, wide, "telemetry_wide")
     recorder = builder.AddNamedSystem(
-        "telemetry_wide", WideRecorder(start, max(period, WIDE_LOG_PERIOD))
+        "telemetry_wide", WideRecorder(out.size(), max(period, WIDE_LOG_PERIOD))
     )
-    builder.Connect(mux.get_output_port(), recorder.get_input_port())
+    builder.Connect(out, recorder.get_input_port())
     return Telemetry(sink, layout, recorder, wide_layout)
 
 
