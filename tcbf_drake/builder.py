@@ -208,14 +208,27 @@ def make_formulation(scenario: Scenario, params: QuadrotorParams, transfer: Tran
     return formulation_factory(scenario.filter.formulation)(scenario, params, transfer)
 
 
+def _spheres_only(scenario: Scenario, name: str) -> None:
+    """Raise ``ValueError`` when ``scenario`` holds obstacles the ``name`` formulation has no
+    rows for (anything but static spheres): never fly past them silently."""
+    if scenario.shape_indices:
+        i = scenario.shape_indices[0]
+        raise ValueError(
+            f"the {name!r} formulation has rows for static spheres only; obstacles[{i}] is a "
+            f"{scenario.obstacles[i].shape} (moving or not): use the braking formulation"
+        )
+
+
 def _make_paper(scenario: Scenario, params: QuadrotorParams, transfer: TransferredBarrier):
     """``paper``: the paper's QP on ``(f, M)`` over the rotor box, the floor as a sphere."""
+    _spheres_only(scenario, "paper")
     G, h, vertices = rotor_polytope(params, scenario.filter.rotor_floor)
     return PaperFormulation(make_transfer(scenario, params, floor=True), G, h, vertices)
 
 
 def _make_acceleration(scenario: Scenario, params: QuadrotorParams, transfer: TransferredBarrier):
     """``acceleration``: the reduced-order rows on ``a``, the floor as a sphere."""
+    _spheres_only(scenario, "acceleration")
     sec = scenario.filter
     transfer = make_transfer(scenario, params, floor=True)
     rows = SphereAccelerationRows(
@@ -234,6 +247,7 @@ def _make_backstep(scenario: Scenario, params: QuadrotorParams, transfer: Transf
     """``backstep``: the backstepped spheres, the floor's thrust row and the attitude envelope
     (``filter.braking``'s ``tilt_envelope_deg``, ``rate_envelope``, ``k_envelope``) over the
     rotor box."""
+    _spheres_only(scenario, "backstep")
     sec = scenario.filter
     G, h, vertices = rotor_polytope(params, sec.rotor_floor)
     k2 = scenario.gains.k_b2

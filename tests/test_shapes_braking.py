@@ -286,3 +286,15 @@ def test_a_replay_of_many_obstacles_draws_those_nearest_the_path_and_every_movin
     assert int(np.argmax(d)) not in spheres
     few = load_scenario("moving_door")
     assert drawn_obstacles(few, plan_only(few)) == (set(), {0, 1, 2})
+
+
+@pytest.mark.parametrize("formulation", ["paper", "acceleration", "backstep"])
+def test_a_sphere_only_formulation_set_from_python_refuses_shapes(formulation):
+    """Set after loading (no validation), the sphere-only formulations refuse at build time
+    instead of flying past the shapes."""
+    from tcbf_drake.builder import MakeNavigationDiagram
+
+    s = load_scenario("shapes_poles")
+    s.filter.formulation = formulation
+    with pytest.raises(ValueError, match="static spheres only; obstacles\\[0\\] is a cylinder"):
+        MakeNavigationDiagram(s)
