@@ -668,11 +668,11 @@ def braking_rows(scenario: Scenario, params: QuadrotorParams, input_set: str, *,
                     s = bar.braking_distance(-(v[sel] @ nrm))
                     p += (bar.offsets[i - N] + s - p @ nrm)[:, None] * nrm
                     X[sel, 0:3] = p
-            keep = keep_shape.copy()
+            keep = keep_shape.copy()  # a shape's point that could not be placed is dropped
             if safe_only:
                 b1 = np.array([bar.value(x[0:3], x[3:6]) for x in X])
                 b1[np.arange(batch), obst] = 0.0
-                keep = (b1 >= -1e-9).all(axis=1)
+                keep &= (b1 >= -1e-9).all(axis=1)
             parts.append((X[keep], obst[keep]))
             have += int(keep.sum())
             if have >= count:

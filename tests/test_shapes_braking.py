@@ -104,12 +104,17 @@ def test_the_formulation_reads_time_for_moving_obstacles(tmp_path):
     assert not make_braking(static, static.vehicle_params()).time_varying
 
 
-def test_certify_samples_the_shapes_level_sets_and_finds_no_violation():
+@pytest.mark.parametrize(("name", "shapes"), [("moving_door", 3), ("shapes_low_ceiling", 2)])
+def test_certify_samples_the_shapes_level_sets_and_finds_no_violation(name, shapes):
+    """Every sample drawn for a shape's row is on that row's level set (a draw inside the
+    un-inflated shape, which cannot be moved onto it, is dropped: kept, it had certify report
+    a violation under the ceiling at a state inside it)."""
     from tcbf_drake.certify import braking_rows as certify_braking
+    from tcbf_drake.certify import certify
 
-    s = load_scenario("moving_door")
+    s = load_scenario(name)
     problem = certify_braking(s, s.vehicle_params(), "rotor")
-    assert problem.notes["rows"]["shapes"] == 3
+    assert problem.notes["rows"]["shapes"] == shapes
     rng = np.random.default_rng(0)
     box = {"speed_max": 3.0, "tilt_max_deg": 60.0, "rate_max": 2.0}
     X, _, rows = problem.sample(3000, rng, box)
@@ -125,6 +130,8 @@ def test_certify_samples_the_shapes_level_sets_and_finds_no_violation():
         a = (form.barrier.a_brake + form.barrier.epsilon) * n
         assert A[i] @ a >= b[i] - 1e-9
         assert np.all(problem.G @ a <= problem.h + 1e-9)
+    report, doc = certify(s, "braking", samples=3000)
+    assert report.violations == 0 and doc["violations"] == 0, doc["worst"]
 
 
 @pytest.mark.parametrize(
