@@ -686,12 +686,7 @@ def acceleration_tick(
         fm = u_nom[0] / m
         w0, w1, w2 = fm * x2[8], fm * x2[11], fm * x2[14] - g
     sphere_acceleration_rows(x2, c, rho2, k1, k2, eps, A, b, b1)
-    total = u_sum + w0 + w1 + w2
-    for i in range(x2.shape[0]):
-        total += x2[i]
-    for i in range(N):
-        total += A[i, 0] + A[i, 1] + A[i, 2] + b[i] + b1[i]
-    if not math.isfinite(total):
+    if not finite_with_rows(u_sum + w0 + w1 + w2, x2, A, b, b1):
         return TICK_GENERAL
     if abs(w0 - center[0]) > reach[0] or abs(w1 - center[1]) > reach[1]:
         return TICK_GENERAL
@@ -730,6 +725,18 @@ def acceleration_tick(
             return TICK_GENERAL
     acceleration_telemetry(x2, u_nom, u_out, w, A, b, b1, m, g, tol, tel)
     return TICK_DONE
+
+
+@_jit
+def finite_with_rows(total, x2, A, b, b1):
+    """Whether ``total`` plus every entry of the state ``x2`` and of the rows ``A`` (·, 3),
+    ``b``, ``b1`` is finite: one reduction (a sum is finite iff every term is, or it overflows,
+    and then the tick takes the general path)."""
+    for i in range(x2.shape[0]):
+        total += x2[i]
+    for i in range(A.shape[0]):
+        total += A[i, 0] + A[i, 1] + A[i, 2] + b[i] + b1[i]
+    return math.isfinite(total)
 
 
 @_jit

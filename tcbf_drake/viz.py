@@ -400,10 +400,11 @@ def draw_shapes(meshcat: Meshcat, scenario, inflation: float, keep=None) -> None
     slab across the bounds box (the shell: its plane moved by ``inflation``). ``keep``: the
     indices to draw (default all; :func:`drawn_obstacles`)."""
     shapes = scenario.shape_set()
+    centres = shapes.center_at(0.0)
     for j, (_, path, shell) in enumerate(_shape_paths(scenario)):
         if keep is not None and j not in keep:
             continue
-        centre = shapes.center_at(0.0)[j]
+        centre = centres[j]
         for where, grow, rgba in ((path, 0.0, RED), (shell, inflation, SHELL)):
             if shapes.kinds[j] == HALFSPACE:
                 shape, X = _halfspace_slab(scenario, shapes, j, grow)
@@ -426,13 +427,13 @@ def animate_obstacles(animation, scenario, t) -> int:
     if not moving:
         return 0
     t = np.asarray(t, dtype=float)
-    centres = np.array([shapes.center_at(x) for x in t])  # (T, K, 3)
+    centres = np.array([shapes.center_at(x, moving) for x in t])  # (T, moving, 3)
     paths = _shape_paths(scenario)
-    for j in moving:
+    for k, j in enumerate(moving):
         _, path, shell = paths[j]
-        P = centres[:, j, :]
+        P = centres[:, k, :]
         if shapes.kinds[j] == HALFSPACE:  # the slab's frame is at the plane's point: move it
-            P = P - centres[0, j, :]
+            P = P - centres[0, k, :]
         for where in (path, shell):
             _animate_positions(animation, where, t, P)
     return len(moving)

@@ -152,7 +152,7 @@ class BrakingBarrier:
         speed = float(np.linalg.norm(v)) + self.obstacle_speed
         S, bstar = reach(speed, self.a_brake, self.k, self.epsilon, self.sigma, self.reach_accel)
         N, P = len(self.radii), len(self.offsets)
-        mc = self.shapes.center_at(t)[self.grid.moving - N - P]
+        mc = self.shapes.center_at(t, self.grid.moving - N - P)
         return self.grid.query(p, S, mc), bstar
 
     @property

@@ -136,12 +136,15 @@ class ObstacleGrid:
         self.start = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
         self.r_max = float(ir.max()) if len(ir) else 0.0
         self.size = len(rows) + len(self.always) + len(self.moving)
+        self._packed = None  # kernel_data(), built once
 
     def kernel_data(self) -> tuple:
         """``(gf, gi)``, the two arrays :func:`candidates` takes: the floats ``[origin (3),
         cell, r_max, item centres (3 M), item radii (M), moving radii]`` and the integers
         ``[nx, ny, nz, cells, M, always, moving, start (cells + 1), items (M), always rows,
         moving rows]`` (two arrays: each argument of a compiled call costs its unboxing)."""
+        if self._packed is not None:
+            return self._packed
         gf = np.concatenate(
             [
                 self.origin,
@@ -154,7 +157,8 @@ class ObstacleGrid:
         gi = np.concatenate([self.dims, [len(self.start) - 1, len(self.items), len(self.always),
                              len(self.moving)], self.start, self.items, self.always,
                              self.moving]).astype(np.int64)  # fmt: skip
-        return np.ascontiguousarray(gf, dtype=float), np.ascontiguousarray(gi)
+        self._packed = (np.ascontiguousarray(gf, dtype=float), np.ascontiguousarray(gi))
+        return self._packed
 
     def query(self, p, S, moving_centers=None) -> np.ndarray:
         """The candidate rows at ``p`` for the reach ``S`` (``moving_centers``: (M, 3) the moving

@@ -410,12 +410,15 @@ class ShapeSet:
             out[k] = buf[:, 0]
         return out
 
-    def center_at(self, t) -> np.ndarray:
-        """(K, 3) centres at time ``t`` (a half-space: its point)."""
-        out = np.empty((len(self), 3))
+    def center_at(self, t, indices=None) -> np.ndarray:
+        """(K, 3) centres at time ``t`` (a half-space: its point); ``indices``: only those
+        shapes', in their order (the static ones' are their ``centers``)."""
+        idx = np.arange(len(self)) if indices is None else np.asarray(indices, dtype=np.int64)
+        out = self.centers[idx].copy()
         args = self.kernel_data()
-        for i in range(len(self)):
-            out[i] = _center_at(i, float(t), *args)[:3]
+        for k, i in enumerate(idx.tolist()):
+            if self.path_counts[i] or np.any(self.velocities[i]):
+                out[k] = _center_at(i, float(t), *args)[:3]
         return out
 
     def drake_shape(self, i, inflation: float = 0.0):
@@ -442,7 +445,7 @@ class ShapeSet:
         its normal by ``inflation``: Drake's ``HalfSpace`` is ``z ≤ 0`` in its frame)."""
         from pydrake.math import RigidTransform, RotationMatrix
 
-        c = self.center_at(t)[i]
+        c = self.center_at(t, [i])[0]
         Rm = self.rotations[i]
         if self.kinds[i] == HALFSPACE:
             c = c + inflation * Rm[:, 2]

@@ -26,6 +26,7 @@ from tcbf_drake.kernels import (
     _jit,
     acceleration_push,
     acceleration_telemetry,
+    finite_with_rows,
     hard_stage,
     ldp_project,
     one_row,
@@ -319,11 +320,7 @@ def braking_tick(
     telc = tel_work[: 30 + n_rows] if compact else tel[: 30 + N_all]
     N = n_rows
     total = u_sum + wn[0] + wn[1] + wn[2] + mem[0] + mem[1] + mem[2] + mem[3]
-    for i in range(x2.shape[0]):
-        total += x2[i]
-    for i in range(N):
-        total += A[i, 0] + A[i, 1] + A[i, 2] + b[i] + b1[i]
-    if not math.isfinite(total):
+    if not finite_with_rows(total, x2, A, b, b1):
         return TICK_GENERAL
     for j in range(3):
         if abs(wn[j] - center[j]) > reach[j]:
