@@ -134,6 +134,31 @@ def figure_barriers(scenario, nav, runs: dict, *, linthresh: float = 0.1):
     return fig
 
 
+def _draw_shapes(ax, scenario, inflation, dims, plt, first=True):
+    """The shapes other than static spheres, projected on the axes ``dims``: filled outlines
+    (the convex hull of :meth:`~tcbf_drake.core.shapes.ShapeSet.outline_points`) and the
+    inflated shells dashed, at t = 0 (moving ones lighter); half-spaces are not drawn."""
+    from scipy.spatial import ConvexHull
+
+    shapes = scenario.shape_set()
+    moving = shapes.moving_mask()
+    shell = dict(fill=False, ls="--", color="darkcyan", lw=0.9)
+    for j in range(len(shapes)):
+        body = dict(color="tab:red", alpha=0.3 if moving[j] else 0.55, lw=0)
+        for grow, kw in ((0.0, body), (inflation, shell)):
+            pts = shapes.outline_points(j, 0.0, grow)[:, list(dims)]
+            if len(pts) < 3:
+                continue
+            try:
+                hull = pts[ConvexHull(pts).vertices]
+            except Exception:  # a degenerate projection (a flat shape seen edge-on)
+                continue
+            label = None
+            if first and j == 0:
+                label = "obstacle" if grow == 0.0 else "inflated shell ρ_i"
+            ax.add_patch(plt.Polygon(hull, closed=True, label=label, **kw))
+
+
 def _draw_view(ax, scenario, nav, runs, dims, plt):
     i, j = dims
     params = nav.params
@@ -160,6 +185,8 @@ def _draw_view(ax, scenario, nav, runs, dims, plt):
                 label="inflated shell ρ_i" if k == 0 else None,
             )
         )
+    _draw_shapes(ax, scenario, params.body_radius + scenario.filter.margin, dims, plt,
+                 first=not len(scenario.centers))  # fmt: skip
     lo, hi = np.asarray(scenario.bounds.lower, float), np.asarray(scenario.bounds.upper, float)
     ax.add_patch(
         plt.Rectangle(

@@ -234,3 +234,19 @@ def test_specs_are_read_and_bad_ones_name_the_field():
     with pytest.raises(ValueError, match="increasing times"):
         ShapeSet([SPHERE], [[0, 0, 0]], [np.eye(3)], [[1, 0, 0]], paths=[([1, 1], [[0] * 3] * 2)])
     assert np.allclose(rotation_to([0, 1, 0]) @ [0, 0, 1], [0, 1, 0])
+
+
+def test_outline_points_span_the_shape_and_the_shell():
+    """The outline's points are in the shape (on its surface, or inside for a capsule's inner
+    half-spheres), so their convex hull is in it; grown, they stay in the shell and reach it."""
+    rng = np.random.default_rng(9)
+    shapes = _random_shapes(rng, count=2)
+    for i in range(len(shapes)):
+        pts = shapes.outline_points(i)
+        if shapes.kinds[i] == HALFSPACE:
+            assert len(pts) == 0
+            continue
+        sd = np.array([shapes.distance(p)[i] for p in pts])
+        assert np.all(sd <= 1e-9) and np.sum(np.abs(sd) < 1e-9) >= 8, SHAPE_NAMES[shapes.kinds[i]]
+        grown = np.array([shapes.distance(p)[i] for p in shapes.outline_points(i, inflation=0.3)])
+        assert np.all(grown <= 0.3 + 1e-9) and grown.max() > 0.29  # within the shell, reaching it

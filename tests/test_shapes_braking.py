@@ -305,3 +305,17 @@ def test_a_sphere_only_formulation_set_from_python_refuses_shapes(formulation):
     s.filter.formulation = formulation
     with pytest.raises(ValueError, match="static spheres only; obstacles\\[0\\] is a cylinder"):
         MakeNavigationDiagram(s)
+
+
+def test_the_views_draw_the_shapes_and_their_shells():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    from matplotlib.patches import Polygon
+
+    from tcbf_drake.figures import figure_views
+
+    s = load_scenario("shapes_poles")
+    fig = figure_views(s, plan_only(s), {})
+    polygons = [p for ax in fig.axes for p in ax.patches if isinstance(p, Polygon)]
+    assert len(polygons) == 2 * 2 * len(s.obstacles)  # two views, the pole and its shell

@@ -421,6 +421,36 @@ class ShapeSet:
                 out[k] = _center_at(i, float(t), *args)[:3]
         return out
 
+    def outline_points(self, i, t=0.0, inflation: float = 0.0, count: int = 16) -> np.ndarray:
+        """(M, 3) world points whose convex hull is shape ``i`` at ``t`` (a box: its corners;
+        the curved shapes: ``count``-point rings, so the hull lies inside them), grown by
+        ``inflation`` [m] along 26 directions: for the plots' outlines (an empty array for a
+        half-space)."""
+        k, d = int(self.kinds[i]), self.dims[i]
+        if k == HALFSPACE:
+            return np.zeros((0, 3))
+        a = np.linspace(0.0, 2.0 * np.pi, count, endpoint=False)
+        ring = np.column_stack([np.cos(a), np.sin(a), np.zeros(count)])
+        if k == BOX:
+            local = np.array([[x, y, z] for x in (-1, 1) for y in (-1, 1) for z in (-1, 1)]) * d
+        elif k == CYLINDER:
+            local = np.vstack([ring * d[0] + [0, 0, z] for z in (-d[1], d[1])])
+        else:  # sphere, capsule, ellipsoid: rings of latitude of a unit sphere, scaled
+            lat = np.linspace(-np.pi / 2, np.pi / 2, 9)
+            unit = np.vstack([ring * np.cos(b) + [0, 0, np.sin(b)] for b in lat])
+            if k == SPHERE:
+                local = unit * d[0]
+            elif k == ELLIPSOID:
+                local = unit * d
+            else:
+                local = np.vstack([unit * d[0] + [0, 0, z] for z in (-d[1], d[1])])
+        if inflation > 0.0:
+            dirs = np.array([[x, y, z] for x in (-1, 0, 1) for y in (-1, 0, 1) for z in (-1, 0, 1)
+                             if (x, y, z) != (0, 0, 0)], dtype=float)  # fmt: skip
+            dirs /= np.linalg.norm(dirs, axis=1)[:, None]
+            local = (local[:, None, :] + inflation * dirs[None, :, :]).reshape(-1, 3)
+        return self.center_at(t, [i])[0] + local @ self.rotations[i].T
+
     def drake_shape(self, i, inflation: float = 0.0):
         """Shape ``i`` as a ``pydrake.geometry`` shape, grown by ``inflation`` [m] (for the
         inflated shells: exact for spheres, capsules and half-spaces; a box, cylinder or
