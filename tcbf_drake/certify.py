@@ -750,7 +750,7 @@ def braking_rows(scenario: Scenario, params: QuadrotorParams, input_set: str, *,
 #: The most sampled states of one ``certify`` run (10⁷ states take ~1 GB and minutes).
 MAX_SAMPLES = 10_000_000
 
-#: Registered formulations: name -> factory(scenario, params, input_set, *, rotor_floor=None)
+#: Registered formulations: name -> ``factory(scenario, params, input_set, *, rotor_floor=None)``
 #: returning ``(rows(x2) -> (A, b), G, h)`` (``G, h`` None for ``U = R^m``) or a
 #: :class:`CertifyProblem`.
 CERTIFY_FORMULATIONS: dict[str, Callable] = {

@@ -1,7 +1,7 @@
 """Live mode: meshcat sliders for the CBF gains (the paper's ``k_b1``, ``k_b2``; the default
 braking formulation's ``a_brake``, ``k_brake``), the margin and the formulation; moving one
 re-flies the filtered flight and republishes the replay (``tcbf-drake fly --serve``, and the
-quick-start notebook).
+quick-start notebook)::
 
     session = LiveSession(meshcat, scenario)
     session.start()                 # plan, fly nominal and filtered, publish, add the sliders

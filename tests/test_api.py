@@ -19,6 +19,7 @@ from tcbf_drake.scenario import load_scenario
 from tcbf_drake.simulate import fly, simulate
 
 README = Path(__file__).resolve().parents[1] / "README.md"
+PYTHON_GUIDE = Path(__file__).resolve().parents[1] / "docs" / "python.md"
 
 
 @pytest.fixture(scope="module")
@@ -31,11 +32,16 @@ def plan(scenario):
     return plan_nominal(scenario)
 
 
-def readme_snippet() -> str:
-    text = README.read_text()
+def readme_snippet(path: Path = README) -> str:
+    text = path.read_text()
     m = re.search(r"<!-- python-snippet -->\s*```python\n(.*?)```", text, flags=re.S)
-    assert m, "README lost its <!-- python-snippet --> block"
+    assert m, f"{path.name} lost its <!-- python-snippet --> block"
     return m.group(1)
+
+
+def test_the_python_guide_shows_the_snippet_readme_runs():
+    """docs/python.md shows the same first example as README (the one run below)."""
+    assert readme_snippet(PYTHON_GUIDE) == readme_snippet(README)
 
 
 @pytest.mark.slow

@@ -1,14 +1,14 @@
 """The transfer mathematics of the paper, independent of any Drake LeafSystem.
 
-Modules
--------
-``systems``     control-affine system descriptions Σ1, Σ2 (float and AutoDiffXd).
-``simulation``  simulation functions ``V`` (Def. 2; Lyapunov construction of Sec. 4.1).
-``witness``     witness maps ``Π`` (eq. 4) with ``DΠ`` (Appendix A).
-``margins``     margins ``φ`` (Assumption 2, Theorem 2, Prop. 1, Appendix E) and a checker.
-``barriers``    abstract barriers ``b1`` for spherical obstacles (Sec. 4.2).
-``transfer``    the transferred barrier ``b2`` (eq. 8), mismatch ``δ`` (Def. 4), QP rows (eq. 19).
-``instances``   the paper's pair (double integrator → quadrotor) and a second pair
+Modules::
+
+    systems     control-affine system descriptions Σ1, Σ2 (float and AutoDiffXd).
+    simulation  simulation functions ``V`` (Def. 2; Lyapunov construction of Sec. 4.1).
+    witness     witness maps ``Π`` (eq. 4) with ``DΠ`` (Appendix A).
+    margins     margins ``φ`` (Assumption 2, Theorem 2, Prop. 1, Appendix E) and a checker.
+    barriers    abstract barriers ``b1`` for spherical obstacles (Sec. 4.2).
+    transfer    the transferred barrier ``b2`` (eq. 8), mismatch ``δ`` (Def. 4), QP rows (eq. 19).
+    instances   the paper's pair (double integrator → quadrotor) and a second pair
                 (single integrator → unicycle).
 """
 

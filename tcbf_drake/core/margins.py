@@ -80,7 +80,7 @@ class Prop1Margin(Margin):
         c_b: gain of α_b(s) = c_b s (> 0).  c_V: gain of α_V(s) = c_V s (> 0).
         eta: φ(s0) = η (> 0 so that φ is strictly increasing).  s0: anchor (> 0).
         c_r: gain of the residual r(s) = c_r s (≥ 0; 0 means r ≡ 0).
-        lambda_tol: |λ − 1| below which the logarithmic case is used.
+        lambda_tol: ``|λ − 1|`` below which the logarithmic case is used.
     """
 
     def __init__(self, c_b, c_V, eta, s0, c_r=0.0, lambda_tol=1e-12):
@@ -342,7 +342,7 @@ def check_assumption2(
         phi: any margin (provides ``phi(s)`` and ``phi.derivative(s)``).
         alpha_b, alpha_V, r: class-K callables (``r=None`` means ``r ≡ 0``).
         s: explicit grid; otherwise ``num`` log-spaced points in ``[s_min, s_max]`` plus 0.
-        rtol: relative tolerance: satisfied iff every violation ≤ rtol·max(1, |rhs|).
+        rtol: relative tolerance: satisfied iff every violation ≤ ``rtol·max(1, |rhs|)``.
     """
     grid = np.concatenate([[0.0], np.geomspace(s_min, s_max, num)]) if s is None else s
     grid = _check_s(grid)

@@ -2,7 +2,7 @@
 Richter, Bry & Roy 2016), solved as an equality-constrained QP with Drake's
 ``MathematicalProgram`` and returned as a Drake ``PiecewisePolynomial``.
 
-Problem, per axis, with M segments of degree 7 on durations T_k:
+Problem, per axis, with M segments of degree 7 on durations T_k::
 
     min  Σ_k ∫_0^{T_k} (p_k⁽⁴⁾(t))² dt
     s.t. p_k(0) = w_k, p_k(T_k) = w_{k+1}                        (waypoint interpolation)

@@ -33,7 +33,8 @@ and accessors ``get_state_input_port()``, ``get_reference_input_port()``,
   depend on it. The ``acceleration`` formulation needs it (without it, it uses the
   acceleration ``u_nom`` realises, ``(f/m) R e3 − g e3``, and its correction can fight the
   controller's attitude loop). Accessor ``get_a_nom_output_port()``.
- :class:`NominalController` provides all of that for a subclass
+
+:class:`NominalController` provides all of that for a subclass
 that implements ``compute(x, r)`` (and the optional ``a_nom`` port when it also implements
 ``desired_acceleration(x, r)``); :func:`check_controller_contract` verifies any system.
 """

@@ -8,23 +8,23 @@ A formulation is what :class:`tcbf_drake.safety.filter.TcbfFilter` solves each t
 then ``u2 = realise(x2, u_nom, w_nom, w*)``. When ``w_nom`` already meets every row and the input
 set, the filter returns ``u_nom`` itself (bit for bit).
 
-=============  ==============================  ==========================================
-name           decision ``w``                  rows
-=============  ==============================  ==========================================
-``paper``      ``u2 = (f, M)`` [N, N m]        eq. (19) of the transferred barrier ``b2``
-                                               (:class:`PaperFormulation`)
-``acceleration``  ``u1 = a`` [m/s²]            abstract CBF condition at ``Π(x2)``, tightened
-                                               by ``ε`` (:mod:`tcbf_drake.core.reduced_order`;
-                                               :class:`AccelerationFormulation`)
-``backstep``   ``u2 = (f, M)`` [N, N m]        the backstepped barrier ``b3`` through the
-                                               thrust and attitude dynamics, valid by
-                                               construction (:mod:`tcbf_drake.core.backstep`;
-                                               :class:`BackstepFormulation`)
-``braking``    ``u1 = a`` [m/s²]               the braking-distance barrier, valid under the
-  (default)                                    bounded thrust vector, with the floor; the
-                                               filter owns the realisation
-                                               (:mod:`tcbf_drake.safety.braking`)
-=============  ==============================  ==========================================
+================  ==============================  ==========================================
+name              decision ``w``                  rows
+================  ==============================  ==========================================
+``paper``         ``u2 = (f, M)`` [N, N m]        eq. (19) of the transferred barrier ``b2``
+                                                  (:class:`PaperFormulation`)
+``acceleration``  ``u1 = a`` [m/s²]               abstract CBF condition at ``Π(x2)``, tightened
+                                                  by ``ε`` (:mod:`tcbf_drake.core.reduced_order`;
+                                                  :class:`AccelerationFormulation`)
+``backstep``      ``u2 = (f, M)`` [N, N m]        the backstepped barrier ``b3`` through the
+                                                  thrust and attitude dynamics, valid by
+                                                  construction (:mod:`tcbf_drake.core.backstep`;
+                                                  :class:`BackstepFormulation`)
+``braking``       ``u1 = a`` [m/s²]               the braking-distance barrier, valid under the
+  (default)                                       bounded thrust vector, with the floor; the
+                                                  filter owns the realisation
+                                                  (:mod:`tcbf_drake.safety.braking`)
+================  ==============================  ==========================================
 
 The protocol (duck-typed; see :class:`PaperFormulation` for the reference implementation):
 
