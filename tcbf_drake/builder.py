@@ -185,6 +185,7 @@ def make_braking(scenario: Scenario, params: QuadrotorParams):
         k=g.k_brake,
         epsilon=g.epsilon + scenario.disturbances.bound,
         sigma=g.speed_smoothing,
+        reaction=g.reaction_time,
         shapes=shapes,
         reach_accel=reach_accel,
     )

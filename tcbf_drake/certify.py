@@ -602,9 +602,9 @@ def braking_rows(scenario: Scenario, params: QuadrotorParams, input_set: str, *,
     """:class:`CertifyProblem` of the braking formulation
     (:class:`~tcbf_drake.safety.braking.BrakingFormulation` as the filter builds it): its rows
     (B3) on ``a`` [m/s²] over its thrust-vector set (``rotor``), sampled on the zero level set
-    ``b1_i = s_i − q_i²/(2 a_b) = 0`` of a drawn row ``i`` — an inflated sphere or the floor
-    (and the box's faces with ``bounds.keep_inside``) — in closed form: for a direction ``n``
-    and a velocity ``v``, ``s_i = Q(−n·v)²/(2 a_b)``
+    ``b1_i = s_i − D(u_i) = 0`` of a drawn row ``i`` — an inflated sphere or the floor (and the
+    box's faces with ``bounds.keep_inside``) — in closed form: for a direction ``n`` and a
+    velocity ``v``, ``s_i = D(−n·v)``, the stopping distance
     (:meth:`~tcbf_drake.core.braking.BrakingBarrier.braking_distance`) puts the state on it.
     Attitude and rates are sampled as for the other formulations (the rows do not read them:
     what they assume of the attitude loop is ``‖e_a‖ ≤ ε``, measured in flight, README).

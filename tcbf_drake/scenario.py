@@ -739,7 +739,7 @@ def _validate_braking(s: Scenario, params) -> None:
     for name, hi in (("a_brake", 100.0), ("k_brake", 1e3), ("epsilon", 100.0), ("k_R", 1e6),
                      ("k_Omega", 1e4), ("t_in", 10.0), ("t_out", 10.0), ("intent_horizon", 1.0),
                      ("rate_envelope", 1e3), ("k_envelope", 1e4), ("circulation", 1e3),
-                     ("speed_smoothing", 10.0)):
+                     ("speed_smoothing", 10.0), ("reaction_time", 1.0)):
         # fmt: on
         _finite_in(getattr(g, name), f"filter.braking.{name}", 0.0, hi, lo_open=False)
     if not 0.0 < g.thrust_floor < 1.0:

@@ -20,12 +20,13 @@ from tcbf_drake.scenario import ScenarioError, load_scenario, validate_scenario
 RNG = np.random.default_rng(7)
 
 
-@pytest.fixture(scope="module")
-def barrier():
+@pytest.fixture(scope="module", params=[0.0, 0.1], ids=["no_reaction", "reaction_0.1s"])
+def barrier(request):
+    """Eight spheres and the box's faces, without and with the reaction time τ_r of (B1)."""
     c = RNG.uniform(0, 10, (8, 3))
     r = RNG.uniform(0.4, 1.2, 8)
     n, o = bounds_half_spaces([0, 0, 0], [10, 10, 4], 0.35, keep_inside=True)
-    return BrakingBarrier(c, r, n, o, a_brake=3.0, k=2.0, epsilon=0.5)
+    return BrakingBarrier(c, r, n, o, a_brake=3.0, k=2.0, epsilon=0.5, reaction=request.param)
 
 
 @pytest.fixture(scope="module")
@@ -68,7 +69,8 @@ def test_value_is_distance_minus_braking_distance(barrier):
     np.testing.assert_allclose(s[:8], np.linalg.norm(d, axis=1) - barrier.radii)
     np.testing.assert_allclose(u[:8], -(d / np.linalg.norm(d, axis=1)[:, None]) @ v)
     Q = 0.5 * (u + np.sqrt(u * u + 0.04))  # σ = 0.2 m/s
-    np.testing.assert_allclose(barrier.value(p, v), s - Q**2 / 6.0)
+    # the distance left minus the stopping distance: τ_r Q (reaction) + Q²/(2 a_b) (braking)
+    np.testing.assert_allclose(barrier.value(p, v), s - barrier.reaction * Q - Q**2 / 6.0)
     assert np.all(Q >= np.maximum(0, u)) and np.all(Q - np.maximum(0, u) <= 0.1 + 1e-12)
 
 
@@ -166,8 +168,10 @@ def test_the_floor_is_a_row(form, head_on):
     A, b, b1 = A[: floor_row + 1], b[: floor_row + 1], b1[: floor_row + 1]
     floor = params.body_radius + head_on.filter.margin
     Q = 0.5 * (2.0 + np.sqrt(4.0 + 0.04))
-    assert np.isclose(b1[-1], 0.8 - floor - Q**2 / 6.0)
-    np.testing.assert_allclose(A[-1], [0, 0, Q**2 / np.sqrt(4.04)])
+    tau = head_on.filter.braking.reaction_time  # the stopping distance τ_r Q + Q²/(2 a_b)
+    assert tau > 0
+    assert np.isclose(b1[-1], 0.8 - floor - tau * Q - Q**2 / 6.0)
+    np.testing.assert_allclose(A[-1], [0, 0, (Q + 3.0 * tau) * Q / np.sqrt(4.04)])
     assert b[-1] > A[-1] @ np.zeros(3)  # free fall's a = 0 (hover thrust) violates it
 
 

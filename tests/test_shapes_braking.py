@@ -83,7 +83,7 @@ def test_compiled_rows_equal_the_python_rows_with_shapes():
         A, b, b1 = np.empty((n, 3)), np.empty(n), np.empty(n)
         braking_rows(x2, t, bar.centers, bar.radii, bar.normals, bar.offsets,
                      *bar.shapes.kernel_data(), bar.a_brake, bar.k, bar.epsilon, bar.sigma,
-                     A, b, b1)  # fmt: skip
+                     bar.reaction, A, b, b1)  # fmt: skip
         A0, b0, b10 = bar.rows(x2[0:3], x2[3:6], t=t)
         np.testing.assert_allclose(A, A0, atol=1e-12)
         np.testing.assert_allclose(b, b0, atol=1e-10)
@@ -99,7 +99,7 @@ def test_the_formulation_reads_time_for_moving_obstacles(tmp_path):
     x2[6] = x2[10] = x2[14] = 1.0
     far = form.rows(x2, t=0.0)[2][-1]
     near = form.rows(x2, t=3.5)[2][-1]
-    assert far > 3.0 and near < 0.2  # the sphere came from 4 m to 0.5 m
+    assert far > 2.5 and near < 0.2  # the sphere came from 4 m to 0.5 m
     static = scenario_with(tmp_path, "  - {shape: box, center: [5, 7, 1.5], size: [1, 1, 1]}")
     assert not make_braking(static, static.vehicle_params()).time_varying
 

@@ -10,25 +10,38 @@ its signed distance, :mod:`tcbf_drake.core.shapes`), the approach speed ``u_i = 
 moving shape, of the relative velocity ``v − v_o``) and its smooth positive part
 ``Q_i = ½(u_i + √(u_i² + σ²)) ≥ max(0, u_i)`` (``σ`` [m/s] a small smoothing speed),
 
-    b1_i(p, v) = s_i(p) − Q_i² / (2 a_b),                                          (B1)
+    b1_i(p, v) = s_i(p) − D(u_i),    D(u) = τ_r Q + Q² / (2 a_b),                       (B1)
 
-the distance left minus the braking distance at the budget ``a_b`` [m/s²]: for ``σ = 0`` the
-form of Wang, Ames and Egerstedt (2017) without their square root. ``b1`` is smooth, and
-conservative by at most ``σ²/(8 a_b)`` (at rest; 1.7 mm with the defaults). The smoothing is
+the distance left minus the stopping distance: the distance ``τ_r Q`` covered during the
+reaction time ``τ_r`` [s] and the braking distance at the budget ``a_b`` [m/s²]. For
+``σ = τ_r = 0`` it is the form of Wang, Ames and Egerstedt (2017) without their square root.
+``b1`` is smooth, and conservative by at most ``τ_r σ/2 + σ²/(8 a_b)`` at rest.
+
+*Why the reaction time.* Σ1's input ``a`` is realised by Σ2's thrust vector, whose direction
+follows the command only through the attitude loop. Without ``τ_r`` the row lets a vehicle at
+rest on ``b1 ≈ 0`` accelerate toward the obstacle (its coefficient ``G`` is ``σ/4`` there);
+when the row then tightens, the thrust must turn around, and during that turn the realised
+acceleration still points at the obstacle (measured, ``τ_r = 0``: a vehicle held between two
+boxes by a nominal that kept pushing had ``‖e_a‖ ≈ 5 m/s²`` for 0.1 s and entered the inflated
+set by 3.4 cm). With ``τ_r`` the row's coefficient at rest is ``(σ/2 + a_b τ_r)/2``, so the
+acceleration toward the obstacle it allows at ``b1`` is ``~k b1/τ_r``, and the barrier reserves
+the distance covered while the thrust turns (the same flight: +0.046 m with ``τ_r = 0.1 s``).
+The smoothing is
 not cosmetic: with ``max(0, u)`` the gradient of ``b1`` in ``v`` vanishes at rest, so a row has
 no authority over ``a`` exactly where the vehicle sits on the boundary, and a 500 Hz filter
 chatters there between "no constraint" and "brake at ``a_b``" (measured: a vehicle stopped in a
-wedge of three spheres was pushed 0.9 m into one). With ``G_i = Q_i Q'_i = Q_i²/√(u_i² + σ²)``
-(``Q' = dQ/du``) and the curvature term ``κ_i = (‖v‖² − (n_i·v)²)/‖p − c‖ ≥ 0`` of a sphere
-(``v·ṅ``; 0 for a half-space; for the other shapes ``(v − v_o)ᵀ H (v − v_o)``, (S1) of
+wedge of three spheres was pushed 0.9 m into one). With
+``G_i = a_b D'(u_i) = (Q_i + a_b τ_r) Q'_i``, ``Q' = dQ/du = Q/√(u² + σ²)``, and the
+curvature term ``κ_i = (‖v‖² − (n_i·v)²)/‖p − c‖ ≥ 0`` of a sphere (``v·ṅ``; 0 for a
+half-space; for the other shapes ``(v − v_o)ᵀ H (v − v_o)``, (S1) of
 :mod:`tcbf_drake.core.shapes`), along ``v̇ = a``
 
     ḃ1_i = −u_i + (G_i / a_b)(n_i·a + κ_i).                                         (B2)
 
-**Validity under the input bound (Definition 1 on a bounded set).** ``G_i ≥ u_i`` for every
-``u_i`` (``Q² − u r = ¼(r − u)² ≥ 0`` with ``r = √(u² + σ²)``). So if the input set contains the
-ball ``‖a‖ ≤ a_b``, then ``a = a_b n_i`` gives ``ḃ1_i ≥ −u_i + G_i ≥ 0 ≥ −α(b1_i)`` on
-``{b1_i ≥ 0}``: each ``b1_i`` is a valid CBF for Σ1 with the *bounded* input. The exponential
+**Validity under the input bound (Definition 1 on a bounded set).** ``G_i ≥ Q_i Q'_i ≥ u_i``
+for every ``u_i`` (``Q² − u r = ¼(r − u)² ≥ 0`` with ``r = √(u² + σ²)``). So if the input set
+contains the ball ``‖a‖ ≤ a_b``, then ``a = a_b n_i`` gives ``ḃ1_i ≥ −u_i + G_i ≥ 0 ≥ −α(b1_i)``
+on ``{b1_i ≥ 0}``: each ``b1_i`` is a valid CBF for Σ1 with the *bounded* input. The exponential
 sphere CBF of Sec. 4.2, ``2 d·v + k(‖d‖² − ρ²)``, is valid only for ``a ∈ R³``: at speed its
 condition asks for more braking than any bounded input has, which is what the paper's
 Assumption 1 takes for granted and the rotor limits do not give. *Not guaranteed*: that the
@@ -78,6 +91,8 @@ class BrakingBarrier:
         k: the class-K gain of ``α(s) = k s`` [1/s] (> 0).
         epsilon: ``ε`` [m/s²] ≥ 0, the realisation bound compensated in the rows.
         sigma: ``σ`` [m/s] > 0, the smoothing speed of ``Q``.
+        reaction: ``τ_r`` [s] ≥ 0, the reaction time of (B1): the distance ``τ_r Q`` travelled
+            while the realisation turns the thrust toward the braking direction.
 
     The rows are ordered spheres first, then half-spaces, then shapes. ``t`` [s] (the
     methods' last argument) is the time the moving shapes are at.
@@ -85,7 +100,7 @@ class BrakingBarrier:
 
     def __init__(
         self, centers, radii, normals=None, offsets=None, *, a_brake, k, epsilon=0.0, sigma=0.2,
-        shapes=None, reach_accel=0.0,
+        shapes=None, reach_accel=0.0, reaction=0.0,
     ):  # fmt: skip
         c = np.asarray(centers, dtype=float).reshape(-1, 3)
         r = np.asarray(radii, dtype=float).reshape(-1)
@@ -109,6 +124,9 @@ class BrakingBarrier:
                 raise ValueError(f"BrakingBarrier: {name} must be finite and > 0, got {value}")
         if not (np.isfinite(epsilon) and epsilon >= 0):
             raise ValueError(f"BrakingBarrier: epsilon must be finite and >= 0, got {epsilon}")
+        if not (np.isfinite(reaction) and reaction >= 0):
+            raise ValueError(f"BrakingBarrier: reaction must be finite and >= 0, got {reaction}")
+        self.reaction = float(reaction)
         self.centers, self.radii = c, r
         self.normals, self.offsets = n, o
         self.a_brake, self.k, self.epsilon = float(a_brake), float(k), float(epsilon)
@@ -150,7 +168,9 @@ class BrakingBarrier:
         if self.grid is None:
             return np.arange(self.num_rows), np.inf
         speed = float(np.linalg.norm(v)) + self.obstacle_speed
-        S, bstar = reach(speed, self.a_brake, self.k, self.epsilon, self.sigma, self.reach_accel)
+        S, bstar = reach(
+            speed, self.a_brake, self.k, self.epsilon, self.sigma, self.reaction, self.reach_accel
+        )
         N, P = len(self.radii), len(self.offsets)
         mc = self.shapes.center_at(t, self.grid.moving - N - P)
         return self.grid.query(p, S, mc), bstar
@@ -190,30 +210,33 @@ class BrakingBarrier:
         return s, n, u, kappa
 
     def _smooth(self, u):
-        """``(Q, G)`` of the approach speed ``u`` (module docstring)."""
+        """``(D, G)`` of the approach speed ``u`` (module docstring): the stopping distance
+        ``D = τ_r Q + Q²/(2 a_b)`` [m] and ``G = a_b D'(u)`` [m/s]."""
         r = np.sqrt(u * u + self.sigma**2)
         Q = 0.5 * (u + r)
-        return Q, Q * Q / r
+        return self.reaction * Q + Q * Q / (2.0 * self.a_brake), (
+            Q + self.a_brake * self.reaction
+        ) * Q / r
 
     def braking_distance(self, u):
-        """``Q(u)²/(2 a_b)`` [m]: the signed distance at which a state approaching at ``u``
-        [m/s] lies on ``b1 = 0`` (what ``certify`` samples on)."""
-        Q, _ = self._smooth(np.asarray(u, dtype=float))
-        return Q * Q / (2.0 * self.a_brake)
+        """``D(u) = τ_r Q + Q(u)²/(2 a_b)`` [m]: the signed distance at which a state
+        approaching at ``u`` [m/s] lies on ``b1 = 0`` (what ``certify`` samples on)."""
+        D, _ = self._smooth(np.asarray(u, dtype=float))
+        return D
 
     def value(self, p, v, t=0.0):
         """``b1_i`` (B1) [m] per row."""
         s, _, u, _ = self.geometry(p, v, t)
-        Q, _ = self._smooth(u)
-        return s - Q * Q / (2.0 * self.a_brake)
+        D, _ = self._smooth(u)
+        return s - D
 
     def rows(self, p, v, epsilon=None, t=0.0):
         """``(A, b, b1)`` of (B3) on the acceleration ``a`` [m/s²]: ``A`` (rows, 3), ``b``,
         ``b1`` (rows,); ``epsilon`` overrides the barrier's ``ε``."""
         eps = self.epsilon if epsilon is None else float(epsilon)
         s, n, u, kappa = self.geometry(p, v, t)
-        Q, G = self._smooth(u)
-        b1 = s - Q * Q / (2.0 * self.a_brake)
+        D, G = self._smooth(u)
+        b1 = s - D
         A = G[:, None] * n
         b = -self.a_brake * (self.k * b1 - u) - G * kappa
         if eps:

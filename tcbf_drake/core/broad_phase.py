@@ -5,10 +5,11 @@ grid, so that a tick's cost grows with the obstacles near the vehicle, not with 
 ``G n·a ≥ −a_b(k b1 − u) − Gκ + Gε``, is met by *every* acceleration with ``‖a‖ ≤ a_r`` when
 ``b1 ≥ B* = (w + G(w)(ε + a_r)/a_b)/k``, where ``w = ‖v‖ + v_o,max`` bounds the approach speed
 ``u`` (``v_o,max``: the fastest obstacle) and ``G`` increases with ``u`` (``κ ≥ 0``). Since
-``b1 ≥ s − Q(w)²/(2 a_b)``, a row is met by every such ``a`` once its signed distance
-``s ≥ S = Q(w)²/(2 a_b) + B*``. A bounded obstacle with bounding sphere ``(c, r)`` has
-``s ≥ ‖p − c‖ − r``: it is a *candidate* when ``‖p − c‖ − r < S`` (half-spaces and moving
-obstacles are checked one by one, the static bounded ones through the grid). The other rows
+``b1 ≥ s − D(w)`` (``D`` the stopping distance, increasing), a row is met by every such ``a``
+once its signed distance ``s ≥ S = D(w) + B*``. A bounded obstacle with bounding sphere
+``(c, r)`` has ``s ≥ ‖p − c‖ − r``: it is a *candidate* when ``‖p − c‖ − r < S``
+(half-spaces and moving obstacles are checked one by one, the static bounded ones through the
+grid). The other rows
 cannot change the QP's solution, its feasibility test or the owned thrust (whose rows need
 ``a_r > g + ‖d̂‖``) as long as every acceleration the tick compares has ``‖a‖ ≤ a_r``; the tick
 checks that and takes every row when it does not hold. Their ``b1`` is reported as the lower
@@ -31,18 +32,21 @@ from tcbf_drake.kernels import _jit
 
 
 @_jit
-def _q_of(u, sigma):
+def stopping(u, sigma, a_b, tr):
+    """``(D, G)`` of the approach speed ``u`` [m/s] (:mod:`tcbf_drake.core.braking`): the
+    stopping distance ``D = τ_r Q + Q²/(2 a_b)`` [m] of the smooth speed
+    ``Q = ½(u + √(u² + σ²))`` and ``G = a_b dD/du`` [m/s], both increasing in ``u``."""
     r = math.sqrt(u * u + sigma * sigma)
     Q = 0.5 * (u + r)
-    return Q, Q * Q / r
+    return tr * Q + Q * Q / (2.0 * a_b), (Q + a_b * tr) * Q / r
 
 
 @_jit
-def reach(speed, a_b, k, eps, sigma, a_r):
+def reach(speed, a_b, k, eps, sigma, tr, a_r):
     """``(S, B*)`` [m] of the module docstring for the speed bound ``w = speed`` [m/s]."""
-    Q, G = _q_of(speed, sigma)
+    D, G = stopping(speed, sigma, a_b, tr)
     bstar = (speed + G * (eps + a_r) / a_b) / k
-    return Q * Q / (2.0 * a_b) + bstar, bstar
+    return D + bstar, bstar
 
 
 @_jit

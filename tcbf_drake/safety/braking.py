@@ -177,6 +177,9 @@ class BrakingGains:
             thrust every rotor sits at its floor and no moment is left).
         speed_smoothing: ``σ`` [m/s] of the barrier's smooth approach speed
             (:mod:`tcbf_drake.core.braking`).
+        reaction_time: ``τ_r`` [s] of the barrier's stopping distance ``τ_r Q + Q²/(2 a_b)``
+            (:mod:`tcbf_drake.core.braking`): the time the owned attitude loop needs to turn
+            the thrust toward the braking direction.
         thrust_ceiling: the largest specific thrust ``‖a + g e3‖`` of the QP's set, as a
             fraction of ``g`` (the filter never commands more than this plus the disturbance
             compensation ``m ‖d̂‖``, whatever the nominal asks: measured, an SE(3) nominal held
@@ -208,6 +211,7 @@ class BrakingGains:
     feedforward_tau: float = 0.01
     thrust_floor: float = 0.5
     speed_smoothing: float = 0.2
+    reaction_time: float = 0.1
     thrust_ceiling: float = 2.0
     disturbance_tau: float = 0.1
     disturbance_cap: float = 19.62
@@ -239,6 +243,7 @@ class BrakingGains:
             "feedforward_tau",
             "disturbance_tau",
             "disturbance_cap",
+            "reaction_time",
         ):
             value = getattr(self, name)
             if not (isinstance(value, int | float) and math.isfinite(value) and value >= 0):
@@ -470,6 +475,7 @@ class BrakingFormulation:
                 bar.k,
                 bar.epsilon,
                 bar.sigma,
+                bar.reaction,
             ),
             "target": (float(gn.circulation), float(gn.realisable_weight), self._max_step),
             "own": (

@@ -17,7 +17,7 @@ import math
 import numpy as np
 
 from tcbf_drake import kernels
-from tcbf_drake.core.broad_phase import ObstacleGrid, candidates, moving_rows, reach
+from tcbf_drake.core.broad_phase import ObstacleGrid, candidates, moving_rows, reach, stopping
 from tcbf_drake.core.shapes import ShapeSet, _center_at, shape_geometry_one
 from tcbf_drake.kernels import (
     TICK_DONE,
@@ -44,8 +44,8 @@ def _mv(M, a0, a1, a2):
 
 
 @_jit
-def braking_rows_at(rows, n, x2, t, c, rho, pn, po, sf, si, pt, pp, a_b, k, eps, sigma, A, b,
-                    b1):  # fmt: skip
+def braking_rows_at(rows, n, x2, t, c, rho, pn, po, sf, si, pt, pp, a_b, k, eps, sigma, tr, A,
+                    b, b1):  # fmt: skip
     """Rows (B3) of :class:`~tcbf_drake.core.braking.BrakingBarrier` into ``A[:n], b[:n],
     b1[:n]``: row ``rows[j]`` in slot ``j`` (``rows = None``: row ``j``). Rows: spheres
     ``(c, rho)``, half-spaces ``(pn, po)``, then the shapes ``sf, si, pt, pp``
@@ -78,10 +78,8 @@ def braking_rows_at(rows, n, x2, t, c, rho, pn, po, sf, si, pt, pp, a_b, k, eps,
             kap = 0.0
             s = n0 * x2[0] + n1 * x2[1] + n2 * x2[2] - po[j]
         u = -vn
-        r = math.sqrt(u * u + sigma * sigma)
-        Q = 0.5 * (u + r)
-        G = Q * Q / r
-        b1[slot] = s - Q * Q / (2.0 * a_b)
+        D, G = stopping(u, sigma, a_b, tr)
+        b1[slot] = s - D
         A[slot, 0], A[slot, 1], A[slot, 2] = G * n0, G * n1, G * n2
         bi = -a_b * (k * b1[slot] - u) - G * kap
         if eps != 0.0:
@@ -90,21 +88,22 @@ def braking_rows_at(rows, n, x2, t, c, rho, pn, po, sf, si, pt, pp, a_b, k, eps,
 
 
 @_jit
-def braking_rows(x2, t, c, rho, pn, po, sf, si, pt, pp, a_b, k, eps, sigma, A, b, b1):
+def braking_rows(x2, t, c, rho, pn, po, sf, si, pt, pp, a_b, k, eps, sigma, tr, A, b, b1):
     """Every row (B3) of :class:`~tcbf_drake.core.braking.BrakingBarrier`
     (:func:`braking_rows_at`)."""
     braking_rows_at(None, c.shape[0] + pn.shape[0] + si.shape[0], x2, t, c, rho, pn, po, sf, si,
-                    pt, pp, a_b, k, eps, sigma, A, b, b1)  # fmt: skip
+                    pt, pp, a_b, k, eps, sigma, tr, A, b, b1)  # fmt: skip
 
 
 @_jit
-def braking_candidates(x2, t, gf, gi, sf, si, pt, pp, N, P, a_b, k, eps, sigma, a_r, vo_max,
+def braking_candidates(x2, t, gf, gi, sf, si, pt, pp, N, P, a_b, k, eps, sigma, tr, a_r,
+                       vo_max,
                        out):  # fmt: skip
     """:meth:`BrakingBarrier.candidates`: ``(count, B*)`` with the sorted candidate rows in
     ``out`` (:mod:`tcbf_drake.core.broad_phase`)."""
     v0, v1, v2 = x2[3], x2[4], x2[5]
     speed = math.sqrt(v0 * v0 + v1 * v1 + v2 * v2) + vo_max
-    S, bstar = reach(speed, a_b, k, eps, sigma, a_r)
+    S, bstar = reach(speed, a_b, k, eps, sigma, tr, a_r)
     moving = moving_rows(gi)
     mc = np.empty((moving.shape[0], 3))
     for j in range(moving.shape[0]):
@@ -250,7 +249,7 @@ def _envelope(x2, J, Jinv, cos_env, rate_env, k, C, d):
 @_jit
 def braking_tick(
     x2, u_nom, a_in, has_a, mem, t, c, rho, pn, po, sf, si, pt, pp, gf, gi, a_r, vo_max, a_b, k,
-    eps, sigma, G, h, center, reach, kappa,
+    eps, sigma, tr, G, h, center, reach, kappa,
     beta, max_step, m, g, J, Jinv, kR, kW, cap, ff, dt, f_lo, f_hi, rise, fall, tau, cos_tilt,
     cos_env, rate_env, k_env, Minv, w2_lo, w2_hi, obs, d_cap, f_max, kf, row_cos, tol, V, prune,
     full,
@@ -293,7 +292,7 @@ def braking_tick(
     n_rows, bstar, compact = N_all, np.inf, False
     if a_r > 0.0:
         n_c, bstar = braking_candidates(x2, t, gf, gi, sf, si, pt, pp, c.shape[0], pn.shape[0],
-                                        a_b, k, eps, sigma, a_r, vo_max, cand)  # fmt: skip
+                                        a_b, k, eps, sigma, tr, a_r, vo_max, cand)  # fmt: skip
         fm = u_nom[0] / m
         q0, q1, q2 = fm * x2[8] + dc[0], fm * x2[11] + dc[1], (fm * x2[14] + dc[2]) - g
         within = (
@@ -303,10 +302,10 @@ def braking_tick(
         )
         if within and n_c < N_all:
             braking_rows_at(cand, n_c, x2, t, c, rho, pn, po, sf, si, pt, pp, a_b, k, eps, sigma,
-                            A, b, b1)  # fmt: skip
+                            tr, A, b, b1)  # fmt: skip
             n_rows, compact = n_c, True
         else:
-            braking_rows(x2, t, c, rho, pn, po, sf, si, pt, pp, a_b, k, eps, sigma, A, b, b1)
+            braking_rows(x2, t, c, rho, pn, po, sf, si, pt, pp, a_b, k, eps, sigma, tr, A, b, b1)
             far = np.ones(N_all, dtype=np.bool_)
             for j in range(n_c):
                 far[cand[j]] = False
@@ -314,7 +313,7 @@ def braking_tick(
                 if far[i]:
                     b1[i] = bstar  # the reported lower bound (as the Python rows do)
     else:
-        braking_rows(x2, t, c, rho, pn, po, sf, si, pt, pp, a_b, k, eps, sigma, A, b, b1)
+        braking_rows(x2, t, c, rho, pn, po, sf, si, pt, pp, a_b, k, eps, sigma, tr, A, b, b1)
     full_A, full_b, full_b1 = A, b, b1
     A, b, b1 = full_A[:n_rows], full_b[:n_rows], full_b1[:n_rows]
     telc = tel_work[: 30 + n_rows] if compact else tel[: 30 + N_all]
@@ -471,7 +470,7 @@ def warm_up() -> None:
     G, h = np.ones((2, 3)), np.ones(2)
     braking_tick(
         x, np.ones(4), np.zeros(3), True, np.zeros(17), 0.0, c, rho, pn, po,
-        *ShapeSet.empty().kernel_data(), *NO_GRID, 0.0, 0.0, 3.0, 2.0, 1.0, 0.2, G,
+        *ShapeSet.empty().kernel_data(), *NO_GRID, 0.0, 0.0, 3.0, 2.0, 1.0, 0.2, 0.1, G,
         h, np.zeros(3), np.ones(3), 0.5, 1.0, 0.1, 0.5, 9.81, J, J, 300.0, 35.0, 5.0, 0.04, 0.002,
         1.0, 40.0, 0.2, 0.01, 0.1, 0.7, 0.5, 15.0, 20.0, np.eye(4), 0.1, 2.0, 0.02, 19.6,
         50.0, np.ones(4), 0.34, 1e-6, np.ones((3, 3)), True, True, np.zeros((2, 3)), np.zeros(2),
