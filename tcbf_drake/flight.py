@@ -34,6 +34,7 @@ from tcbf_drake.metrics import (
     SIGNALS,
     SUMMARY_FIELDS,
     FlightMetrics,
+    flight_notes,
     summary_table,
 )
 from tcbf_drake.nominal.planner import PlanningError
@@ -372,18 +373,8 @@ def _fly_and_write(args, scenario, out: Path, progress: Progress):
     filtered, fell_back = runs.get("filtered"), ""
     if filtered is not None:  # say it in words: an unsafe filtered flight is never silent
         m = filtered.metrics
-        if not m.safe:
-            print(f"UNSAFE: the filtered flight was not safe ({m.unsafe_reason})")
-        elif m.min_clearance_inflated < -1e-3:
-            print(
-                f"note: the filtered flight entered the filter's margin by "
-                f"{-m.min_clearance_inflated:.3f} m (inflated clearance), without contact"
-            )
-        if m.slack_ticks or m.qp_failures:
-            print(
-                f"note: the filter needed slack on {m.slack_ticks} ticks and fell back on "
-                f"{m.qp_failures} (the rows could not all be met there)"
-            )
+        for line in flight_notes(m, scenario.filter.formulation):
+            print(line)
         ticks = int(np.asarray(filtered.logs["status"]).shape[-1])
         if m.qp_failures > FALLBACK_SHARE_MAX * max(ticks, 1):
             fell_back = (

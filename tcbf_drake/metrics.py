@@ -390,23 +390,24 @@ SUMMARY_FIELDS = (
 )
 
 
-#: Units of the summary's numbers (``b``: the barrier's own unit, which depends on the
-#: formulation: m for ``braking``, m²/s for the sphere barriers of Sec. 4.2).
+#: Units of the summary's numbers (``1``: a fraction; ``kept``: the unit of the barrier the
+#: formulation keeps, m for ``braking``, m²/s for ``paper`` and ``acceleration``, mixed for
+#: ``backstep``; ``rows``: the rows' unit).
 SUMMARY_UNITS = {
     "min_ground_clearance": "m",
     "max_rate": "rad/s",
     "max_tilt_deg": "deg",
     "min_clearance_true": "m",
     "min_clearance_inflated": "m",
-    "min_b2": "b",
-    "min_kept_barrier": "b",
+    "min_b2": "m²/s",
+    "min_kept_barrier": "kept",
     "final_goal_error": "m",
     "max_intervention": "N,Nm",
-    "intervention_fraction": "ticks/N",
+    "intervention_fraction": "1",
     "qp_failures": "ticks",
     "slack_ticks": "ticks",
-    "slack_max": "row",
-    "rotor_saturation_fraction": "t/T",
+    "slack_max": "rows",
+    "rotor_saturation_fraction": "1",
     "so3_error_max": "-",
     "real_time_factor": "x",
 }
@@ -427,6 +428,45 @@ def summary_table(runs: dict[str, FlightMetrics]) -> str:
                 row += f"{str(v):>14s}" if isinstance(v, bool) else f"{v:14.4g}"
         lines.append(row)
     return "\n".join(lines)
+
+
+#: Below this a certified quantity counts as negative in :func:`flight_notes` (rounding).
+NOTE_TOLERANCE = 1e-3
+
+#: Formulations whose kept barrier is the paper's ``b2`` of eq. (8).
+_KEEPS_PAPER_B2 = ("paper", "acceleration")
+
+
+def flight_notes(m: FlightMetrics, formulation: str) -> list[str]:
+    """One line per thing a user of the filtered flight ``m`` must be told: an unsafe flight,
+    the certified set left (the filter's margin entered, its kept barrier below 0), ``min_b2``
+    negative where the formulation does not keep the paper's ``b2`` (so it is not a failure),
+    slack or fallback ticks. Empty for a flight that kept everything it certifies."""
+    notes = []
+    if not m.safe:
+        notes.append(f"UNSAFE: the filtered flight was not safe ({m.unsafe_reason})")
+    elif m.min_clearance_inflated < -NOTE_TOLERANCE:
+        notes.append(
+            f"note: the filtered flight entered the filter's margin by "
+            f"{-m.min_clearance_inflated:.3f} m (inflated clearance), without contact"
+        )
+    kept = m.min_kept_barrier
+    if math.isfinite(kept) and kept < -NOTE_TOLERANCE:
+        notes.append(
+            f"note: the barrier the {formulation} formulation keeps went negative "
+            f"(min_kept_barrier {kept:.3g}): the flight left the set the filter certifies"
+        )
+    if m.min_b2 < -NOTE_TOLERANCE and formulation not in _KEEPS_PAPER_B2:
+        notes.append(
+            f"note: min_b2 ({m.min_b2:.3g} m²/s) is the paper's barrier b2 of eq. (8), which "
+            f"the {formulation} formulation does not keep; min_kept_barrier is the one it keeps"
+        )
+    if m.slack_ticks or m.qp_failures:
+        notes.append(
+            f"note: the filter needed slack on {m.slack_ticks} ticks and fell back on "
+            f"{m.qp_failures} (the rows could not all be met there)"
+        )
+    return notes
 
 
 #: The filter's status per tick, as :func:`tick_status` numbers it (and the replay and the

@@ -238,3 +238,25 @@ def test_the_summary_table_has_units_and_the_safety_rows():
     for name, unit in SUMMARY_UNITS.items():
         assert rows[name].split()[1] == unit, name
     assert rows["min_clearance_true"].split()[1] == "m"
+
+
+def test_the_notes_say_when_a_certified_quantity_goes_negative():
+    """Issue 27: a filtered flight that left its certified set, or whose ``min_b2`` is the
+    paper's barrier that the formulation does not keep, is not printed without a word."""
+    from tcbf_drake.metrics import flight_notes
+
+    base = {k: 0.0 for k in FlightMetrics.names()}
+    base.update(safe=True, unsafe_reason="", min_kept_barrier=0.02, min_b2=0.5,
+                min_clearance_inflated=0.03)  # fmt: skip
+    assert flight_notes(FlightMetrics(**base), "braking") == []
+    kept = flight_notes(FlightMetrics(**{**base, "min_kept_barrier": -0.04}), "braking")
+    assert len(kept) == 1 and "went negative" in kept[0] and "-0.04" in kept[0]
+    b2 = flight_notes(FlightMetrics(**{**base, "min_b2": -0.63}), "braking")
+    assert len(b2) == 1 and "does not keep" in b2[0]
+    assert flight_notes(FlightMetrics(**{**base, "min_b2": -0.63}), "paper") == []  # it keeps b2
+    margin = flight_notes(FlightMetrics(**{**base, "min_clearance_inflated": -0.01}), "braking")
+    assert len(margin) == 1 and "0.010 m" in margin[0]
+    unsafe = flight_notes(FlightMetrics(**{**base, "safe": False, "unsafe_reason": "ground"}), "x")
+    assert unsafe == ["UNSAFE: the filtered flight was not safe (ground)"]
+    nan = flight_notes(FlightMetrics(**{**base, "min_kept_barrier": float("nan")}), "braking")
+    assert nan == []  # no filter: nothing kept, nothing to say

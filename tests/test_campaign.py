@@ -310,3 +310,43 @@ def assert_no_flying_child_outlives_its_worker(pids, wait_s=10.0):
         alive = {p for p in alive if psutil.pid_exists(int(p))}
         time.sleep(0.2)
     assert not alive, f"orphaned flying processes: {sorted(alive)}"
+
+
+def test_the_report_has_the_columns_of_the_docs_tables(tmp_path):
+    """Issue 27: the report counts what README's and the docs' tables count: ground
+    contacts, flights with slack, flights with a QP failure, the lowest true and inflated
+    clearances, beside the rates; computed here from four hand-made rows."""
+    from tcbf_drake.campaign import execution as E
+    from tcbf_drake.campaign.report import REPORT_COLUMNS
+    from tcbf_drake.metrics import FlightMetrics
+
+    def metrics(**kw):
+        m = {k: 0.0 for k in FlightMetrics.names()}
+        m.update(safe=True, unsafe_reason="", collided=False, reached_goal=True, filtered=True,
+                 out_of_bounds=False, below_ground=False, min_clearance_true=0.2,
+                 min_clearance_inflated=0.1, real_time_factor=20.0)  # fmt: skip
+        m.update(kw)
+        return FlightMetrics(**m).as_dict()
+
+    rows = [
+        metrics(),
+        metrics(slack_ticks=4, min_clearance_inflated=-0.02),
+        metrics(qp_failures=2, reached_goal=False),
+        metrics(safe=False, unsafe_reason="ground", min_clearance_true=0.05),
+    ]
+    csv_path = tmp_path / "results.csv"
+    with csv_path.open("w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=E.FIELDS)
+        w.writeheader()
+        for i, m in enumerate(rows):
+            w.writerow(E._row(f"1/{i}/{{}}/filtered", f"world_{i:04d}", 1, {}, "filtered", m))
+    report = C.summarize(csv_path, tmp_path)
+    header = next(line for line in report.splitlines() if line.startswith("| unsafe rate"))
+    assert [c.strip() for c in header.strip("|").split("|")] == list(REPORT_COLUMNS)
+    row = next(line for line in report.splitlines() if "| filtered |" in line)
+    cells = dict(zip(REPORT_COLUMNS, [c.strip() for c in row.strip("|").split("|")], strict=True))
+    assert cells["flights"] == "4" and cells["unsafe"] == "1" and cells["ground contacts"] == "1"
+    assert cells["slack flights"] == "1" and cells["QP-failure flights"] == "1"
+    assert cells["reached goal"] == "3/4"
+    assert cells["min true clearance [m]"] == "+0.050"
+    assert cells["min inflated clearance [m]"] == "-0.020"

@@ -101,7 +101,7 @@ def test_a_torn_or_stale_world_file_is_regenerated(tmp_path, capsys, damage):
     assert "regenerated" in capsys.readouterr().err
 
 
-def test_a_missing_extra_names_the_right_install_command(monkeypatch):
+def test_a_missing_extra_names_the_right_install_command(monkeypatch, tmp_path):
     import builtins
 
     real = builtins.__import__
@@ -112,6 +112,25 @@ def test_a_missing_extra_names_the_right_install_command(monkeypatch):
         return real(name, *a, **k)
 
     monkeypatch.setattr(builtins, "__import__", no_dask)
-    hint = r"need Dask.*pip install (-e '.*\[campaign\]'|'tcbf-drake\[campaign\]')"
+    hint = r"need Dask.*pip install (-c .* -e '.*\[campaign\]'|'tcbf-drake\[campaign\]')"
     with pytest.raises(E.CampaignError, match=hint):
         E.make_cluster_client(1, None)
+    # run_campaign says it before it writes a world file or starts its progress line
+    out = tmp_path / "c"
+    printed = []
+    with pytest.raises(E.CampaignError, match="need Dask"):
+        E.run_campaign(2, 1, out, progress=lambda *a: printed.append(a))
+    assert printed == [] and not (out / "worlds").exists()
+
+
+def test_the_install_hint_fits_a_checkout_and_an_installed_package(tmp_path):
+    checkout = tmp_path / "checkout"
+    (checkout / "tcbf_drake").mkdir(parents=True)
+    (checkout / "pyproject.toml").write_text("[project]\n")
+    (checkout / "constraints.txt").write_text("numpy==2\n")
+    assert E.install_hint(checkout) == (
+        f"pip install -c '{checkout}/constraints.txt' -e '{checkout}[campaign]'"
+    )
+    site = tmp_path / "site-packages"
+    (site / "tcbf_drake").mkdir(parents=True)
+    assert E.install_hint(site) == "pip install 'tcbf-drake[campaign]'"

@@ -321,14 +321,22 @@ def _line(row: dict) -> str:
     return buf.getvalue()
 
 
-def make_cluster_client(workers: int | None, scheduler: str | None):
-    """A Dask client: connect to ``scheduler`` or start a local cluster of ``workers``."""
+def require_dask() -> None:
+    """Raise :class:`CampaignError` (one line, with :func:`install_hint`) when Dask is missing:
+    checked before a campaign writes or prints anything."""
     try:
-        import dask
-        from distributed import Client, LocalCluster
+        import dask  # noqa: F401
+        import distributed  # noqa: F401
     except ImportError:
         hint = install_hint()
         raise CampaignError(f"campaigns need Dask, which is not installed: {hint}") from None
+
+
+def make_cluster_client(workers: int | None, scheduler: str | None):
+    """A Dask client: connect to ``scheduler`` or start a local cluster of ``workers``."""
+    require_dask()
+    import dask
+    from distributed import Client, LocalCluster
 
     dask.config.set({"distributed.scheduler.allowed-failures": 1})  # a dead worker: 1 retry
     dask.config.set({"distributed.worker.daemon": False})  # a worker may start its flying child
@@ -351,12 +359,16 @@ def make_cluster_client(workers: int | None, scheduler: str | None):
     return Client(cluster), cluster
 
 
-def install_hint() -> str:
-    """The command that installs the ``campaign`` extra: ``pip install -e '<checkout>[campaign]'``
-    in a source checkout, else ``pip install 'tcbf-drake[campaign]'``."""
-    root = Path(__file__).resolve().parents[2]
+def install_hint(root: Path | None = None) -> str:
+    """The command that installs the ``campaign`` extra. In a source checkout (``root``, default
+    the folder above the package, holds ``pyproject.toml``), README's form with the pinned
+    versions: ``pip install -c '<root>/constraints.txt' -e '<root>[campaign]'``; for an
+    installed package: ``pip install 'tcbf-drake[campaign]'``."""
+    root = Path(__file__).resolve().parents[2] if root is None else Path(root)
     if (root / "pyproject.toml").is_file() and (root / "tcbf_drake").is_dir():
-        return f"pip install -e '{root}[campaign]'"
+        pins = root / "constraints.txt"
+        c = f"-c '{pins}' " if pins.is_file() else ""
+        return f"pip install {c}-e '{root}[campaign]'"
     return "pip install 'tcbf-drake[campaign]'"
 
 
@@ -386,6 +398,8 @@ def run_campaign(
             (:data:`RECYCLE_AFTER`; 0: never).
     """
 
+    if client is None:
+        require_dask()  # before a world file is written or the progress line is started
     progress = progress or _progress_printer()
     out = Path(out)
     (out / "worlds").mkdir(parents=True, exist_ok=True)

@@ -31,18 +31,37 @@ def read_rows(csv_path: Path) -> list[dict]:
     return list(last.values())
 
 
+#: The report's columns: those of README's and docs' campaign and formulation tables (flights
+#: with slack, with a QP failure, ground contacts, the lowest clearances), then distributions.
+REPORT_COLUMNS = (
+    "unsafe rate (95% CI)",
+    "parameters",
+    "mode",
+    "flights",
+    "failed",
+    "unsafe",
+    "collisions",
+    "collision rate (95% CI)",
+    "ground contacts",
+    "slack flights",
+    "QP-failure flights",
+    "reached goal",
+    "min true clearance [m]",
+    "min inflated clearance [m]",
+    "median min clearance [m]",
+    "median intervention",
+    "QP failures (ticks)",
+    "median RTF",
+)
+
+
 def summarize(csv_path: Path, out: Path | None = None) -> str:
     """Markdown report (collision rates with 95% CIs, distributions) and plots."""
     rows = read_rows(csv_path)
     out = Path(out or Path(csv_path).parent)
     lines = [f"# Safety campaign: {Path(csv_path).parent.name}", ""]
     groups = sorted({r["params"] for r in rows})
-    lines += [
-        "| unsafe rate (95% CI) | parameters | mode | flights | failed | unsafe | collisions | "
-        "collision rate (95% CI) | reached goal | median min clearance [m] | "
-        "median intervention | QP failures (total) | slack ticks (total) | median RTF |",
-        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
-    ]
+    lines += ["| " + " | ".join(REPORT_COLUMNS) + " |", "|" + "---|" * len(REPORT_COLUMNS)]
     stats = {}
     for g in groups:
         for mode in MODES:
@@ -55,7 +74,10 @@ def summarize(csv_path: Path, out: Path | None = None) -> str:
             ulo, uhi = wilson_interval(unsafe, len(ok))
             urate = unsafe / len(ok) if ok else float("nan")
             goal = sum(r.get("reached_goal") == "True" for r in ok)
-            slack = sum(int(float(r.get("slack_ticks") or 0)) for r in ok)
+            slack = sum(float(r.get("slack_ticks") or 0) > 0 for r in ok)
+            qpf_flights = sum(float(r.get("qp_failures") or 0) > 0 for r in ok)
+            ground = sum("ground" in (r.get("unsafe_reason") or "") for r in ok)
+            inflated = [float(r.get("min_clearance_inflated") or "nan") for r in ok]
             clear = np.array([float(r["min_clearance_true"]) for r in ok]) if ok else np.array([])
             interv = (
                 np.array([float(r["intervention_fraction"]) for r in ok]) if ok else np.array([])
@@ -65,10 +87,12 @@ def summarize(csv_path: Path, out: Path | None = None) -> str:
             stats[(g, mode)] = (clear, interv, rtf)
             rate = k / len(ok) if ok else float("nan")
             med = lambda a: f"{np.median(a):.3f}" if a.size else "–"  # noqa: E731
+            low = lambda a: f"{np.nanmin(a):+.3f}" if np.isfinite(a).any() else "–"  # noqa: E731
             lines.append(
                 f"| {urate:.1%} [{ulo:.1%}, {uhi:.1%}] | {g} | {mode} | {len(rs)} | "
                 f"{len(rs) - len(ok)} | {unsafe} | {k} | {rate:.1%} [{lo:.1%}, {hi:.1%}] | "
-                f"{goal}/{len(ok)} | {med(clear)} | {med(interv)} | {qpf} | {slack} | "
+                f"{ground} | {slack} | {qpf_flights} | {goal}/{len(ok)} | {low(clear)} | "
+                f"{low(np.array(inflated))} | {med(clear)} | {med(interv)} | {qpf} | "
                 f"{med(rtf)} |"
             )
     failed = [r for r in rows if r["status"] != "ok"]
