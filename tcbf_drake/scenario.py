@@ -100,7 +100,10 @@ class Obstacle:
     full edge lengths, ``rpy_deg``), ``cylinder`` and ``capsule`` (``center``, ``radius``,
     ``length``: the axis, local z, of the cylinder or of the capsule's segment), ``ellipsoid``
     (``center``, ``radii``: semi-axes), ``halfspace`` (``point`` on its plane, unit ``normal``
-    toward the free side). ``rpy_deg``: roll, pitch, yaw [deg] of the shape's frame.
+    toward the free side), ``mesh`` (``file``: a Wavefront ``.obj``, a ``package://tcbf_drake/``
+    URI or a path relative to the working folder, ``scale``; the obstacle is the convex hull of
+    its vertices, placed with its own origin at ``center``). ``rpy_deg``: roll, pitch, yaw [deg]
+    of the shape's frame.
     Motion (any shape): a constant ``velocity`` [m/s], or a ``path``. Shapes other than a
     static sphere are flown by the ``braking`` formulation (the default) only."""
 
@@ -115,6 +118,8 @@ class Obstacle:
     normal: list[float] = field(default_factory=list)
     velocity: list[float] = field(default_factory=lambda: [0.0, 0.0, 0.0])
     path: Optional[PathSection] = None
+    file: str = ""
+    scale: float = 1.0
 
     @property
     def static_sphere(self) -> bool:
@@ -126,6 +131,11 @@ class Obstacle:
         its point's height)."""
         if self.shape == "halfspace":
             return float(self.point[2])
+        if self.shape == "mesh":
+            from tcbf_drake.core.shapes import shape_from_spec
+
+            _, c, _, d, _ = shape_from_spec(self, "obstacle")
+            return float(c[2] + d[0])
         reach = {"sphere": self.radius, "box": 0.5 * float(np.linalg.norm(self.size or [0.0])),
                  "cylinder": math.hypot(self.radius, 0.5 * self.length),
                  "capsule": self.radius + 0.5 * self.length,
@@ -363,20 +373,21 @@ class Scenario:
         ``static_only``, the static ones only: the planner's)."""
         from tcbf_drake.core.shapes import ShapeSet, shape_from_spec
 
-        kinds, centers, rots, dims, vels, paths, labels = [], [], [], [], [], [], []
+        kinds, centers, rots, dims, vels, paths, labels, hulls = [], [], [], [], [], [], [], []
         for i in self.shape_indices:
             o = self.obstacles[i]
             moving = any(o.velocity) or o.path is not None
             if static_only and moving:
                 continue
-            kind, c, Rm, d = shape_from_spec(o, f"obstacles[{i}]")
+            kind, c, Rm, d, hull = shape_from_spec(o, f"obstacles[{i}]")
             kinds.append(kind), centers.append(c), rots.append(Rm), dims.append(d)
+            hulls.append(hull)
             vels.append(o.velocity)
             paths.append(None if o.path is None else (o.path.times, o.path.positions))
             labels.append(f"obstacles[{i}]")
         if not kinds:
             return ShapeSet.empty()
-        return ShapeSet(kinds, centers, rots, dims, inflation, vels, paths, labels)
+        return ShapeSet(kinds, centers, rots, dims, inflation, vels, paths, labels, hulls)
 
     def vehicle_params(self) -> QuadrotorParams:
         v = self.vehicle
@@ -656,6 +667,7 @@ SHAPE_FIELDS = {
     "capsule": ("center", "radius", "length", "rpy_deg"),
     "ellipsoid": ("center", "radii", "rpy_deg"),
     "halfspace": ("point", "normal"),
+    "mesh": ("center", "file", "scale", "rpy_deg"),
 }
 #: Most path points a moving obstacle may have.
 MAX_PATH_POINTS = 1000
@@ -672,7 +684,8 @@ def _validate_obstacle(ob, label: str) -> None:
         )
     defaults = Obstacle()
     used = SHAPE_FIELDS[ob.shape]
-    for f in ("center", "radius", "size", "length", "radii", "rpy_deg", "point", "normal"):
+    for f in ("center", "radius", "size", "length", "radii", "rpy_deg", "point", "normal",
+              "file", "scale"):  # fmt: skip
         if f not in used and getattr(ob, f) != getattr(defaults, f):
             raise ScenarioError(
                 f"{label}.{f}: a {ob.shape} has no {f!r} (its fields: {', '.join(used)})"

@@ -217,11 +217,11 @@ def test_a_path_interpolates_and_holds_its_ends():
 
 
 def test_specs_are_read_and_bad_ones_name_the_field():
-    kind, c, R, d = shape_from_spec(
+    kind, c, R, d, _ = shape_from_spec(
         {"shape": "box", "center": [1, 2, 3], "size": [0.4, 2, 3], "rpy_deg": [0, 0, 90]}
     )
     assert kind == BOX and np.allclose(d, [0.2, 1, 1.5]) and np.allclose(R[:, 0], [0, 1, 0])
-    kind, c, R, _ = shape_from_spec(
+    kind, c, R, _, _ = shape_from_spec(
         {"shape": "halfspace", "point": [0, 0, 3], "normal": [0, 0, -1]}
     )
     assert kind == HALFSPACE and np.allclose(R[:, 2], [0, 0, -1]) and np.allclose(c, [0, 0, 3])

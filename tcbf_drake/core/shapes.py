@@ -46,11 +46,17 @@ import math
 
 import numpy as np
 
-from tcbf_drake.kernels import _jit
+from tcbf_drake.kernels import _jit, ldp_project
 
-SPHERE, BOX, CYLINDER, CAPSULE, ELLIPSOID, HALFSPACE = range(6)
+SPHERE, BOX, CYLINDER, CAPSULE, ELLIPSOID, HALFSPACE, MESH = range(7)
 #: The shape names of a scenario's ``shape:`` field, by code.
-SHAPE_NAMES = ("sphere", "box", "cylinder", "capsule", "ellipsoid", "halfspace")
+SHAPE_NAMES = ("sphere", "box", "cylinder", "capsule", "ellipsoid", "halfspace", "mesh")
+
+#: Most faces of a mesh obstacle's convex hull (after coplanar triangles are merged).
+MAX_HULL_FACES = 256
+#: Largest mesh file read [bytes] and most vertices it may have.
+MAX_MESH_BYTES = 16 * 2**20
+MAX_MESH_VERTICES = 200_000
 
 
 @_jit
@@ -159,6 +165,67 @@ def _ellipsoid_local(q0, q1, q2, a0, a1, a2):
 
 
 @_jit
+def _convex_local(q0, q1, q2, w0, w1, w2, planes, F):
+    """``(sd, n (3), κ)`` of the convex polytope ``{x : n_j·x ≤ o_j}`` (``planes[:F]``, rows
+    ``(n_j, o_j)``, unit ``n_j``) at ``q`` with relative velocity ``w``. Inside: the largest
+    ``n_j·q − o_j`` (exact: the distance to the nearest face, negative). Outside: the nearest
+    point ``x`` by least-distance programming (:func:`~tcbf_drake.kernels.ldp_project`), and
+    the feature it lies on from the faces active there: one face (``κ = 0``), an edge with unit
+    direction ``e`` (a line's curvature, ``κ = (‖w‖² − (n·w)² − (e·w)²)/d``) or a vertex (a
+    point's, ``κ = (‖w‖² − (n·w)²)/d``). Should the projection fail, the largest plane
+    distance, a lower bound of the distance, with ``κ = 0``."""
+    best, jb = -np.inf, 0
+    for j in range(F):
+        e = planes[j, 0] * q0 + planes[j, 1] * q1 + planes[j, 2] * q2 - planes[j, 3]
+        if e > best:
+            best, jb = e, j
+    if best <= 0.0:
+        return best, planes[jb, 0], planes[jb, 1], planes[jb, 2], 0.0
+    C = np.empty((F, 3))
+    d = np.empty(F)
+    for j in range(F):
+        C[j, 0], C[j, 1], C[j, 2] = -planes[j, 0], -planes[j, 1], -planes[j, 2]
+        d[j] = -planes[j, 3]
+    u0 = np.empty(3)
+    u0[0], u0[1], u0[2] = q0, q1, q2
+    x = np.empty(3)
+    if ldp_project(u0, C, d, x) != 0:
+        return best, planes[jb, 0], planes[jb, 1], planes[jb, 2], 0.0
+    d0, d1, d2 = q0 - x[0], q1 - x[1], q2 - x[2]
+    dist = math.sqrt(d0 * d0 + d1 * d1 + d2 * d2)
+    if not dist >= best:  # rounding (the plane distance is a lower bound): keep the bound
+        return best, planes[jb, 0], planes[jb, 1], planes[jb, 2], 0.0
+    n0, n1, n2 = d0 / dist, d1 / dist, d2 / dist
+    ww = w0 * w0 + w1 * w1 + w2 * w2
+    nw = n0 * w0 + n1 * w1 + n2 * w2
+    tol = 1e-7 * (1.0 + abs(x[0]) + abs(x[1]) + abs(x[2]))
+    a, b, edge, vertex = -1, -1, False, False
+    e0, e1, e2 = 0.0, 0.0, 0.0
+    for j in range(F):
+        if planes[j, 0] * x[0] + planes[j, 1] * x[1] + planes[j, 2] * x[2] - planes[j, 3] < -tol:
+            continue  # not active at x
+        if a < 0:
+            a = j
+        elif b < 0:
+            c0 = planes[a, 1] * planes[j, 2] - planes[a, 2] * planes[j, 1]
+            c1 = planes[a, 2] * planes[j, 0] - planes[a, 0] * planes[j, 2]
+            c2 = planes[a, 0] * planes[j, 1] - planes[a, 1] * planes[j, 0]
+            nc = math.sqrt(c0 * c0 + c1 * c1 + c2 * c2)
+            if nc > 1e-6:
+                b, edge = j, True
+                e0, e1, e2 = c0 / nc, c1 / nc, c2 / nc
+        elif abs(planes[j, 0] * e0 + planes[j, 1] * e1 + planes[j, 2] * e2) > 1e-6:
+            vertex = True
+            break
+    if vertex:
+        return dist, n0, n1, n2, max(0.0, ww - nw * nw) / dist
+    if edge:
+        ew = e0 * w0 + e1 * w1 + e2 * w2
+        return dist, n0, n1, n2, max(0.0, ww - nw * nw - ew * ew) / dist
+    return dist, n0, n1, n2, 0.0
+
+
+@_jit
 def _local(kind, q0, q1, q2, w0, w1, w2, d0, d1, d2):
     """``(sd, n (3), κ)`` of shape ``kind`` in its own frame at ``q`` with relative velocity
     ``w`` (module docstring)."""
@@ -210,7 +277,7 @@ def _center_at(i, t, sf, si, pt, pp):
 
 
 @_jit
-def shape_geometry_one(i, p, v, t, sf, si, pt, pp):
+def shape_geometry_one(i, p, v, t, sf, si, pt, pp, pf):
     """``(s, n0, n1, n2, u, κ)`` of shape ``i`` (:func:`shape_geometry`)."""
     c0, c1, c2, o0, o1, o2 = _center_at(i, t, sf, si, pt, pp)
     e0, e1, e2 = p[0] - c0, p[1] - c1, p[2] - c2
@@ -224,8 +291,11 @@ def shape_geometry_one(i, p, v, t, sf, si, pt, pp):
     w0 = R00 * r0 + R10 * r1 + R20 * r2
     w1 = R01 * r0 + R11 * r1 + R21 * r2
     w2 = R02 * r0 + R12 * r1 + R22 * r2
-    sd, m0, m1, m2, kap = _local(si[i, 0], q0, q1, q2, w0, w1, w2,
-                                 sf[i, 12], sf[i, 13], sf[i, 14])  # fmt: skip
+    if si[i, 0] == MESH:
+        sd, m0, m1, m2, kap = _convex_local(q0, q1, q2, w0, w1, w2, pf[i], si[i, 2])
+    else:
+        sd, m0, m1, m2, kap = _local(si[i, 0], q0, q1, q2, w0, w1, w2,
+                                     sf[i, 12], sf[i, 13], sf[i, 14])  # fmt: skip
     return (
         sd - sf[i, 15],
         R00 * m0 + R01 * m1 + R02 * m2,  # R n_local
@@ -237,13 +307,13 @@ def shape_geometry_one(i, p, v, t, sf, si, pt, pp):
 
 
 @_jit
-def shape_geometry(p, v, t, sf, si, pt, pp, out):
+def shape_geometry(p, v, t, sf, si, pt, pp, pf, out):
     """``(s, n, u, κ)`` of every shape into ``out`` (K, 6: ``s`` [m] to the shape inflated by
     its inflation, ``n`` (3), ``u = −n·(v − v_o)`` [m/s], ``κ`` [m/s²]) at position ``p``,
-    velocity ``v`` and time ``t`` (module docstring, (S1)); ``sf, si, pt, pp``:
+    velocity ``v`` and time ``t`` (module docstring, (S1)); ``sf, si, pt, pp, pf``:
     :meth:`ShapeSet.kernel_data`."""
     for i in range(si.shape[0]):
-        g = shape_geometry_one(i, p, v, t, sf, si, pt, pp)
+        g = shape_geometry_one(i, p, v, t, sf, si, pt, pp, pf)
         for j in range(6):
             out[i, j] = g[j]
 
@@ -264,6 +334,131 @@ def rotation_to(normal) -> np.ndarray:
     return np.column_stack([x, np.cross(z, x), z])
 
 
+class ConvexHull:
+    """A convex polytope in a shape's frame: the hull of a mesh's vertices (qhull, through
+    SciPy), as its vertices and its face planes ``n·x ≤ o`` (unit outward ``n``; the
+    triangles of one plane merged into one face), which :func:`_convex_local` measures.
+
+    Args:
+        vertices: (V, 3) points [m], V ≥ 4, not all in one plane.
+
+    Raises:
+        ValueError: fewer than 4 or non-finite points, a flat set (no volume), a hull of more
+            than :data:`MAX_HULL_FACES` faces.
+    """
+
+    def __init__(self, vertices):
+        from scipy.spatial import ConvexHull as QHull
+        from scipy.spatial import QhullError
+
+        V = np.asarray(vertices, dtype=float).reshape(-1, 3)
+        if len(V) < 4 or not np.all(np.isfinite(V)):
+            raise ValueError(f"a convex hull needs at least 4 finite points, got {len(V)}")
+        try:
+            h = QHull(V)
+        except QhullError:
+            raise ValueError("the points are flat (their convex hull has no volume)") from None
+        planes = np.column_stack([h.equations[:, :3], -h.equations[:, 3]])
+        scale = max(1.0, float(np.max(np.abs(V))))
+        key = np.round(planes / np.array([1.0, 1.0, 1.0, scale]), 9)
+        _, first = np.unique(key, axis=0, return_index=True)
+        self.planes = np.ascontiguousarray(planes[np.sort(first)])
+        if len(self.planes) > MAX_HULL_FACES:
+            raise ValueError(
+                f"its convex hull has {len(self.planes)} faces, at most {MAX_HULL_FACES} "
+                "(simplify the mesh)"
+            )
+        self.vertices = np.ascontiguousarray(V[h.vertices])
+        self.triangles = h.simplices
+        self._points = V
+        self.radius = float(np.max(np.linalg.norm(self.vertices, axis=1)))
+
+    @classmethod
+    def from_obj(cls, path, scale: float = 1.0) -> ConvexHull:
+        """The hull of a Wavefront ``.obj`` file's vertices (Drake's
+        ``ReadObjToTriangleSurfaceMesh``), scaled by ``scale``; ``ValueError`` with the reason
+        for a file that is missing, too large (:data:`MAX_MESH_BYTES`), unreadable, or has
+        more than :data:`MAX_MESH_VERTICES` vertices."""
+        from pathlib import Path
+
+        from pydrake.geometry import ReadObjToTriangleSurfaceMesh
+
+        path = Path(path)
+        if path.suffix.lower() != ".obj":
+            raise ValueError(f"expected a Wavefront .obj file, got {path.name!r}")
+        try:
+            size = path.stat().st_size
+        except OSError as e:
+            raise ValueError(f"cannot read {path}: {e.strerror}") from None
+        if not path.is_file():
+            raise ValueError(f"{path} is not a file")
+        if size > MAX_MESH_BYTES:
+            raise ValueError(f"{path} has {size} bytes, at most {MAX_MESH_BYTES}")
+        try:
+            mesh = ReadObjToTriangleSurfaceMesh(str(path), float(scale))
+        except (RuntimeError, ValueError) as e:
+            reason = " ".join(str(e).split())[:160]
+            raise ValueError(f"cannot read {path.name} as a mesh: {reason}") from None
+        if mesh.num_vertices() > MAX_MESH_VERTICES:
+            raise ValueError(
+                f"{path.name} has {mesh.num_vertices()} vertices, at most {MAX_MESH_VERTICES}"
+            )
+        try:
+            return cls(np.array([mesh.vertex(k) for k in range(mesh.num_vertices())]))
+        except ValueError as e:
+            raise ValueError(f"{path.name}: {e}") from None
+
+    def grown(self, r: float) -> ConvexHull:
+        """The polytope with every face moved out by ``r`` [m] ≥ 0 (it contains the hull's
+        ``r``-neighbourhood; their vertices by SciPy's half-space intersection)."""
+        if r <= 0.0:
+            return self
+        from scipy.spatial import HalfspaceIntersection
+
+        inner = self.vertices.mean(axis=0)
+        hs = np.column_stack([self.planes[:, :3], -(self.planes[:, 3] + r)])
+        return ConvexHull(HalfspaceIntersection(hs, inner).intersections)
+
+    def obj_text(self) -> str:
+        """The hull as a Wavefront ``.obj`` text (its vertices and triangles)."""
+        lines = [f"v {x:.12g} {y:.12g} {z:.12g}" for x, y, z in self._points]
+        lines += [f"f {a + 1} {b + 1} {c + 1}" for a, b, c in self.triangles]
+        return "\n".join(lines) + "\n"
+
+    def drake_shape(self, label: str = "hull"):
+        """The hull as a ``pydrake.geometry.Convex`` (from memory, no file written)."""
+        from pydrake.common import MemoryFile
+        from pydrake.geometry import Convex, InMemoryMesh
+
+        return Convex(InMemoryMesh(mesh_file=MemoryFile(self.obj_text(), ".obj", label)))
+
+
+#: Hulls of mesh files already read: ``(path, size, mtime, scale) -> ConvexHull``.
+_HULLS: dict = {}
+
+
+def mesh_hull(file: str, scale: float = 1.0) -> ConvexHull:
+    """The :class:`ConvexHull` of the mesh ``file`` (a ``package://tcbf_drake/...`` URI or a
+    path, relative to the working folder) scaled by ``scale``, read once per file version."""
+    from tcbf_drake.resources import resolve_uri
+
+    try:
+        path = resolve_uri(str(file)).resolve()
+    except RuntimeError as e:
+        raise ValueError(f"cannot resolve {file!r}: {' '.join(str(e).split())[:160]}") from None
+    try:
+        st = path.stat()
+        key = (str(path), st.st_size, st.st_mtime_ns, float(scale))
+    except OSError:
+        key = None
+    if key is not None and key in _HULLS:
+        return _HULLS[key]
+    hull = ConvexHull.from_obj(path, scale)
+    if key is not None:
+        _HULLS[key] = hull
+    return hull
+
+
 class ShapeSet:
     """Convex obstacles with optional motion, packed for the compiled rows.
 
@@ -277,6 +472,8 @@ class ShapeSet:
         paths: per shape ``None`` or ``(times (P,), positions (P, 3))``, P ≥ 2 (a path
             replaces the centre and the velocity).
         labels: per shape a name for messages (default ``shapes[i]``).
+        hulls: per shape ``None`` or, for a ``mesh``, its :class:`ConvexHull` in the shape's
+            frame (its ``dims[0]`` is then the hull's bounding radius about the frame's origin).
 
     Raises:
         ValueError: shapes of inconsistent sizes, unknown kinds, non-finite numbers, a
@@ -284,7 +481,7 @@ class ShapeSet:
     """
 
     def __init__(self, kinds, centers, rotations, dims, inflation=0.0, velocities=None,
-                 paths=None, labels=None):  # fmt: skip
+                 paths=None, labels=None, hulls=None):  # fmt: skip
         self.kinds = np.asarray(kinds, dtype=np.int64).reshape(-1)
         K = len(self.kinds)
         self.centers = np.asarray(centers, dtype=float).reshape(K, 3)
@@ -318,6 +515,19 @@ class ShapeSet:
             self.path_positions[i, : len(times)] = pos
             self.path_counts[i] = len(times)
             self.centers[i] = pos[0]
+        self.hulls = [None] * K if hulls is None else list(hulls)
+        if len(self.hulls) != K:
+            raise ValueError(f"ShapeSet: {K} shapes but {len(self.hulls)} hulls")
+        F = max([1] + [len(h.planes) for h in self.hulls if h is not None])
+        self.face_planes = np.zeros((K, F, 4))
+        self.face_counts = np.zeros(K, dtype=np.int64)
+        for i, hull in enumerate(self.hulls):
+            if (self.kinds[i] == MESH) != (hull is not None):
+                raise ValueError(f"ShapeSet: {self.labels[i]}: a mesh needs a hull, only a mesh")
+            if hull is not None:
+                self.face_planes[i, : len(hull.planes)] = hull.planes
+                self.face_counts[i] = len(hull.planes)
+                self.dims[i] = (hull.radius, 0.0, 0.0)
         self._packed = None
 
     @classmethod
@@ -334,9 +544,9 @@ class ShapeSet:
         d = self.dims
         r = np.select(
             [self.kinds == SPHERE, self.kinds == BOX, self.kinds == CYLINDER,
-             self.kinds == CAPSULE, self.kinds == ELLIPSOID],
+             self.kinds == CAPSULE, self.kinds == ELLIPSOID, self.kinds == MESH],
             [d[:, 0], np.linalg.norm(d, axis=1), np.hypot(d[:, 0], d[:, 1]), d[:, 0] + d[:, 1],
-             d.max(axis=1)],
+             d.max(axis=1), d[:, 0]],
             np.inf,
         )  # fmt: skip
         return r + self.inflation
@@ -369,10 +579,11 @@ class ShapeSet:
         return out
 
     def kernel_data(self) -> tuple:
-        """The four arrays :func:`shape_geometry` takes after ``(p, v, t)``: the packed floats
-        (K, :data:`PACKED_COLUMNS`), the integers (K, 2: kind, path length), the path times
-        (K, P) and positions (K, P, 3). Four arrays, not nine: each argument of a compiled
-        call costs its unboxing at every tick."""
+        """The five arrays :func:`shape_geometry` takes after ``(p, v, t)``: the packed floats
+        (K, :data:`PACKED_COLUMNS`), the integers (K, 3: kind, path length, hull faces), the
+        path times (K, P) and positions (K, P, 3), and the hulls' face planes (K, F, 4: unit
+        normal and offset, ``n·x ≤ o`` inside, in the shape's frame). Five arrays, not ten:
+        each argument of a compiled call costs its unboxing at every tick."""
         if self._packed is None:
             K = len(self)
             sf = np.empty((K, PACKED_COLUMNS))
@@ -381,10 +592,12 @@ class ShapeSet:
             sf[:, 12:15] = self.dims
             sf[:, 15] = self.inflation
             sf[:, 16:19] = self.velocities
-            si = np.ascontiguousarray(np.column_stack([self.kinds, self.path_counts]),
-                                      dtype=np.int64).reshape(K, 2)  # fmt: skip
+            si = np.ascontiguousarray(
+                np.column_stack([self.kinds, self.path_counts, self.face_counts]), dtype=np.int64
+            ).reshape(K, 3)
             self._packed = (sf, si, np.ascontiguousarray(self.path_times),
-                            np.ascontiguousarray(self.path_positions))  # fmt: skip
+                            np.ascontiguousarray(self.path_positions),
+                            np.ascontiguousarray(self.face_planes))  # fmt: skip
         return self._packed
 
     def geometry(self, p, v, t=0.0):
@@ -415,7 +628,7 @@ class ShapeSet:
         shapes', in their order (the static ones' are their ``centers``)."""
         idx = np.arange(len(self)) if indices is None else np.asarray(indices, dtype=np.int64)
         out = self.centers[idx].copy()
-        args = self.kernel_data()
+        args = self.kernel_data()[:4]  # the motion's arrays (not the hulls)
         for k, i in enumerate(idx.tolist()):
             if self.path_counts[i] or np.any(self.velocities[i]):
                 out[k] = _center_at(i, float(t), *args)[:3]
@@ -433,6 +646,8 @@ class ShapeSet:
         ring = np.column_stack([np.cos(a), np.sin(a), np.zeros(count)])
         if k == BOX:
             local = np.array([[x, y, z] for x in (-1, 1) for y in (-1, 1) for z in (-1, 1)]) * d
+        elif k == MESH:
+            local = self.hulls[i].vertices
         elif k == CYLINDER:
             local = np.vstack([ring * d[0] + [0, 0, z] for z in (-d[1], d[1])])
         else:  # sphere, capsule, ellipsoid: rings of latitude of a unit sphere, scaled
@@ -453,11 +668,14 @@ class ShapeSet:
 
     def drake_shape(self, i, inflation: float = 0.0):
         """Shape ``i`` as a ``pydrake.geometry`` shape, grown by ``inflation`` [m] (for the
-        inflated shells: exact for spheres, capsules and half-spaces; a box, cylinder or
-        ellipsoid grown by ``inflation`` on every side, which contains the true shell)."""
+        inflated shells: exact for spheres, capsules and half-spaces; a box, cylinder,
+        ellipsoid or mesh hull grown by ``inflation`` on every side (its faces moved out),
+        which contains the true shell)."""
         from pydrake.geometry import Box, Capsule, Cylinder, Ellipsoid, HalfSpace, Sphere
 
         k, d, r = int(self.kinds[i]), self.dims[i], float(inflation)
+        if k == MESH:
+            return self.hulls[i].grown(r).drake_shape(self.labels[i])
         if k == SPHERE:
             return Sphere(d[0] + r)
         if k == BOX:
@@ -507,9 +725,10 @@ def register_in_scene_graph(
 
 
 def shape_from_spec(spec, label: str = "obstacle"):
-    """``(kind, center, rotation, dims)`` of one scenario entry (a dict or an object with the
-    fields of :class:`tcbf_drake.scenario.Obstacle`); raises ``ValueError`` naming ``label``
-    and the field for a bad value."""
+    """``(kind, center, rotation, dims, hull)`` of one scenario entry (a dict or an object with
+    the fields of :class:`tcbf_drake.scenario.Obstacle`; ``hull``: the :class:`ConvexHull` of a
+    ``mesh``, else ``None``); raises ``ValueError`` naming ``label`` and the field for a bad
+    value."""
     get = spec.get if isinstance(spec, dict) else lambda k, d=None: getattr(spec, k, d)
     name = get("shape", "sphere") or "sphere"
     if name not in SHAPE_NAMES:
@@ -535,14 +754,31 @@ def shape_from_spec(spec, label: str = "obstacle"):
                 f"{np.linalg.norm(normal):.6g})"
             )
         point = get("point") or get("center")
-        return kind, np.asarray(point, dtype=float), rotation_to(normal), np.zeros(3)
+        return kind, np.asarray(point, dtype=float), rotation_to(normal), np.zeros(3), None
     Rm = _rpy_matrix(rpy)
     center = get("center")
     path = get("path")
     if (center is None or len(center) == 0) and path is not None:  # a path gives the centre
         center = path["positions"][0] if isinstance(path, dict) else path.positions[0]
     center = np.asarray(center, dtype=float)
-    if kind == SPHERE:
+    hull = None
+    if kind == MESH:
+        file = get("file")
+        if not isinstance(file, str) or not file:
+            raise ValueError(f"{label}.file: expected a mesh file (.obj) for a mesh, got {file!r}")
+        scale = get("scale", 1.0)
+        if (
+            isinstance(scale, bool)
+            or not isinstance(scale, int | float)
+            or not (math.isfinite(scale) and 1e-6 <= scale <= 1e6)
+        ):
+            raise ValueError(f"{label}.scale: expected a number in [1e-06, 1e+06], got {scale!r}")
+        try:
+            hull = mesh_hull(file, float(scale))
+        except ValueError as e:
+            raise ValueError(f"{label}.file: {e}") from None
+        dims = np.array([hull.radius, 0.0, 0.0])
+    elif kind == SPHERE:
         dims = np.array([positive("radius")[0], 0.0, 0.0])
     elif kind == BOX:
         dims = 0.5 * positive("size", 3)
@@ -550,4 +786,4 @@ def shape_from_spec(spec, label: str = "obstacle"):
         dims = np.array([positive("radius")[0], 0.5 * positive("length")[0], 0.0])
     else:
         dims = positive("radii", 3)
-    return kind, center, Rm, dims
+    return kind, center, Rm, dims, hull

@@ -252,16 +252,19 @@ def _shape_data(shapes):
         raise ValueError("plan_rrt_star: the planner's shapes must be static")
     return {"kinds": shapes.kinds.tolist(), "centers": shapes.centers.tolist(),
             "rotations": shapes.rotations.tolist(), "dims": shapes.dims.tolist(),
-            "inflation": shapes.inflation.tolist()}  # fmt: skip
+            "inflation": shapes.inflation.tolist(),
+            "hulls": [None if h is None else h.vertices.tolist()
+                      for h in shapes.hulls]}  # fmt: skip
 
 
 def _shapes_of(data):
     if not data:
         return None
-    from tcbf_drake.core.shapes import ShapeSet
+    from tcbf_drake.core.shapes import ConvexHull, ShapeSet
 
+    hulls = [None if h is None else ConvexHull(h) for h in data.get("hulls") or []] or None
     return ShapeSet(data["kinds"], data["centers"], data["rotations"], data["dims"],
-                    data["inflation"])  # fmt: skip
+                    data["inflation"], hulls=hulls)  # fmt: skip
 
 
 def _plan_with_ompl(lower, upper, start, goal, centers, radii, seed, config, shapes=None):

@@ -44,11 +44,11 @@ def _mv(M, a0, a1, a2):
 
 
 @_jit
-def braking_rows_at(rows, n, x2, t, c, rho, pn, po, sf, si, pt, pp, a_b, k, eps, sigma, tr, A,
+def braking_rows_at(rows, n, x2, t, c, rho, pn, po, sf, si, pt, pp, pf, a_b, k, eps, sigma, tr, A,
                     b, b1):  # fmt: skip
     """Rows (B3) of :class:`~tcbf_drake.core.braking.BrakingBarrier` into ``A[:n], b[:n],
     b1[:n]``: row ``rows[j]`` in slot ``j`` (``rows = None``: row ``j``). Rows: spheres
-    ``(c, rho)``, half-spaces ``(pn, po)``, then the shapes ``sf, si, pt, pp``
+    ``(c, rho)``, half-spaces ``(pn, po)``, then the shapes ``sf, si, pt, pp, pf``
     (:meth:`~tcbf_drake.core.shapes.ShapeSet.kernel_data`) at time ``t``. One loop with the row
     inline (a call per row cost 0.3 µs a row)."""
     vx, vy, vz = x2[3], x2[4], x2[5]
@@ -58,7 +58,9 @@ def braking_rows_at(rows, n, x2, t, c, rho, pn, po, sf, si, pt, pp, a_b, k, eps,
     for slot in range(n):
         i = slot if rows is None else rows[slot]
         if i >= P:
-            s, n0, n1, n2, u, kap = shape_geometry_one(i - P, x2[0:3], x2[3:6], t, sf, si, pt, pp)
+            s, n0, n1, n2, u, kap = shape_geometry_one(
+                i - P, x2[0:3], x2[3:6], t, sf, si, pt, pp, pf
+            )
             vn = -u
         elif i < N:
             d0, d1, d2 = x2[0] - c[i, 0], x2[1] - c[i, 1], x2[2] - c[i, 2]
@@ -88,11 +90,11 @@ def braking_rows_at(rows, n, x2, t, c, rho, pn, po, sf, si, pt, pp, a_b, k, eps,
 
 
 @_jit
-def braking_rows(x2, t, c, rho, pn, po, sf, si, pt, pp, a_b, k, eps, sigma, tr, A, b, b1):
+def braking_rows(x2, t, c, rho, pn, po, sf, si, pt, pp, pf, a_b, k, eps, sigma, tr, A, b, b1):
     """Every row (B3) of :class:`~tcbf_drake.core.braking.BrakingBarrier`
     (:func:`braking_rows_at`)."""
     braking_rows_at(None, c.shape[0] + pn.shape[0] + si.shape[0], x2, t, c, rho, pn, po, sf, si,
-                    pt, pp, a_b, k, eps, sigma, tr, A, b, b1)  # fmt: skip
+                    pt, pp, pf, a_b, k, eps, sigma, tr, A, b, b1)  # fmt: skip
 
 
 @_jit
@@ -248,7 +250,8 @@ def _envelope(x2, J, Jinv, cos_env, rate_env, k, C, d):
 
 @_jit
 def braking_tick(
-    x2, u_nom, a_in, has_a, mem, t, c, rho, pn, po, sf, si, pt, pp, gf, gi, a_r, vo_max, a_b, k,
+    x2, u_nom, a_in, has_a, mem, t, c, rho, pn, po, sf, si, pt, pp, pf, gf, gi, a_r, vo_max, a_b,
+    k,
     eps, sigma, tr, G, h, center, reach, kappa,
     beta, max_step, m, g, J, Jinv, kR, kW, cap, ff, dt, f_lo, f_hi, rise, fall, tau, cos_tilt,
     cos_env, rate_env, k_env, Minv, w2_lo, w2_hi, obs, d_cap, f_max, kf, row_cos, tol, V, prune,
@@ -301,11 +304,13 @@ def braking_tick(
             and g + math.sqrt(dc[0] * dc[0] + dc[1] * dc[1] + dc[2] * dc[2]) < a_r
         )
         if within and n_c < N_all:
-            braking_rows_at(cand, n_c, x2, t, c, rho, pn, po, sf, si, pt, pp, a_b, k, eps, sigma,
-                            tr, A, b, b1)  # fmt: skip
+            braking_rows_at(cand, n_c, x2, t, c, rho, pn, po, sf, si, pt, pp, pf, a_b, k, eps,
+                            sigma, tr, A, b, b1)  # fmt: skip
             n_rows, compact = n_c, True
         else:
-            braking_rows(x2, t, c, rho, pn, po, sf, si, pt, pp, a_b, k, eps, sigma, tr, A, b, b1)
+            braking_rows(
+                x2, t, c, rho, pn, po, sf, si, pt, pp, pf, a_b, k, eps, sigma, tr, A, b, b1
+            )
             far = np.ones(N_all, dtype=np.bool_)
             for j in range(n_c):
                 far[cand[j]] = False
@@ -313,7 +318,7 @@ def braking_tick(
                 if far[i]:
                     b1[i] = bstar  # the reported lower bound (as the Python rows do)
     else:
-        braking_rows(x2, t, c, rho, pn, po, sf, si, pt, pp, a_b, k, eps, sigma, tr, A, b, b1)
+        braking_rows(x2, t, c, rho, pn, po, sf, si, pt, pp, pf, a_b, k, eps, sigma, tr, A, b, b1)
     full_A, full_b, full_b1 = A, b, b1
     A, b, b1 = full_A[:n_rows], full_b[:n_rows], full_b1[:n_rows]
     telc = tel_work[: 30 + n_rows] if compact else tel[: 30 + N_all]
