@@ -45,6 +45,7 @@ from collections.abc import Callable
 import numpy as np
 
 from tcbf_drake.core.validity import JSON_INF, ValidityReport, check_cbf_validity, json_safe
+from tcbf_drake.messages import MESSAGE_LIMIT, cut
 from tcbf_drake.quadrotor import state as qs
 from tcbf_drake.quadrotor.params import QuadrotorParams
 from tcbf_drake.scenario import Scenario, ScenarioError, default_scenario_path, load_scenario
@@ -997,6 +998,21 @@ def format_report(doc: dict) -> str:
     return "\n".join(lines)
 
 
+def _count(text: str) -> int:
+    """A count written as an integer or in exponent form (``100000``, ``1e5``); the range is
+    checked where it is used (a count that is not whole is refused here)."""
+    try:
+        return int(text)
+    except ValueError:
+        value = float(text)  # ValueError: argparse says "invalid _count value"
+        if not (math.isfinite(value) and value == int(value)):
+            raise ValueError(text) from None
+        return int(value)
+
+
+_count.__name__ = "count"  # argparse names the type in its message
+
+
 def add_certify_arguments(p: argparse.ArgumentParser) -> None:
     """Add the ``tcbf-drake certify`` options to the argparse parser ``p``."""
     p.add_argument(
@@ -1009,7 +1025,7 @@ def add_certify_arguments(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument(
         "--samples",
-        type=int,
+        type=_count,
         default=20000,
         help=f"sampled states, at most {MAX_SAMPLES} (default 20000)",
     )
@@ -1100,7 +1116,7 @@ def run_certify_command(args) -> int:
         )
     except (ScenarioError, ValueError, TypeError) as e:
         msg = str(e).splitlines()[0] if str(e) else type(e).__name__
-        print(f"tcbf-drake certify: error: {msg}", file=sys.stderr)
+        print(f"tcbf-drake certify: error: {cut(str(msg), MESSAGE_LIMIT)}", file=sys.stderr)
         return 2
     if args.json:
         print(json.dumps(doc, allow_nan=False))

@@ -13,6 +13,7 @@ import argparse
 import sys
 
 from tcbf_drake import __version__
+from tcbf_drake.messages import MESSAGE_LIMIT, cut
 from tcbf_drake.resources import installed_version
 
 
@@ -24,15 +25,26 @@ def version_text() -> str:
     return f"tcbf-drake {__version__} (Drake {drake}, OMPL {ompl}, numpy {np.__version__})"
 
 
+class CommandParser(argparse.ArgumentParser):
+    """``argparse`` with one-line errors, ``prog: error: message (see prog --help)``, exit 2:
+    the usage block is not repeated, and a long option value is cut
+    (:data:`~tcbf_drake.messages.MESSAGE_LIMIT`)."""
+
+    def error(self, message):
+        self.exit(
+            2, f"{self.prog}: error: {cut(message, MESSAGE_LIMIT)} (see {self.prog} --help)\n"
+        )
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argparse parser of ``tcbf-drake`` with its subcommands."""
-    parser = argparse.ArgumentParser(
+    parser = CommandParser(
         prog="tcbf-drake",
         description="Transferred control barrier functions on Drake: plan, fly and "
         "safety-filter a quadrotor with a CBF transferred from a double integrator.",
     )
     parser.add_argument("--version", action="version", version=version_text())
-    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=CommandParser)
     from tcbf_drake.flight import add_fly_arguments
 
     fly = sub.add_parser("fly", help="fly the nominal and the filtered flight on a scenario")

@@ -142,9 +142,11 @@ def _draw_shapes(ax, scenario, inflation, dims, plt, first=True):
 
     shapes = scenario.shape_set()
     moving = shapes.moving_mask()
-    shell = dict(fill=False, ls="--", color="darkcyan", lw=0.9)
+    span = float(np.max(np.subtract(scenario.bounds.upper, scenario.bounds.lower)))
+    big = shapes.bound_radii() > DASHED_SPAN_MAX * span  # drawn solid (see DASHED_SPAN_MAX)
     for j in range(len(shapes)):
         body = dict(color="tab:red", alpha=0.3 if moving[j] else 0.55, lw=0)
+        shell = dict(fill=False, ls="-" if big[j] else "--", color="darkcyan", lw=0.9)
         for grow, kw in ((0.0, body), (inflation, shell)):
             pts = shapes.outline_points(j, 0.0, grow)[:, list(dims)]
             if len(pts) < 3:
@@ -159,10 +161,16 @@ def _draw_shapes(ax, scenario, inflation, dims, plt, first=True):
             ax.add_patch(plt.Polygon(hull, closed=True, label=label, **kw))
 
 
+#: A dashed circle larger than this many view spans is drawn solid: Agg renders every dash
+#: of its circumference (a 1e6 m sphere took 14 s per figure), not only those in view.
+DASHED_SPAN_MAX = 100.0
+
+
 def _draw_view(ax, scenario, nav, runs, dims, plt):
     i, j = dims
     params = nav.params
     rho = scenario.inflated_radii(params)
+    span = float(np.max(np.subtract(scenario.bounds.upper, scenario.bounds.lower)))
     for k, (c, r) in enumerate(zip(scenario.centers, scenario.radii, strict=True)):
         ax.add_patch(
             plt.Circle(
@@ -179,7 +187,7 @@ def _draw_view(ax, scenario, nav, runs, dims, plt):
                 (c[i], c[j]),
                 rho[k],
                 fill=False,
-                ls="--",
+                ls="--" if rho[k] <= DASHED_SPAN_MAX * span else "-",
                 color="darkcyan",
                 lw=0.9,
                 label="inflated shell ρ_i" if k == 0 else None,

@@ -28,6 +28,7 @@ from pathlib import Path
 import numpy as np
 
 from tcbf_drake.builder import CONTROLLERS, plan_nominal
+from tcbf_drake.messages import MESSAGE_LIMIT
 from tcbf_drake.metrics import (
     GOAL_TOLERANCE,
     INTERVENTION_EPS,
@@ -236,9 +237,9 @@ def write_outputs(out: Path, scenario, controller: str, runs: dict, nav, meshcat
     """Write the folder ``out`` of ``tcbf-drake fly``, every file atomically: metrics.json
     first with ``"complete": false`` and ``outputs_missing`` (every file still to come), then
     signals.npz, replay.html and the figures, then metrics.json again, ``complete`` true only
-    if the flights were ``flown`` to the end. An error or an interrupt on the way propagates
-    and leaves the first metrics.json in place: the folder says it is incomplete and what is
-    missing."""
+    if the flights were ``flown`` to the end; returns the names written, in order. An error or
+    an interrupt on the way propagates and leaves the first metrics.json in place: the folder
+    says it is incomplete and what is missing."""
     from tcbf_drake import viz
     from tcbf_drake.figures import figure_files, save_figures
 
@@ -252,16 +253,21 @@ def write_outputs(out: Path, scenario, controller: str, runs: dict, nav, meshcat
         doc["outputs_missing"] = [] if done else list(missing)
         return json.dumps(doc, indent=2, allow_nan=False)
 
+    written = ["metrics.json"]
     write_atomic(out / "metrics.json", metrics(False))
     write_signals(out / "signals.npz", runs)
     missing.remove("signals.npz")
+    written.append("signals.npz")
     if nav.visualizer is not None:
         title = f"tcbf-drake: {scenario.name} ({scenario.filter.formulation} formulation)"
         write_atomic(out / "replay.html", viz.publish_replay(meshcat, scenario, nav, runs, title))
         missing.remove("replay.html")
+        written.append("replay.html")
     for path in save_figures(out, scenario, nav, runs):
         missing.remove(path.name)
+        written.append(path.name)
     write_atomic(out / "metrics.json", metrics(True))
+    return written
 
 
 class Progress:
@@ -344,7 +350,7 @@ def _fly_and_write(args, scenario, out: Path, progress: Progress):
             if filtered is not None:
                 runs["filtered"] = filtered
     except PlanningError as e:
-        print(f"tcbf-drake fly: error: {e}", file=sys.stderr)
+        print(f"tcbf-drake fly: error: {cut(str(e), MESSAGE_LIMIT)}", file=sys.stderr)
         return 2, None
     except KeyboardInterrupt:  # during planning or before a flight had two samples
         print("\n[tcbf-drake] interrupted before anything was flown", file=sys.stderr)
@@ -352,7 +358,7 @@ def _fly_and_write(args, scenario, out: Path, progress: Progress):
     complete = all(r.complete for r in runs.values()) and (args.no_filter or "filtered" in runs)
     progress("writing outputs" if complete else "interrupted: writing what was flown")
     try:
-        write_outputs(out, scenario, args.controller, runs, nav, meshcat, complete)
+        written = write_outputs(out, scenario, args.controller, runs, nav, meshcat, complete)
     except KeyboardInterrupt:
         print(
             f"\n[tcbf-drake] interrupted while writing the outputs: {out} is incomplete "
@@ -383,8 +389,11 @@ def _fly_and_write(args, scenario, out: Path, progress: Progress):
                 f"{FALLBACK_SHARE_MAX:.0%}): there it did not filter (no QP solution, or a "
                 "nominal input far outside the rotor limits); qp_failures in metrics.json"
             )
-    written = "metrics.json, replay.html, signals.npz, *.png"
-    print(f"wrote {out}/ ({written})" + ("" if complete else ", INCOMPLETE (interrupted)"))
+    if "replay.html" not in written:  # interrupted before the filtered flight recorded one
+        written.append("no replay: the filtered flight was not flown")
+    print(
+        f"wrote {out}/ ({', '.join(written)})" + ("" if complete else ", INCOMPLETE (interrupted)")
+    )
     if not complete:
         return EXIT_INTERRUPTED, None
     if fell_back:
@@ -422,7 +431,7 @@ def run_fly_command(args) -> int:
         out = Path(args.out) if args.out else Path("tcbf_out") / scenario.name
         lock = _prepare_out(out, getattr(args, "overwrite", False))  # before flying
     except ScenarioError as e:
-        print(f"tcbf-drake fly: error: {e}", file=sys.stderr)
+        print(f"tcbf-drake fly: error: {cut(str(e), MESSAGE_LIMIT)}", file=sys.stderr)
         return 2
     try:
         code, served = _fly_and_write(args, scenario, out, progress)

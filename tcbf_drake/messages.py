@@ -2,6 +2,10 @@
 
 from __future__ import annotations
 
+#: Longest error line a command prints [characters] (every ``tcbf-drake ...: error:`` line is
+#: cut to it, whatever value it quotes).
+MESSAGE_LIMIT = 400
+
 
 def cut(text: str, limit: int = 200) -> str:
     """``text`` on one line (runs of whitespace, newlines included, become one space) and cut

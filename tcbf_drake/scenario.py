@@ -432,15 +432,16 @@ def set_param(scenario: Scenario, name: str, value: str, flag: str = "--param") 
     ``flag`` names the option in the error message."""
     obj = scenario
     parts = name.split(".")
+    name = cut(name, 80)  # the messages quote at most 80 characters of it
     for part in parts[:-1]:
         if not dataclasses.is_dataclass(obj) or not hasattr(obj, part):
-            raise ScenarioError(f"{flag} {name}: unknown section {part!r}")
+            raise ScenarioError(f"{flag} {name}: unknown section {show(part, 60)}")
         obj = getattr(obj, part)
     leaf = parts[-1]
     fields = {f.name: f for f in dataclasses.fields(obj)} if dataclasses.is_dataclass(obj) else {}
     if leaf not in fields:
         raise ScenarioError(
-            f"{flag} {name}: unknown field {leaf!r}; valid names are {sorted(fields)}"
+            f"{flag} {name}: unknown field {show(leaf, 60)}; valid names are {sorted(fields)}"
         )
     current = getattr(obj, leaf)
     if dataclasses.is_dataclass(current):
@@ -467,7 +468,7 @@ def set_param(scenario: Scenario, name: str, value: str, flag: str = "--param") 
             parsed = value
     except ValueError:
         raise ScenarioError(
-            f"{flag} {name}: cannot parse {value!r} as {type(current).__name__}"
+            f"{flag} {cut(name, 80)}: cannot parse {show(value)} as {type(current).__name__}"
         ) from None
     setattr(obj, leaf, parsed)
 
@@ -482,16 +483,19 @@ PLANNERS = ("rrt_star", "straight")
 MAX_COORDINATE_M = 1e6
 
 
-def _vec3(value, field_name):
+def _vec3(value, field_name, bound=None, what="coordinate", unit="m"):
+    """``value`` as 3 finite numbers, each within ``±bound`` (default
+    :data:`MAX_COORDINATE_M`; ``what`` and ``unit`` name them in the message)."""
+    bound = MAX_COORDINATE_M if bound is None else bound
     try:
         arr = np.asarray(value, dtype=float)
     except (TypeError, ValueError):
-        raise ScenarioError(f"{field_name}: expected 3 numbers, got {value!r}") from None
+        raise ScenarioError(f"{field_name}: expected 3 numbers, got {show(value)}") from None
     if arr.shape != (3,) or not np.all(np.isfinite(arr)):
-        raise ScenarioError(f"{field_name}: expected 3 finite numbers, got {value!r}")
-    if np.any(np.abs(arr) > MAX_COORDINATE_M):
+        raise ScenarioError(f"{field_name}: expected 3 finite numbers, got {show(value)}")
+    if np.any(np.abs(arr) > bound):
         raise ScenarioError(
-            f"{field_name}: every coordinate must be within ±{MAX_COORDINATE_M:g} m, got {value!r}"
+            f"{field_name}: every {what} must be within ±{bound:g} {unit}, got {show(value)}"
         )
     return arr
 
@@ -711,10 +715,7 @@ def _validate_obstacle(ob, label: str) -> None:
                 raise ScenarioError(f"{label}.{f}: every entry must be > 0 m, got {getattr(ob, f)}")
     if "rpy_deg" in used:
         _vec3(ob.rpy_deg, f"{label}.rpy_deg")
-    vel = _vec3(ob.velocity, f"{label}.velocity")
-    if np.any(np.abs(vel) > 1e3):
-        raise ScenarioError(f"{label}.velocity: every entry must be within ±1000 m/s, got "
-                            f"{ob.velocity}")  # fmt: skip
+    vel = _vec3(ob.velocity, f"{label}.velocity", 1e3, "entry", "m/s")
     if ob.path is not None:
         if any(vel):
             raise ScenarioError(f"{label}: give either velocity or path, not both")
@@ -855,11 +856,11 @@ def _check_value(value, tp, name):
     origin = typing.get_origin(tp)
     if dataclasses.is_dataclass(tp):
         if not isinstance(value, dict):
-            raise ScenarioError(f"{name}: expected a mapping, got {value!r}")
+            raise ScenarioError(f"{name}: expected a mapping, got {show(value)}")
         _type_errors(value, tp, f"{name}.")
     elif origin is list:
         if not isinstance(value, list):
-            raise ScenarioError(f"{name}: expected a list, got {value!r}")
+            raise ScenarioError(f"{name}: expected a list, got {show(value)}")
         (item,) = typing.get_args(tp)
         for i, v in enumerate(value):
             _check_value(v, item, f"{name}[{i}]")
@@ -867,12 +868,12 @@ def _check_value(value, tp, name):
         if isinstance(value, str) and _parses_as_float(value):
             return  # YAML 1.1 reads 1.0e5 (no sign) as a string; Drake converts it
         if isinstance(value, bool) or not isinstance(value, int | float):
-            raise ScenarioError(f"{name}: expected a number, got {value!r}")
+            raise ScenarioError(f"{name}: expected a number, got {show(value)}")
     elif tp is int:
         if isinstance(value, bool) or not isinstance(value, int):
-            raise ScenarioError(f"{name}: expected an integer, got {value!r}")
+            raise ScenarioError(f"{name}: expected an integer, got {show(value)}")
     elif tp is str and not isinstance(value, str):
-        raise ScenarioError(f"{name}: expected a string, got {value!r}")
+        raise ScenarioError(f"{name}: expected a string, got {show(value)}")
 
 
 #: Largest scenario file accepted [bytes].

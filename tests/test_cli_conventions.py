@@ -115,3 +115,27 @@ def test_ctrl_c_writes_what_was_flown_and_exits_130(tmp_path, monkeypatch, capsy
     assert doc["filtered"]["complete"] is False
     assert 1.0 <= doc["filtered"]["sim_time"] < 1.1
     assert (out / "replay.html").exists() and (out / "signals.npz").exists()
+
+
+def test_ctrl_c_in_the_nominal_flight_says_there_is_no_replay(tmp_path, monkeypatch, capsys):
+    """Interrupted before the filtered flight: the line after the summary names the files that
+    were written, and says there is no replay (it used to list replay.html, never written)."""
+    real = flight.Progress.flight
+
+    def tick(self, t, duration):
+        if t > 0.5:
+            raise KeyboardInterrupt
+        real(self, t, duration)
+
+    monkeypatch.setattr(flight.Progress, "flight", tick)
+    out = tmp_path / "o"
+    assert main(fly_args(out, duration="3")) == flight.EXIT_INTERRUPTED
+    line = next(x for x in capsys.readouterr().out.splitlines() if x.startswith("wrote "))
+    assert "no replay" in line and "replay.html" not in line and "INCOMPLETE" in line
+    assert not (out / "replay.html").exists() and (out / "signals.npz").exists()
+    doc = strict_json((out / "metrics.json").read_text())
+    assert doc["complete"] is False and "filtered" not in doc
+    written = line[line.index("(") + 1 :].split(")")[0].split(", ")
+    for name in written:
+        if name.endswith((".json", ".npz", ".png", ".html")):
+            assert (out / name).is_file(), name

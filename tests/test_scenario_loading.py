@@ -57,6 +57,7 @@ SHIPPED = (
     "shapes_low_ceiling",
     "shapes_ellipsoid",
     "shapes_doorway",
+    "shapes_meshes",
     "moving_crossing",
     "moving_door",
     "moving_head_on",

@@ -13,6 +13,7 @@ from tcbf_drake.campaign import execution
 from tcbf_drake.campaign.execution import CONTROLLER_PARAM, CampaignError, parse_params
 from tcbf_drake.campaign.report import summarize
 from tcbf_drake.campaign.worlds import random_world
+from tcbf_drake.messages import MESSAGE_LIMIT
 from tcbf_drake.scenario import (
     MAX_DURATION_S,
     ScenarioError,
@@ -131,7 +132,7 @@ def run_campaign_command(args) -> int:
                 set_param(probe, name, value)
             validate_scenario(probe)
     except ScenarioError as e:
-        print(f"tcbf-drake campaign: error: {e}", file=sys.stderr)
+        print(f"tcbf-drake campaign: error: {cut(str(e), MESSAGE_LIMIT)}", file=sys.stderr)
         return 2
     t0 = time.monotonic()
     try:
@@ -145,7 +146,7 @@ def run_campaign_command(args) -> int:
             args.duration,
         )
     except (CampaignError, ScenarioError) as e:
-        print(f"tcbf-drake campaign: error: {e}", file=sys.stderr)
+        print(f"tcbf-drake campaign: error: {cut(str(e), MESSAGE_LIMIT)}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print(

@@ -332,12 +332,16 @@ def require_dask() -> None:
         raise CampaignError(f"campaigns need Dask, which is not installed: {hint}") from None
 
 
-def make_cluster_client(workers: int | None, scheduler: str | None):
-    """A Dask client: connect to ``scheduler`` or start a local cluster of ``workers``."""
+def make_cluster_client(workers: int | None, scheduler: str | None, out: Path | None = None):
+    """A Dask client: connect to ``scheduler`` or start a local cluster of ``workers``, whose
+    scratch space (Dask's ``temporary-directory``) is ``out/.dask`` when ``out`` is given, so
+    that a campaign writes nothing outside its folder."""
     require_dask()
     import dask
     from distributed import Client, LocalCluster
 
+    if out is not None:
+        dask.config.set({"temporary-directory": str(Path(out) / ".dask")})
     dask.config.set({"distributed.scheduler.allowed-failures": 1})  # a dead worker: 1 retry
     dask.config.set({"distributed.worker.daemon": False})  # a worker may start its flying child
     if scheduler:
@@ -402,6 +406,24 @@ def run_campaign(
         require_dask()  # before a world file is written or the progress line is started
     progress = progress or _progress_printer()
     out = Path(out)
+    own_client, cluster = client is None, None
+    if own_client and scheduler:  # a lost scheduler is one line before any world is written
+        client, cluster = make_cluster_client(workers, scheduler, out)
+    try:
+        return _run_jobs(worlds, seed, out, workers, scheduler, params, duration, progress,
+                         client, own_client, recycle_after)  # fmt: skip
+    finally:
+        if own_client and client is not None:
+            client.close()
+        if cluster is not None:
+            cluster.close()
+
+
+def _run_jobs(worlds, seed, out, workers, scheduler, params, duration, progress, client,
+              own_client, recycle_after):  # fmt: skip
+    """:func:`run_campaign` after its checks: the worlds, the flights still to fly, the rows.
+    Starts a local cluster (into ``client``) only when flights are left and none is given;
+    the caller closes the client it made."""
     (out / "worlds").mkdir(parents=True, exist_ok=True)
     combos = parse_params(params)
     jobs = []
@@ -420,10 +442,9 @@ def run_campaign(
     progress(0, len(todo), len(jobs) - len(todo))
     if not todo:
         return csv_path
-    own_client = client is None
     cluster = None
-    if own_client:
-        client, cluster = make_cluster_client(workers, scheduler)
+    if client is None:
+        client, cluster = make_cluster_client(workers, None, out)
     from distributed import as_completed
 
     new = not csv_path.is_file() or csv_path.stat().st_size == 0
@@ -467,10 +488,9 @@ def run_campaign(
                 finished += 1
                 progress(finished, len(todo), len(jobs) - len(todo))
     finally:
-        if own_client:
+        if cluster is not None:  # the local cluster started here
             client.close()
-            if cluster is not None:
-                cluster.close()
+            cluster.close()
     return csv_path
 
 
