@@ -177,7 +177,8 @@ def check_tick(filt, x2, u_nom, a_nom, u_prev) -> float:
 
 def check_output(filt, out) -> float:
     """Assert that the outputs ``out`` of one tick of ``filt`` are well-behaved (finite
-    outputs, a valid status, a fallback inside the input box); return the status."""
+    outputs, a valid status, the output inside the input box whatever the status); return the
+    status."""
     for name, value in out.items():
         v = np.atleast_1d(np.asarray(value, dtype=float))
         if not np.all(np.isfinite(v)):
@@ -188,9 +189,11 @@ def check_output(filt, out) -> float:
     if not math.isfinite(out["intervention"]):
         raise AssertionError("non-finite intervention")
     box = getattr(filt, "input_box", None)
-    if status == 2.0 and box is not None and outside_input_box(box, out["u_safe"]):
-        # a tick that could not filter must still return an input the vehicle can apply
-        raise AssertionError(f"fallback output outside the input box: u = {out['u_safe']}")
+    if box is not None and outside_input_box(box, out["u_safe"]):
+        # every tick, one that could not filter too, returns an input the vehicle can apply
+        raise AssertionError(
+            f"output outside the input box (status {status:g}): u = {out['u_safe']}"
+        )
     return status
 
 

@@ -728,6 +728,35 @@ def acceleration_tick(
 
 
 @_jit
+def clip_into_box(T, Tinv, lo, hi, u, u_ref):
+    """Put ``u`` (in place) inside the box ``lo ≤ T u ≤ hi`` the way the actuators clip it,
+    ``u = T⁻¹ clip(T u)``, when ``T u`` leaves it by more than rounding (1e-9 of the box);
+    return ``‖u − u_ref‖`` after it, or ``-1.0`` when ``u`` was inside (left bit for bit)."""
+    n = u.shape[0]
+    tol = 0.0
+    for i in range(n):
+        tol = max(tol, abs(hi[i]))
+    tol = 1e-9 * (1.0 + tol)
+    w = T @ u
+    outside = False
+    for i in range(n):
+        if not (w[i] >= lo[i] - tol and w[i] <= hi[i] + tol):
+            outside = True
+    if not outside:
+        return -1.0
+    for i in range(n):
+        if not math.isfinite(w[i]):
+            w[i] = 0.5 * (lo[i] + hi[i])
+        w[i] = min(max(w[i], lo[i]), hi[i])
+    c = Tinv @ w
+    s = 0.0
+    for i in range(n):
+        u[i] = c[i]
+        s += (c[i] - u_ref[i]) ** 2
+    return math.sqrt(s)
+
+
+@_jit
 def finite_with_rows(total, x2, A, b, b1):
     """Whether ``total`` plus every entry of the state ``x2`` and of the rows ``A`` (·, 3),
     ``b``, ``b1`` is finite: one reduction (a sum is finite iff every term is, or it overflows,

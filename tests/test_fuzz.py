@@ -127,3 +127,32 @@ def test_a_fallback_for_an_absurd_nominal_is_inside_the_rotor_box(filters):
         w = T @ out["u_safe"]
         assert out["status"] == 2.0, name
         assert np.all(w >= lo - 1e-9) and np.all(w <= hi * (1 + 1e-12)), (name, w)
+
+
+def test_every_output_is_inside_the_rotor_box_and_an_inside_one_passes_bit_for_bit(filters):
+    """Hover with a yaw command beyond the rotor limits (two rotors past ω²_max, two below 0;
+    the thrust and the attitude untouched, so the rows hold: the acceleration formulation
+    passed such commands on, 8079 of 25 000 fuzzed ticks): the output is the actuators' clip,
+    ``T⁻¹ clip(T u_nom)``, the intervention says by how much; hover itself passes bit for bit
+    (issue 28)."""
+    from tcbf_drake.scenario import load_scenario
+
+    params = load_scenario("forest_demo").vehicle_params()
+    x = np.zeros(18)
+    x[0:3] = [1.0, 5.0, 2.0]  # at the start of forest_demo, far from every obstacle
+    x[6:15] = np.eye(3).reshape(9)
+    hover = np.array([params.mass * params.gravity, 0.0, 0.0, 0.0])
+    for name, filt in filters.items():
+        T, lo, hi = filt.input_box
+        Tinv = np.linalg.inv(T)
+        out = filt.filter(x, hover.copy(), None, hover.copy())
+        assert out["status"] == 0.0 and np.array_equal(out["u_safe"], hover), name
+        w = T @ hover + 1.2 * hi * np.array([1.0, -1.0, 1.0, -1.0])  # a yaw pattern
+        beyond = Tinv @ w
+        out = filt.filter(x, beyond.copy(), None, hover.copy())
+        got = T @ out["u_safe"]
+        assert np.all(got >= lo - 1e-9) and np.all(got <= hi * (1 + 1e-12)), (name, got)
+        if out["status"] == 0.0 and name in ("acceleration", "braking"):
+            expected = Tinv @ np.clip(w, lo, hi)
+            np.testing.assert_allclose(out["u_safe"], expected, rtol=1e-9, atol=1e-9)
+            assert out["intervention"] == pytest.approx(np.linalg.norm(expected - beyond))

@@ -245,10 +245,11 @@ class TcbfFilter(LeafSystem):
         config: :class:`FilterConfig`.
         input_box: optional ``(T, lo, hi)``: the vehicle's input set on ``u_safe`` itself,
             ``lo ≤ T u ≤ hi`` with ``T`` invertible (the quadrotor: ``T`` = mixer⁻¹, the rotor
-            box ``[0, ω²_max]``). A fallback tick's ``u_safe`` is put inside it the way the
+            box ``[0, ω²_max]``). Every tick's ``u_safe`` is inside it: a decision outside (a
+            fallback, a ``u_nom`` passed beyond the rotor limits) is put inside the way the
             actuators would clip it, ``u = T⁻¹ clip(T u, lo, hi)`` (a non-finite ``T u``
-            entry: the box's middle), so the output of a tick that could not filter is still
-            an input the vehicle can apply; the other ticks are left as they are.
+            entry: the box's middle), so the filter's output is always an input the vehicle
+            can apply; a ``u_safe`` inside it is left bit for bit.
     """
 
     def __init__(
@@ -281,8 +282,9 @@ class TcbfFilter(LeafSystem):
                     f"TcbfFilter: input_box must be (T ({form.num_u2}×{form.num_u2}), lo, hi) "
                     f"with lo <= hi, got T of shape {T.shape}"
                 )
-            self._input_box = (T, np.linalg.inv(T), np.broadcast_to(lo, (form.num_u2,)),
-                               np.broadcast_to(hi, (form.num_u2,)))  # fmt: skip
+            n2 = form.num_u2
+            box = (T, np.linalg.inv(T), np.broadcast_to(lo, (n2,)), np.broadcast_to(hi, (n2,)))
+            self._input_box = tuple(np.ascontiguousarray(v, dtype=float) for v in box)
         self.config = config or FilterConfig()
         if not self.config.rate > 0:
             raise ValueError(f"TcbfFilter: rate must be > 0 Hz, got {self.config.rate}")
@@ -829,7 +831,7 @@ class TcbfFilter(LeafSystem):
         if self._fused is not None and x2.shape == (self.formulation.num_x2,):
             done = self._run_fused(x2, u_nom, a_nom, memory, t)
             if done is not None:
-                return done
+                return self._admissible(*done)
         out = self._tick(x2, u_nom, a_nom, u_prev, memory, t)
         t = np.empty(self._telemetry_size)
         t[0:5] = out[1:6]
@@ -840,7 +842,21 @@ class TcbfFilter(LeafSystem):
         t[L["realisation_error"]] = out[9]
         if self._memory_size:
             t[L["memory"]] = out[10]
-        return out[0], t
+        return self._admissible(out[0], t)
+
+    def _admissible(self, u, tel):
+        """``(u, tel)`` with ``u`` inside the ``input_box`` (when given): a decision outside it
+        (a passed ``u_nom`` beyond the rotor limits, a realisation rounded past them) is put
+        inside the way the actuators would clip it, ``T⁻¹ clip(T u)``, and the telemetry's
+        ``intervention`` says by how much; a ``u`` inside is returned bit for bit."""
+        if self._input_box is None:
+            return u, tel
+        T, Tinv, lo, hi = self._input_box
+        L = self.telemetry_layout
+        moved = kernels.clip_into_box(T, Tinv, lo, hi, u, tel[L["u_nom_sampled"]])
+        if moved >= 0.0:
+            tel[L["intervention"]] = moved
+        return u, tel
 
     def filter(self, x2, u_nom, a_nom=None, u_prev=None, memory=None, t=0.0) -> dict:
         """Run one tick of the filter (:meth:`step`); returns a dict with the output values
