@@ -22,9 +22,31 @@ import numpy as np
 from tcbf_drake import fuzzing as F
 
 
+def _with_bombs(text, rng, tmp, kinds):
+    """Sometimes name a hostile vehicle file (15%) or a hostile mesh (10%) in the scenario
+    ``text``; the kinds drawn are counted in ``kinds``."""
+    import yaml
+
+    doc = yaml.safe_load(text)
+    if rng.random() < 0.15:
+        kind = str(rng.choice(F.VEHICLE_BOMBS))
+        path = Path(tmp) / "vehicle.yaml"
+        path.write_bytes(F.vehicle_bomb(kind, rng))
+        vehicle = doc.get("vehicle") if isinstance(doc.get("vehicle"), dict) else {}
+        doc["vehicle"] = {**vehicle, "file": str(path)}
+        kinds[f"vehicle:{kind}"] = kinds.get(f"vehicle:{kind}", 0) + 1
+    if rng.random() < 0.10 and isinstance(doc.get("obstacles"), list):
+        kind = str(rng.choice(F.MESH_BOMBS))
+        path = Path(tmp) / "mesh.obj"
+        path.write_text(F.mesh_bomb(kind))
+        doc["obstacles"].append({"shape": "mesh", "file": str(path), "center": [5.0, 8.0, 2.0]})
+        kinds[f"mesh:{kind}"] = kinds.get(f"mesh:{kind}", 0) + 1
+    return yaml.safe_dump(doc)
+
+
 def fuzz_scenarios(n, rng):
     counts = {"rejected": 0, "accepted": 0, "accepted_invalid": 0, "crashes": 0}
-    examples = []
+    examples, kinds = [], {}
     with tempfile.TemporaryDirectory() as tmp:
         path = Path(tmp) / "s.yaml"
         for _ in range(n):
@@ -33,7 +55,7 @@ def fuzz_scenarios(n, rng):
                 (int(rng.integers(len(F.FIELDS))), int(rng.integers(len(F.HOSTILE_VALUES))))
                 for _ in range(k)
             ]
-            path.write_text(F.mutated_scenario(muts))
+            path.write_text(_with_bombs(F.mutated_scenario(muts), rng, tmp, kinds))
             try:
                 counts[F.check_scenario(path)] += 1
             except AssertionError as e:
@@ -42,6 +64,27 @@ def fuzz_scenarios(n, rng):
             except Exception:  # noqa: BLE001
                 counts["crashes"] += 1
                 examples.append({"mutations": muts, "error": traceback.format_exc()[-300:]})
+    counts["bombs"] = kinds
+    return counts, examples[:20]
+
+
+def fuzz_campaigns(n, rng):
+    """``n`` hostile ``tcbf-drake campaign`` command lines (:func:`F.hostile_campaign_argv`)
+    through the CLI with a stand-in runner (nothing flies)."""
+    counts = {"rejected": 0, "accepted": 0, "accepted_invalid": 0, "crashes": 0}
+    examples = []
+    with tempfile.TemporaryDirectory() as tmp:
+        for i in range(n):
+            argv = F.hostile_campaign_argv(rng, str(Path(tmp) / f"c{i}"))
+            try:
+                counts[F.check_campaign_argv(argv)] += 1
+            except AssertionError as e:
+                counts["accepted_invalid"] += 1
+                examples.append({"argv": [a[:60] for a in argv], "error": str(e)[:300]})
+            except Exception:  # noqa: BLE001
+                counts["crashes"] += 1
+                examples.append({"argv": [a[:60] for a in argv],
+                                 "error": traceback.format_exc()[-300:]})  # fmt: skip
     return counts, examples[:20]
 
 
@@ -76,12 +119,15 @@ def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--scenarios", type=int, default=10_000)
     p.add_argument("--ticks", type=int, default=1_000_000)
+    p.add_argument("--campaigns", type=int, default=2_000)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", default="benchmarks/results")
     args = p.parse_args(argv)
     rng = np.random.default_rng(args.seed)
     t0 = time.perf_counter()
     sc_counts, sc_examples = fuzz_scenarios(args.scenarios, rng)
+    tc = time.perf_counter()
+    camp_counts, camp_examples = fuzz_campaigns(args.campaigns, rng)
     t1 = time.perf_counter()
     tick_counts, tick_examples = fuzz_ticks(args.ticks, rng)
     t2 = time.perf_counter()
@@ -90,6 +136,9 @@ def main(argv=None) -> int:
         "scenarios": sc_counts,
         "scenario_seconds": t1 - t0,
         "scenario_examples": sc_examples,
+        "campaigns": camp_counts,
+        "campaign_seconds": t1 - tc,
+        "campaign_examples": camp_examples,
         "ticks": tick_counts,
         "tick_seconds": t2 - t1,
         "tick_examples": tick_examples,
@@ -100,17 +149,23 @@ def main(argv=None) -> int:
     lines = [
         f"Long fuzz profile, seed {args.seed}:",
         "",
-        f"- {args.scenarios} hostile scenarios in {t1 - t0:.0f} s: {sc_counts['rejected']} "
+        f"- {args.scenarios} hostile scenarios in {tc - t0:.0f} s: {sc_counts['rejected']} "
         f"rejected (ScenarioError), {sc_counts['accepted']} accepted and built, "
-        f"**{sc_counts['accepted_invalid']} accepted invalid, {sc_counts['crashes']} crashes**",
+        f"**{sc_counts['accepted_invalid']} accepted invalid, {sc_counts['crashes']} crashes**; "
+        f"far obstacles, nesting and meshes among the mutated fields, and hostile files named "
+        f"by them: " + ", ".join(f"{k} {v}" for k, v in sorted(sc_counts["bombs"].items())),
+        f"- {args.campaigns} hostile `tcbf-drake campaign` command lines in {t1 - tc:.0f} s "
+        f"(nothing flown): {camp_counts['rejected']} rejected (exit 2, one line), "
+        f"{camp_counts['accepted']} accepted with every option in range, "
+        f"**{camp_counts['accepted_invalid']} accepted invalid or long messages, "
+        f"{camp_counts['crashes']} crashes**",
         f"- {args.ticks} hostile filter ticks in {t2 - t1:.0f} s:",
     ]
     for name, c in tick_counts.items():
         lines.append(
             f"  - {name}: {c['ticks']} ticks, status 0/1/2 = {c['status'][0]}/{c['status'][1]}/"
-            f"{c['status'][2]}, **{c['bad']} crashes or non-finite outputs**; outputs outside "
-            f"the rotor box (the mixer clips them), per status: "
-            f"{'/'.join(str(k) for k in c['outside_box'])}"
+            f"{c['status'][2]}, **{c['bad']} crashes, non-finite outputs or outputs outside "
+            f"the rotor box**"
         )
     (out / "fuzz.md").write_text("\n".join(lines) + "\n")
     print("\n".join(lines))

@@ -18,7 +18,16 @@ import math
 
 import numpy as np
 
-#: Hostile values for scenario fields.
+
+def _nested(depth: int):
+    """``[[[…[1.0]…]]]``, ``depth`` lists deep."""
+    value = 1.0
+    for _ in range(depth):
+        value = [value]
+    return value
+
+
+#: Hostile values for scenario fields (the last ones: far obstacles, deep nesting, meshes).
 HOSTILE_VALUES = (
     float("nan"),
     float("inf"),
@@ -36,6 +45,13 @@ HOSTILE_VALUES = (
     {"a": 1},
     None,
     True,
+    1e6 + 1.0,  # just past the world's range
+    1e155,  # |c|² overflows
+    [1e155, 0.0, 0.0],
+    [5.0, 5.0, 1e6 + 1.0],
+    _nested(70),  # nesting deeper than the loader's limit
+    "mesh",
+    "package://tcbf_drake/meshes/none.obj",
 )
 
 #: Scenario fields a mutation may replace: (section — dotted when nested — or None for the top
@@ -89,6 +105,13 @@ FIELDS = (
     ("disturbances.rotor_efficiency", "onset"),
     ("disturbances.sensor_noise", "velocity"),
     ("disturbances.sensor_noise", "attitude_deg"),
+    ("obstacles.0", "center"),  # far obstacles: a centre or a size out of every range
+    ("obstacles.0", "radius"),
+    ("obstacles.0", "shape"),
+    ("obstacles.0", "velocity"),
+    ("obstacles.0", "file"),
+    ("obstacles.1", "size"),
+    ("obstacles.1", "rpy_deg"),
 )
 
 BASE = {
@@ -115,11 +138,157 @@ def mutated_scenario(mutations) -> str:
         value = HOSTILE_VALUES[vi % len(HOSTILE_VALUES)]
         target = doc
         for part in [] if section is None else section.split("."):
-            if not isinstance(target.get(part), dict):
+            if part.isdigit():  # an entry of a list (``obstacles.0``; ``.1``: a box added)
+                while len(target) <= int(part):
+                    target.append({"shape": "box", "center": [7.0, 3.0, 2.0],
+                                   "size": [0.4, 0.4, 1.0]})  # fmt: skip
+                target = target[int(part)]
+                continue
+            if not isinstance(target.get(part), dict | list):
                 target[part] = {}
             target = target[part]
         target[key] = value
     return yaml.safe_dump(doc)
+
+
+#: Kinds of hostile vehicle files (:func:`vehicle_bomb`).
+VEHICLE_BOMBS = ("aliases", "nesting", "oversize", "binary", "hostile_value", "tag")
+
+
+def vehicle_bomb(kind: str, rng) -> bytes:
+    """The bytes of a hostile vehicle file of ``kind`` (:data:`VEHICLE_BOMBS`): a billion
+    laughs of YAML aliases (10^8 leaves in 1.6 KB), flow sequences nested 5 000 deep, 70 KB of
+    comments (over the size cap), random binary, a valid vehicle with one hostile value, a
+    Python object tag."""
+    from tcbf_drake.resources import default_vehicle_file
+
+    if kind == "aliases":
+        lines = ['a0: &a0 ["lol", "lol", "lol", "lol", "lol", "lol", "lol", "lol", "lol", "lol"]']
+        for k in range(1, 9):
+            refs = ", ".join([f"*a{k - 1}"] * 10)
+            lines.append(f"a{k}: &a{k} [{refs}]")
+        return ("\n".join(lines) + "\nmass: *a8\n").encode()
+    if kind == "nesting":
+        return ("mass: " + "[" * 5000 + "]" * 5000 + "\n").encode()
+    if kind == "oversize":
+        return (("# padding\n" * 7000) + "mass: 0.5\n").encode()
+    if kind == "binary":
+        return bytes(rng.integers(0, 256, 4096, dtype=np.uint8))
+    if kind == "tag":
+        return b"mass: !!python/object/apply:os.system ['true']\n"
+    text = default_vehicle_file().read_text()
+    value = HOSTILE_VALUES[int(rng.integers(len(HOSTILE_VALUES)))]
+    key = str(rng.choice(["mass", "arm_length", "rotor_speed_max", "body_radius"]))
+    import yaml
+
+    doc = yaml.safe_load(text)
+    doc[key] = value
+    return yaml.safe_dump(doc).encode()
+
+
+def mesh_bomb(kind: str) -> str:
+    """The text of a hostile ``.obj`` mesh: ``garbage``, ``flat`` (no volume), ``huge`` (a
+    vertex at 1e300 m), ``nan`` (a NaN vertex), ``many_faces`` (a hull of 600 faces)."""
+    if kind == "garbage":
+        return "this is not a mesh\n\x00\x01\n"
+    if kind == "flat":
+        return "v 0 0 0\nv 1 0 0\nv 0 1 0\nv 1 1 0\nf 1 2 3\nf 2 4 3\n"
+    if kind in ("huge", "nan"):
+        far = "1e300" if kind == "huge" else "nan"
+        return f"v 0 0 0\nv 1 0 0\nv 0 1 0\nv 0 0 {far}\nf 1 2 3\nf 1 2 4\nf 1 3 4\nf 2 3 4\n"
+    a = np.linspace(0.0, 2.0 * np.pi, 300, endpoint=False)
+    ring = [f"v {math.cos(t):.9f} {math.sin(t):.9f} {z}" for z in (-1, 1) for t in a]
+    return "\n".join(ring) + "\nf 1 2 3\n"
+
+
+MESH_BOMBS = ("garbage", "flat", "huge", "nan", "many_faces")
+
+
+def hostile_campaign_argv(rng, out: str) -> list[str]:
+    """``tcbf-drake campaign`` arguments with 1–3 hostile options (out-of-range, non-finite,
+    malformed, huge) and the given ``--out``."""
+    values = ["-1", "0", "1", "nan", "inf", "-inf", "1e9", "1000000000", "2.5", "", "x" * 300,
+              "18446744073709551616", "tcp://", "notaurl", "tcp://127.0.0.1:1"]  # fmt: skip
+    params = [
+        "gains.k_b1=nan",
+        "gains.k_b1=",
+        "disturbances.wind=3",
+        "nosuch.field=1",
+        "gains.k_b1=1,2,3",
+        "filter.margin=-1",
+        "controller=lqr,nosuch",
+        "=1",
+        "a",
+    ]
+    argv = ["campaign", "--worlds", "2"]
+    for _ in range(int(rng.integers(1, 4))):
+        opt = str(
+            rng.choice(
+                [
+                    "--worlds",
+                    "--seed",
+                    "--workers",
+                    "--duration",
+                    "--param",
+                    "--formulation",
+                    "--planner",
+                    "--controller",
+                    "--scheduler",
+                ]
+            )
+        )
+        value = str(rng.choice(params if opt == "--param" else values))
+        argv += [opt, value]
+    return argv + ["--out", out]
+
+
+class _Accepted(BaseException):
+    """Raised by the stand-in campaign runner: the arguments were accepted."""
+
+
+def check_campaign_argv(argv) -> str:
+    """``"rejected"`` (exit 2, one short error line) or ``"accepted"`` (the campaign would
+    start: the runner, replaced by a stand-in, received options inside their documented
+    ranges); raises ``AssertionError`` for an accepted option outside its range or a long
+    message, and lets any other exception escape (a crash)."""
+    import contextlib
+    import io
+
+    from tcbf_drake.campaign import cli as campaign_cli
+    from tcbf_drake.campaign import execution
+    from tcbf_drake.cli import main
+    from tcbf_drake.messages import MESSAGE_LIMIT
+
+    seen = {}
+
+    def runner(worlds, seed, out, workers, scheduler, params, duration):
+        seen.update(worlds=worlds, seed=seed, workers=workers, duration=duration)
+        raise _Accepted
+
+    real = execution.run_campaign
+    execution.run_campaign = runner
+    err = io.StringIO()
+    try:
+        with contextlib.redirect_stderr(err), contextlib.redirect_stdout(io.StringIO()):
+            try:
+                code = main(list(argv))
+            except SystemExit as e:
+                code = e.code
+    except _Accepted:
+        code = None
+    finally:
+        execution.run_campaign = real
+    if code is None:
+        assert 1 <= seen["worlds"] <= campaign_cli.MAX_WORLDS, seen
+        assert 0 <= seen["seed"] < 2**63, seen
+        assert seen["workers"] is None or 1 <= seen["workers"] <= campaign_cli.MAX_WORKERS, seen
+        d = seen["duration"]
+        assert d is None or (math.isfinite(d) and 0 < d <= 3600.0), seen
+        return "accepted"
+    assert code == 2, f"exit {code} for {argv!r}"
+    lines = [x for x in err.getvalue().splitlines() if "error:" in x]
+    assert len(lines) == 1 and len(lines[0]) <= MESSAGE_LIMIT + 120, err.getvalue()[-400:]
+    return "rejected"
 
 
 def check_scenario(path) -> str:

@@ -749,11 +749,9 @@ def clip_into_box(T, Tinv, lo, hi, u, u_ref):
             w[i] = 0.5 * (lo[i] + hi[i])
         w[i] = min(max(w[i], lo[i]), hi[i])
     c = Tinv @ w
-    s = 0.0
     for i in range(n):
         u[i] = c[i]
-        s += (c[i] - u_ref[i]) ** 2
-    return math.sqrt(s)
+    return _finite_norm_diff(u, u_ref)
 
 
 @_jit

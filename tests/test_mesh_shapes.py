@@ -190,6 +190,7 @@ def test_a_mesh_entry_loads_and_bad_entries_exit_with_the_field(tmp_path, shelf)
         f"{{shape: mesh, file: {shelf}, radius: 1, center: [5, 5, 1.5]}}": "a mesh has no 'radius'",
         f"{{shape: box, file: {shelf}, size: [1, 1, 1], center: [5, 5, 1.5]}}": "has no 'file'",
         f"{{shape: mesh, file: {shelf}, scale: 3, center: [1.5, 5, 1.5]}}": "start",
+        f"{{shape: mesh, file: {shelf}, scale: 1e6, center: [5, 5, 1.5]}}": "a vertex lies",
     }
     for entry, message in cases.items():
         with pytest.raises(ScenarioError, match=message):

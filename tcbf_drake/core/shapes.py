@@ -54,6 +54,8 @@ SHAPE_NAMES = ("sphere", "box", "cylinder", "capsule", "ellipsoid", "halfspace",
 
 #: Most faces of a mesh obstacle's convex hull (after coplanar triangles are merged).
 MAX_HULL_FACES = 256
+#: Largest distance [m] of a mesh's vertex from its origin (after ``scale``).
+MAX_MESH_EXTENT_M = 1e6
 #: Largest mesh file read [bytes] and most vertices it may have.
 MAX_MESH_BYTES = 16 * 2**20
 MAX_MESH_VERTICES = 200_000
@@ -777,6 +779,11 @@ def shape_from_spec(spec, label: str = "obstacle"):
             hull = mesh_hull(file, float(scale))
         except ValueError as e:
             raise ValueError(f"{label}.file: {e}") from None
+        if not hull.radius <= MAX_MESH_EXTENT_M:
+            raise ValueError(
+                f"{label}.file: a vertex lies {hull.radius:.3g} m from the mesh's origin (after "
+                f"scale), at most {MAX_MESH_EXTENT_M:g} m"
+            )
         dims = np.array([hull.radius, 0.0, 0.0])
     elif kind == SPHERE:
         dims = np.array([positive("radius")[0], 0.0, 0.0])
