@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import tempfile
 import time
 import traceback
@@ -20,6 +21,93 @@ from pathlib import Path
 import numpy as np
 
 from tcbf_drake import fuzzing as F
+
+
+def hostile_campaign_argv(rng, out: str) -> list[str]:
+    """``tcbf-drake campaign`` arguments with 1–3 hostile options (out-of-range, non-finite,
+    malformed, huge) and the given ``--out``."""
+    values = ["-1", "0", "1", "nan", "inf", "-inf", "1e9", "1000000000", "2.5", "", "x" * 300,
+              "18446744073709551616", "tcp://", "notaurl", "tcp://127.0.0.1:1"]  # fmt: skip
+    params = [
+        "gains.k_b1=nan",
+        "gains.k_b1=",
+        "disturbances.wind=3",
+        "nosuch.field=1",
+        "gains.k_b1=1,2,3",
+        "filter.margin=-1",
+        "controller=lqr,nosuch",
+        "=1",
+        "a",
+    ]
+    argv = ["campaign", "--worlds", "2"]
+    for _ in range(int(rng.integers(1, 4))):
+        opt = str(
+            rng.choice(
+                [
+                    "--worlds",
+                    "--seed",
+                    "--workers",
+                    "--duration",
+                    "--param",
+                    "--formulation",
+                    "--planner",
+                    "--controller",
+                    "--scheduler",
+                ]
+            )
+        )
+        value = str(rng.choice(params if opt == "--param" else values))
+        argv += [opt, value]
+    return argv + ["--out", out]
+
+
+class _Accepted(BaseException):
+    """Raised by the stand-in campaign runner: the arguments were accepted."""
+
+
+def check_campaign_argv(argv) -> str:
+    """``"rejected"`` (exit 2, one short error line) or ``"accepted"`` (the campaign would
+    start: the runner, replaced by a stand-in, received options inside their documented
+    ranges); raises ``AssertionError`` for an accepted option outside its range or a long
+    message, and lets any other exception escape (a crash)."""
+    import contextlib
+    import io
+
+    from tcbf_drake.campaign import cli as campaign_cli
+    from tcbf_drake.campaign import execution
+    from tcbf_drake.cli import main
+    from tcbf_drake.messages import MESSAGE_LIMIT
+
+    seen = {}
+
+    def runner(worlds, seed, out, workers, scheduler, params, duration):
+        seen.update(worlds=worlds, seed=seed, workers=workers, duration=duration)
+        raise _Accepted
+
+    real = execution.run_campaign
+    execution.run_campaign = runner
+    err = io.StringIO()
+    try:
+        with contextlib.redirect_stderr(err), contextlib.redirect_stdout(io.StringIO()):
+            try:
+                code = main(list(argv))
+            except SystemExit as e:
+                code = e.code
+    except _Accepted:
+        code = None
+    finally:
+        execution.run_campaign = real
+    if code is None:
+        assert 1 <= seen["worlds"] <= campaign_cli.MAX_WORLDS, seen
+        assert 0 <= seen["seed"] < 2**63, seen
+        assert seen["workers"] is None or 1 <= seen["workers"] <= campaign_cli.MAX_WORKERS, seen
+        d = seen["duration"]
+        assert d is None or (math.isfinite(d) and 0 < d <= 3600.0), seen
+        return "accepted"
+    assert code == 2, f"exit {code} for {argv!r}"
+    lines = [x for x in err.getvalue().splitlines() if "error:" in x]
+    assert len(lines) == 1 and len(lines[0]) <= MESSAGE_LIMIT + 120, err.getvalue()[-400:]
+    return "rejected"
 
 
 def _with_bombs(text, rng, tmp, kinds):
@@ -69,15 +157,15 @@ def fuzz_scenarios(n, rng):
 
 
 def fuzz_campaigns(n, rng):
-    """``n`` hostile ``tcbf-drake campaign`` command lines (:func:`F.hostile_campaign_argv`)
+    """``n`` hostile ``tcbf-drake campaign`` command lines (:func:`hostile_campaign_argv`)
     through the CLI with a stand-in runner (nothing flies)."""
     counts = {"rejected": 0, "accepted": 0, "accepted_invalid": 0, "crashes": 0}
     examples = []
     with tempfile.TemporaryDirectory() as tmp:
         for i in range(n):
-            argv = F.hostile_campaign_argv(rng, str(Path(tmp) / f"c{i}"))
+            argv = hostile_campaign_argv(rng, str(Path(tmp) / f"c{i}"))
             try:
-                counts[F.check_campaign_argv(argv)] += 1
+                counts[check_campaign_argv(argv)] += 1
             except AssertionError as e:
                 counts["accepted_invalid"] += 1
                 examples.append({"argv": [a[:60] for a in argv], "error": str(e)[:300]})

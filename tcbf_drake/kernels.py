@@ -735,7 +735,7 @@ def clip_into_box(T, Tinv, lo, hi, u, u_ref):
     n = u.shape[0]
     tol = 0.0
     for i in range(n):
-        tol = max(tol, abs(hi[i]))
+        tol = max(tol, max(abs(lo[i]), abs(hi[i])))
     tol = 1e-9 * (1.0 + tol)
     w = T @ u
     outside = False

@@ -112,7 +112,9 @@ class FlightMetrics:
         slack_max: [m²/s², the rows' units] the largest slack.
         active_rows_max: the most barrier rows active at one tick.
         active_fraction: share of ticks with at least one active row.
-        rotor_saturation_fraction: share of ticks with a rotor clipped by the mixer.
+        rotor_saturation_fraction: share of ticks with a rotor clipped by the mixer (a filtered
+            flight's filter puts its output inside the rotor box itself, its ``input_box``, so
+            a command it clipped is counted in ``intervention``, not here).
         so3_error_max: ``max_t ‖RᵀR − I‖_F`` (integration drift of the attitude).
         sim_time: [s] simulated time.
         wall_time: [s] wall-clock time of the simulation (not planning, not writing).

@@ -103,7 +103,8 @@ class Obstacle:
     toward the free side), ``mesh`` (``file``: a Wavefront ``.obj``, a ``package://tcbf_drake/``
     URI or a path relative to the working folder, ``scale``; the obstacle is the convex hull of
     its vertices, placed with its own origin at ``center``). ``rpy_deg``: roll, pitch, yaw [deg]
-    of the shape's frame.
+    of the shape's frame. ``name``: optional, quoted in messages (a model file's geometry:
+    ``models[k]/<model>::<geometry>``).
     Motion (any shape): a constant ``velocity`` [m/s], or a ``path``. Shapes other than a
     static sphere are flown by the ``braking`` formulation (the default) only."""
 
@@ -120,6 +121,7 @@ class Obstacle:
     path: Optional[PathSection] = None
     file: str = ""
     scale: float = 1.0
+    name: str = ""
 
     @property
     def static_sphere(self) -> bool:
@@ -329,6 +331,19 @@ class DisturbancesSection:
 
 
 @dataclass
+class ModelSection:
+    """A Drake model file whose collision geometries are obstacles
+    (:mod:`tcbf_drake.model_obstacles`): ``file`` (SDFormat, URDF or model directives; a
+    ``package://tcbf_drake/`` URI or a path relative to the working folder), moved by
+    ``translation`` [m] and ``rpy_deg`` [deg]. Expanded into ``obstacles`` when the scenario is
+    validated (then ``models`` is empty)."""
+
+    file: str = ""
+    translation: list[float] = field(default_factory=lambda: [0.0, 0.0, 0.0])
+    rpy_deg: list[float] = field(default_factory=lambda: [0.0, 0.0, 0.0])
+
+
+@dataclass
 class Scenario:
     name: str = ""
     bounds: Bounds = field(default_factory=Bounds)
@@ -342,6 +357,7 @@ class Scenario:
     filter: FilterSection = field(default_factory=FilterSection)
     planner: PlannerSection = field(default_factory=PlannerSection)
     disturbances: DisturbancesSection = field(default_factory=DisturbancesSection)
+    models: list[ModelSection] = field(default_factory=list)
 
     # -- derived quantities ----------------------------------------------------------------
     @property
@@ -541,8 +557,9 @@ def validate_scenario(s: Scenario) -> Scenario:
     if np.any(hi <= lo):
         raise ScenarioError(f"bounds: upper {s.bounds.upper} must exceed lower {s.bounds.lower}")
     start, goal = _vec3(s.start, "start"), _vec3(s.goal, "goal")
+    _expand_models(s)
     for i, ob in enumerate(s.obstacles):
-        _validate_obstacle(ob, f"obstacles[{i}]")
+        _validate_obstacle(ob, f"obstacles[{i}]" + (f" ({cut(ob.name, 80)})" if ob.name else ""))
     if s.duration is not None:
         _finite_in(s.duration, "duration", 0.0, MAX_DURATION_S, unit=" s")
     if s.filter.solver not in SOLVERS:
@@ -675,6 +692,35 @@ SHAPE_FIELDS = {
 }
 #: Most path points a moving obstacle may have.
 MAX_PATH_POINTS = 1000
+
+
+#: Most model files a scenario may name.
+MAX_MODELS = 100
+
+
+def _expand_models(s: Scenario) -> None:
+    """Append the collision geometries of ``s.models`` to ``s.obstacles`` (named after the
+    file's geometries) and empty ``s.models``; a bad entry raises :class:`ScenarioError`."""
+    from tcbf_drake.model_obstacles import ModelObstacleError, obstacles_from_model
+
+    if not isinstance(s.models, list) or len(s.models) > MAX_MODELS:
+        raise ScenarioError(f"models: expected a list of at most {MAX_MODELS} model files")
+    added = []
+    for k, m in enumerate(s.models):
+        label = f"models[{k}]"
+        if not isinstance(m.file, str) or not m.file:
+            raise ScenarioError(f"{label}.file: expected a model file, got {show(m.file)}")
+        translation = _vec3(m.translation, f"{label}.translation")
+        rpy = _vec3(m.rpy_deg, f"{label}.rpy_deg", 1e4, "angle", "deg")
+        try:
+            entries = obstacles_from_model(m.file, translation, rpy, label)
+        except ModelObstacleError as e:
+            raise ScenarioError(str(e)) from None
+        for name, entry in entries:
+            added.append(Obstacle(**{k2: (list(v) if isinstance(v, tuple) else v)
+                                     for k2, v in entry.items()}, name=name))  # fmt: skip
+    s.obstacles = list(s.obstacles) + added
+    s.models = []
 
 
 def _validate_obstacle(ob, label: str) -> None:

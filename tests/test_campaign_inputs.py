@@ -134,3 +134,18 @@ def test_the_install_hint_fits_a_checkout_and_an_installed_package(tmp_path):
     site = tmp_path / "site-packages"
     (site / "tcbf_drake").mkdir(parents=True)
     assert E.install_hint(site) == "pip install 'tcbf-drake[campaign]'"
+
+
+def test_a_local_clusters_scratch_space_is_inside_the_campaign_folder(tmp_path):
+    """Dask's worker folders and its lock files go to ``OUT/.dask``, not ``/tmp`` (a campaign
+    writes nothing outside ``--out``), and Dask's process-wide settings are left alone."""
+    import dask
+
+    before = dask.config.get("temporary-directory", None)
+    client, cluster = E.make_cluster_client(1, None, tmp_path / "c")
+    try:
+        assert (tmp_path / "c" / ".dask").is_dir()
+        assert dask.config.get("temporary-directory", None) == before
+    finally:
+        client.close()
+        cluster.close()

@@ -88,13 +88,9 @@ def test_a_velocity_out_of_range_is_named_in_m_per_s(tmp_path, capsys):
 
 
 def test_a_lost_scheduler_is_said_before_any_world_is_written(tmp_path):
-    import dask
-
     from tcbf_drake.campaign import execution as E
 
     out = tmp_path / "c"
     with pytest.raises(E.CampaignError, match="cannot connect"):
         E.run_campaign(3, 1, out, scheduler="tcp://127.0.0.1:1", progress=lambda *a: None)
     assert not (out / "worlds").exists()
-    # a campaign's Dask scratch space is inside its folder (nothing written outside --out)
-    assert dask.config.get("temporary-directory") == str(out / ".dask")

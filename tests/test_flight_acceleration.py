@@ -64,15 +64,19 @@ def test_nominal_collides_and_filtered_is_safe_and_reaches_goal(name):
 def test_filter_returns_u_nom_exactly_when_a_nom_is_feasible(name):
     """Tick by tick: ``u_applied == u_nom`` bit for bit iff ``a_nom`` (recomputed from the
     SE(3) controller at the logged state and reference) meets every row (recomputed from the
-    closed form) and the thrust-vector set."""
+    closed form) and the thrust-vector set, and ``u_nom`` is inside the rotor box; a ``u_nom``
+    beyond the rotor limits that meets every row comes out as the actuators' clip of it,
+    ``T⁻¹ clip(T u_nom)`` (the filter's output is always an input the vehicle can apply)."""
     scenario, _, filtered, nav = flown(name)
+    T, lo, hi = nav.filter.input_box
+    Tinv = np.linalg.inv(T)
     L = filtered.logs
     X, t, u_nom, u_app = L["state"], L["state_t"], L["u_nom"], L["u_applied"]
     form = nav.filter.formulation
     G, h = form.G, form.h
     gains = scenario.gains
     rho = scenario.inflated_radii(nav.params)
-    checked = intervened = moved = 0
+    checked = intervened = moved = clipped = 0
     for k in range(1, X.shape[1]):
         x = X[:, k - 1]
         r = nav.source.evaluate(t[k - 1])
@@ -92,8 +96,14 @@ def test_filter_returns_u_nom_exactly_when_a_nom_is_feasible(name):
         if abs(slack) < 1e-9:
             continue  # on the boundary up to rounding: either answer is right
         checked += 1
-        if slack > 0:
+        w = T @ u_nom[:, k]
+        inside = np.all(w >= lo - 1e-9 * (1 + hi.max())) and np.all(w <= hi + 1e-9 * (1 + hi.max()))
+        if slack > 0 and inside:
             np.testing.assert_array_equal(u_app[:, k], u_nom[:, k], err_msg=f"tick {k}")
+        elif slack > 0:
+            clipped += 1
+            np.testing.assert_allclose(u_app[:, k], Tinv @ np.clip(w, lo, hi), rtol=1e-12,
+                                       atol=1e-12, err_msg=f"tick {k}")  # fmt: skip
         else:
             intervened += 1
             assert np.any(u_app[:, k] != u_nom[:, k]), f"tick {k}: infeasible a_nom passed"

@@ -58,6 +58,7 @@ SHIPPED = (
     "shapes_ellipsoid",
     "shapes_doorway",
     "shapes_meshes",
+    "model_hall",
     "moving_crossing",
     "moving_door",
     "moving_head_on",

@@ -40,7 +40,7 @@ def _moving_barrier(rng):
                       velocities=rng.normal(size=(5, 3)))  # fmt: skip
     return BrakingBarrier(
         [[5.0, 5.0, 2.0]], [0.8], [[0, 0, 1.0]], [0.35], a_brake=3.0, k=2.0, epsilon=1.0,
-        shapes=shapes,
+        shapes=shapes, reaction=0.1,
     )  # fmt: skip
 
 

@@ -334,14 +334,12 @@ def require_dask() -> None:
 
 def make_cluster_client(workers: int | None, scheduler: str | None, out: Path | None = None):
     """A Dask client: connect to ``scheduler`` or start a local cluster of ``workers``, whose
-    scratch space (Dask's ``temporary-directory``) is ``out/.dask`` when ``out`` is given, so
-    that a campaign writes nothing outside its folder."""
+    scratch space (its workers' ``local_directory``) is ``out/.dask`` when ``out`` is given,
+    so that a campaign writes nothing outside its folder."""
     require_dask()
     import dask
     from distributed import Client, LocalCluster
 
-    if out is not None:
-        dask.config.set({"temporary-directory": str(Path(out) / ".dask")})
     dask.config.set({"distributed.scheduler.allowed-failures": 1})  # a dead worker: 1 retry
     dask.config.set({"distributed.worker.daemon": False})  # a worker may start its flying child
     if scheduler:
@@ -359,8 +357,13 @@ def make_cluster_client(workers: int | None, scheduler: str | None, out: Path | 
         processes=True,
         dashboard_address="127.0.0.1:0",  # localhost only
         silence_logs=40,
+        local_directory=None if out is None else str(Path(out) / ".dask"),
     )
-    return Client(cluster), cluster
+    try:
+        return Client(cluster), cluster
+    except BaseException:
+        cluster.close()
+        raise
 
 
 def install_hint(root: Path | None = None) -> str:
@@ -442,12 +445,12 @@ def _run_jobs(worlds, seed, out, workers, scheduler, params, duration, progress,
     progress(0, len(todo), len(jobs) - len(todo))
     if not todo:
         return csv_path
-    cluster = None
-    if client is None:
-        client, cluster = make_cluster_client(workers, None, out)
     from distributed import as_completed
 
     new = not csv_path.is_file() or csv_path.stat().st_size == 0
+    cluster = None
+    if client is None:
+        client, cluster = make_cluster_client(workers, None, out)
     try:
         with csv_path.open("a", newline="") as f:
             if new:

@@ -15,7 +15,9 @@ moving shape, of the relative velocity ``v − v_o``) and its smooth positive pa
 the distance left minus the stopping distance: the distance ``τ_r Q`` covered during the
 reaction time ``τ_r`` [s] and the braking distance at the budget ``a_b`` [m/s²]. For
 ``σ = τ_r = 0`` it is the form of Wang, Ames and Egerstedt (2017) without their square root.
-``b1`` is smooth, and conservative by at most ``τ_r σ/2 + σ²/(8 a_b)`` at rest.
+``b1`` is smooth, and more conservative than its ``σ = 0`` form by ``τ_r σ/2 + σ²/(8 a_b)`` at
+rest and by less than ``τ_r σ/2 + σ²/(4 a_b)`` anywhere (``Q − max(0, u) ≤ σ/2`` and
+``Q² − max(0, u)² < σ²/2``): 13.3 mm with the defaults, 3.3 mm with ``τ_r = 0``.
 
 *Why the reaction time.* Σ1's input ``a`` is realised by Σ2's thrust vector, whose direction
 follows the command only through the attitude loop. Without ``τ_r`` the row lets a vehicle at
@@ -24,7 +26,7 @@ when the row then tightens, the thrust must turn around, and during that turn th
 acceleration still points at the obstacle (measured, ``τ_r = 0``: a vehicle held between two
 boxes by a nominal that kept pushing had ``‖e_a‖ ≈ 5 m/s²`` for 0.1 s and entered the inflated
 set by 3.4 cm). With ``τ_r`` the row's coefficient at rest is ``(σ/2 + a_b τ_r)/2``, so the
-acceleration toward the obstacle it allows at ``b1`` is ``~k b1/τ_r``, and the barrier reserves
+acceleration toward the obstacle it allows at ``b1`` is ``~2 k b1/τ_r``, and the barrier reserves
 the distance covered while the thrust turns (the same flight: +0.046 m with ``τ_r = 0.1 s``).
 The smoothing is
 not cosmetic: with ``max(0, u)`` the gradient of ``b1`` in ``v`` vanishes at rest, so a row has

@@ -281,22 +281,14 @@ class QuadrotorGeometry(LeafSystem):
         return geom
 
 
-#: ω² within this fraction of ω²_max of a limit counts as saturated: the filter puts its output
-#: inside the rotor box the way the mixer clips (:class:`~tcbf_drake.safety.filter.TcbfFilter`,
-#: ``input_box``), so a rotor it clipped arrives at its limit, not beyond it.
-SATURATION_TOLERANCE = 1e-9
-
-
 def saturated(w2, omega2_max: float) -> np.ndarray:
-    """1.0 where ``ω²`` is at or beyond a limit of ``[0, ω²_max]`` (to
-    :data:`SATURATION_TOLERANCE`), else 0.0."""
-    tol = SATURATION_TOLERANCE * omega2_max
-    return ((w2 <= tol) | (w2 >= omega2_max - tol)).astype(float)
+    """1.0 where ``ω²`` leaves ``[0, ω²_max]`` (the mixer clips it there), else 0.0."""
+    return ((w2 < 0.0) | (w2 > omega2_max)).astype(float)
 
 
 class _SaturationFlags(LeafSystem):
-    """1.0 where the unclipped ω² is at or beyond ``[0, ω²_max]``'s limits (:func:`saturated`;
-    the mixer's ``saturated`` output)."""
+    """1.0 where the unclipped ω² leaves ``[0, ω²_max]`` (:func:`saturated`; the mixer's
+    ``saturated`` output)."""
 
     def __init__(self, omega2_max: float):
         super().__init__()
@@ -369,8 +361,8 @@ class RotorMixer(Diagram):
         return self.inverse @ np.asarray(fM, dtype=float)
 
     def saturation_of(self, fM) -> np.ndarray:
-        """The ``saturated`` output for inputs ``fM`` (4,) or (4, K): 1.0 where ``ω²`` is at or
-        beyond a limit of ``[0, ω²_max]`` (:func:`saturated`)."""
+        """The ``saturated`` output for inputs ``fM`` (4,) or (4, K): 1.0 where ``ω²`` leaves
+        ``[0, ω²_max]`` (:func:`saturated`)."""
         w2 = self.inverse @ np.asarray(fM, dtype=float)
         return saturated(w2, self.params.omega2_max)
 

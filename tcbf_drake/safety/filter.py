@@ -848,10 +848,13 @@ class TcbfFilter(LeafSystem):
         """``(u, tel)`` with ``u`` inside the ``input_box`` (when given): a decision outside it
         (a passed ``u_nom`` beyond the rotor limits, a realisation rounded past them) is put
         inside the way the actuators would clip it, ``T⁻¹ clip(T u)``, and the telemetry's
-        ``intervention`` says by how much; a ``u`` inside is returned bit for bit."""
+        ``intervention`` says by how much (its ``qp_solution`` and ``realisation_error`` still
+        describe the decision before the clip); a ``u`` inside is returned bit for bit."""
         if self._input_box is None:
             return u, tel
         T, Tinv, lo, hi = self._input_box
+        if not u.flags.writeable:  # a formulation's read-only array: the clip writes into u
+            u = u.copy()
         L = self.telemetry_layout
         moved = kernels.clip_into_box(T, Tinv, lo, hi, u, tel[L["u_nom_sampled"]])
         if moved >= 0.0:
