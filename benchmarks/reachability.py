@@ -1,6 +1,8 @@
 """Is there a path at all? Whether a scenario's goal can be reached from its start through the
-free space of the *inflated* obstacles (every sphere grown to ``ρ_i``, the box shrunk by
-``r_B + filter.margin``), on a grid (SciPy's connected-component labelling, 6-connected).
+free space of the *inflated* obstacles (every sphere grown to ``ρ_i``, every other static
+shape by ``r_B + filter.margin`` through its signed distance, the box shrunk by the same; the
+moving obstacles are left out: a path past them is a matter of timing), on a grid (SciPy's
+connected-component labelling, 6-connected).
 
 Used to classify a flight that stops short: a *dead end* (start and goal in different free
 components at the grid's resolution) or a *filter deadlock* (a path exists). The grid is a
@@ -32,6 +34,14 @@ def free_grid(scenario, resolution: float = 0.04):
     free = np.ones(X.shape, dtype=bool)
     for c, r in zip(scenario.centers, scenario.inflated_radii(params), strict=True):
         free &= (X - c[0]) ** 2 + (Y - c[1]) ** 2 + (Z - c[2]) ** 2 > r * r
+    shapes = scenario.shape_set(infl, static_only=True)
+    if len(shapes):
+        P = np.column_stack([X.ravel(), Y.ravel(), Z.ravel()])
+        keep = free.ravel()
+        d = shapes.distances(P[keep], 0.0)
+        out = free.ravel().copy()
+        out[np.flatnonzero(keep)] = np.all(d > 0.0, axis=1)
+        free = out.reshape(free.shape)
     return free, lo, resolution
 
 
