@@ -111,7 +111,8 @@ def test_every_results_marker_in_the_pages_resolves():
     markers = [m for p in pages for m in re.findall(r"<!-- results-\w+: [^>]+ -->", p.read_text())]
     assert len(markers) >= 8, markers
     for marker in markers:
-        assert "|" in conf.expand_results(marker), marker
+        text = conf.expand_results(marker)
+        assert ("|" in text) if "results-table" in marker else text.strip(), marker
 
 
 def test_the_pages_carry_no_hand_copied_results_table():
