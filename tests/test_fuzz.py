@@ -156,3 +156,24 @@ def test_every_output_is_inside_the_rotor_box_and_an_inside_one_passes_bit_for_b
             expected = Tinv @ np.clip(w, lo, hi)
             np.testing.assert_allclose(out["u_safe"], expected, rtol=1e-9, atol=1e-9)
             assert out["intervention"] == pytest.approx(np.linalg.norm(expected - beyond))
+
+
+def test_the_compiled_and_the_reference_paths_agree_on_hostile_ticks(filters):
+    """Issue 28: on the fuzzer's states (NaN, inf, huge entries, attitudes off SO(3)) the
+    compiled whole tick and the fast paths, and the reference path (``fast_paths`` off), give
+    the same status and the same output, for every formulation (to 1e-4: the backstep QP's
+    solvers agree to their tolerances, ~1e-5 N); neither raises."""
+    import dataclasses
+
+    from tcbf_drake.safety.filter import TcbfFilter
+
+    rng = np.random.default_rng(5)
+    for name, filt in filters.items():
+        twin = TcbfFilter(filt.formulation, input_box=filt.input_box,
+                          config=dataclasses.replace(filt.config, fast_paths=False))  # fmt: skip
+        for k in range(200):
+            x, u, a, u_prev = F.hostile_tick(rng, float(rng.choice([0.0, 0.02, 0.2])))
+            fast, ref = filt.filter(x, u, a, u_prev), twin.filter(x, u, a, u_prev)
+            assert fast["status"] == ref["status"], (name, k)
+            np.testing.assert_allclose(fast["u_safe"], ref["u_safe"], rtol=1e-4, atol=1e-4,
+                                       err_msg=f"{name} tick {k}")  # fmt: skip
