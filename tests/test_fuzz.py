@@ -149,7 +149,9 @@ def test_every_output_is_inside_the_rotor_box_and_an_inside_one_passes_bit_for_b
         assert out["status"] == 0.0 and np.array_equal(out["u_safe"], hover), name
         w = T @ hover + 1.2 * hi * np.array([1.0, -1.0, 1.0, -1.0])  # a yaw pattern
         beyond = Tinv @ w
-        out = filt.filter(x, beyond.copy(), None, hover.copy())
+        given = beyond.copy()
+        out = filt.filter(x, given, None, hover.copy())
+        assert np.array_equal(given, beyond), name  # the caller's array is left as it was
         got = T @ out["u_safe"]
         assert np.all(got >= lo - 1e-9) and np.all(got <= hi * (1 + 1e-12)), (name, got)
         if out["status"] == 0.0 and name in ("acceleration", "braking"):

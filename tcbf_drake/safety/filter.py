@@ -853,13 +853,13 @@ class TcbfFilter(LeafSystem):
         if self._input_box is None:
             return u, tel
         T, Tinv, lo, hi = self._input_box
-        if not u.flags.writeable:  # a formulation's read-only array: the clip writes into u
-            u = u.copy()
         L = self.telemetry_layout
-        moved = kernels.clip_into_box(T, Tinv, lo, hi, u, tel[L["u_nom_sampled"]])
-        if moved >= 0.0:
-            tel[L["intervention"]] = moved
-        return u, tel
+        clipped = np.array(u, dtype=float)  # a copy: u may be the caller's own u_nom array
+        moved = kernels.clip_into_box(T, Tinv, lo, hi, clipped, tel[L["u_nom_sampled"]])
+        if moved < 0.0:
+            return u, tel
+        tel[L["intervention"]] = moved
+        return clipped, tel
 
     def filter(self, x2, u_nom, a_nom=None, u_prev=None, memory=None, t=0.0) -> dict:
         """Run one tick of the filter (:meth:`step`); returns a dict with the output values
