@@ -728,10 +728,10 @@ def acceleration_tick(
 
 
 @_jit
-def clip_into_box(T, Tinv, lo, hi, u, u_ref):
-    """Put ``u`` (in place) inside the box ``lo ≤ T u ≤ hi`` the way the actuators clip it,
-    ``u = T⁻¹ clip(T u)``, when ``T u`` leaves it by more than rounding (1e-9 of the box);
-    return ``‖u − u_ref‖`` after it, or ``-1.0`` when ``u`` was inside (left bit for bit)."""
+def clip_into_box(T, Tinv, lo, hi, u, u_ref, out):
+    """When ``T u`` leaves the box ``lo ≤ T u ≤ hi`` by more than rounding (1e-9 of the box),
+    write into ``out`` the input the actuators would make of it, ``T⁻¹ clip(T u)``, and return
+    ``‖out − u_ref‖``; else return ``-1.0`` and write nothing (``u`` is never written)."""
     n = u.shape[0]
     tol = 0.0
     for i in range(n):
@@ -750,8 +750,8 @@ def clip_into_box(T, Tinv, lo, hi, u, u_ref):
         w[i] = min(max(w[i], lo[i]), hi[i])
     c = Tinv @ w
     for i in range(n):
-        u[i] = c[i]
-    return _finite_norm_diff(u, u_ref)
+        out[i] = c[i]
+    return _finite_norm_diff(out, u_ref)
 
 
 @_jit

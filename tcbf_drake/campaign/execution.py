@@ -413,8 +413,8 @@ def run_campaign(
     if own_client and scheduler:  # a lost scheduler is one line before any world is written
         client, cluster = make_cluster_client(workers, scheduler, out)
     try:
-        return _run_jobs(worlds, seed, out, workers, scheduler, params, duration, progress,
-                         client, own_client, recycle_after)  # fmt: skip
+        return _run_jobs(worlds, seed, out, workers, params, duration, progress, client,
+                         recycle_after)  # fmt: skip
     finally:
         if own_client and client is not None:
             client.close()
@@ -422,8 +422,8 @@ def run_campaign(
             cluster.close()
 
 
-def _run_jobs(worlds, seed, out, workers, scheduler, params, duration, progress, client,
-              own_client, recycle_after):  # fmt: skip
+def _run_jobs(worlds, seed, out, workers, params, duration, progress, client,
+              recycle_after):  # fmt: skip
     """:func:`run_campaign` after its checks: the worlds, the flights still to fly, the rows.
     Starts a local cluster (into ``client``) only when flights are left and none is given;
     the caller closes the client it made."""

@@ -285,6 +285,7 @@ class TcbfFilter(LeafSystem):
             n2 = form.num_u2
             box = (T, np.linalg.inv(T), np.broadcast_to(lo, (n2,)), np.broadcast_to(hi, (n2,)))
             self._input_box = tuple(np.ascontiguousarray(v, dtype=float) for v in box)
+            self._clip_buf = np.empty(n2)  # _admissible's scratch (no allocation a tick)
         self.config = config or FilterConfig()
         if not self.config.rate > 0:
             raise ValueError(f"TcbfFilter: rate must be > 0 Hz, got {self.config.rate}")
@@ -854,12 +855,12 @@ class TcbfFilter(LeafSystem):
             return u, tel
         T, Tinv, lo, hi = self._input_box
         L = self.telemetry_layout
-        clipped = np.array(u, dtype=float)  # a copy: u may be the caller's own u_nom array
-        moved = kernels.clip_into_box(T, Tinv, lo, hi, clipped, tel[L["u_nom_sampled"]])
+        # u is never written: it may be the caller's own u_nom array
+        moved = kernels.clip_into_box(T, Tinv, lo, hi, u, tel[L["u_nom_sampled"]], self._clip_buf)
         if moved < 0.0:
             return u, tel
         tel[L["intervention"]] = moved
-        return clipped, tel
+        return self._clip_buf.copy(), tel
 
     def filter(self, x2, u_nom, a_nom=None, u_prev=None, memory=None, t=0.0) -> dict:
         """Run one tick of the filter (:meth:`step`); returns a dict with the output values
