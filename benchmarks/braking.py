@@ -223,7 +223,11 @@ def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--out", default="benchmarks/results")
     ap.add_argument("--quick", action="store_true")
-    ap.add_argument("--no-table", action="store_true", help="only the tick")
+    ap.add_argument(
+        "--no-table",
+        action="store_true",
+        help="only the tick (the flights' table is kept from the existing braking.json)",
+    )
     ap.add_argument(
         "--formulations",
         default=None,
@@ -249,7 +253,11 @@ def main(argv=None):
     else:
         res = {"machine": machine()}
         res["tick"] = bench_tick((10, 200), 3 if args.quick else 20, args.quick)
-        res["table"] = {} if args.no_table else bench_table(args.quick, workers=args.workers)
+        if args.no_table:  # the tick re-measured; the flights' table kept from braking.json
+            old = out / "braking.json"
+            res["table"] = json.loads(old.read_text()).get("table", {}) if old.exists() else {}
+        else:
+            res["table"] = bench_table(args.quick, workers=args.workers)
     out.mkdir(parents=True, exist_ok=True)
     (out / "braking.json").write_text(json.dumps(res, indent=1, default=float))
     md = markdown(res)
