@@ -35,7 +35,7 @@ from pydrake.systems.primitives import (
 from pydrake.trajectories import PiecewisePolynomial
 
 from tcbf_drake.core.backstep import BackstepBarrier, BackstepGains
-from tcbf_drake.core.braking import BrakingBarrier, bounds_half_spaces
+from tcbf_drake.core.braking import BrakingBarrier, ReciprocalPairs, bounds_half_spaces
 from tcbf_drake.core.instances import paper_instance
 from tcbf_drake.core.reduced_order import SphereAccelerationRows
 from tcbf_drake.core.transfer import TransferredBarrier
@@ -189,9 +189,35 @@ def make_braking(scenario: Scenario, params: QuadrotorParams):
         shapes=shapes,
         reach_accel=reach_accel,
     )
+    pairs, index = None, 0
+    if scenario.fleet_size > 1:  # the other vehicles: one pair row each (tcbf_drake.fleet)
+        pairs = ReciprocalPairs(
+            scenario.fleet_size - 1,
+            2.0 * params.body_radius + sec.margin,
+            a_brake=g.a_brake,
+            k=g.k_brake,
+            epsilon=g.epsilon + scenario.disturbances.bound,
+            sigma=g.speed_smoothing,
+            reaction=g.reaction_time,
+        )
+        index = fleet_index(scenario)
     return BrakingFormulation(
-        barrier, params, period=1.0 / sec.rate, gains=g, thrust_set=thrust_set
+        barrier,
+        params,
+        period=1.0 / sec.rate,
+        gains=g,
+        thrust_set=thrust_set,
+        pairs=pairs,
+        fleet_index=index,
     )
+
+
+def fleet_index(scenario: Scenario) -> int:
+    """The place of ``scenario`` (a :meth:`~tcbf_drake.scenario.Scenario.vehicle_scenario`) in
+    its fleet: the vehicle whose start it has."""
+    starts, _ = scenario.fleet_endpoints()
+    d = np.linalg.norm(starts - np.asarray(scenario.start, dtype=float), axis=1)
+    return int(np.argmin(d))
 
 
 def make_formulation(scenario: Scenario, params: QuadrotorParams, transfer: TransferredBarrier):
@@ -517,6 +543,7 @@ def MakeNavigationDiagram(
     meshcat=None,
     plan: NominalPlan | None = None,
     log_period: float | None = None,
+    name: str = "navigation",
 ) -> NavigationDiagram:
     """Build the navigation diagram of Sec. 4 for ``scenario``.
 
@@ -538,6 +565,11 @@ def MakeNavigationDiagram(
         meshcat: a ``pydrake.geometry.Meshcat`` to visualize in (adds ``SceneGraph``).
         plan: reuse a nominal plan (so nominal and filtered flights share one trajectory).
         log_period: logging period [s] (default: the control period).
+        name: the diagram's name (each vehicle of a fleet has its own, :mod:`tcbf_drake.fleet`).
+
+    A vehicle of a fleet (``scenario.fleet_size > 1``, filtered) exports one more input,
+    ``fleet``: every vehicle's position and velocity (6 K, :class:`tcbf_drake.fleet.
+    FleetPositions`), which its filter reads after its own state (the pair rows).
 
     Raises:
         TypeError: the controller breaks the contract, or the instance is already used.
@@ -595,7 +627,14 @@ def MakeNavigationDiagram(
             "tcbf_filter",
             TcbfFilter(formulation, config=scenario.filter.config(), input_box=rotor_box(params)),
         )
-        inner.Connect(sensed, filt.get_state_input_port())
+        fleet_in = None
+        if formulation.num_x2 > 18:  # a fleet's vehicle: its state, then the fleet's (p, v)
+            mux = inner.AddNamedSystem("fleet_state", Multiplexer([18, formulation.num_x2 - 18]))
+            inner.Connect(sensed, mux.get_input_port(0))
+            inner.Connect(mux.get_output_port(0), filt.get_state_input_port())
+            fleet_in = mux.get_input_port(1)
+        else:
+            inner.Connect(sensed, filt.get_state_input_port())
         inner.Connect(ctrl.get_u_nom_output_port(), filt.get_u_nom_input_port())
         a_in = filt.get_a_nom_input_port()
         if a_in is not None and ctrl.HasOutputPort("a_nom"):
@@ -686,12 +725,14 @@ def MakeNavigationDiagram(
     if filt is None:
         telemetry.layout["u_applied"] = telemetry.layout["u_nom"]
     inner.ExportInput(disturbance_in, "disturbance")
+    if filt is not None and fleet_in is not None:
+        inner.ExportInput(fleet_in, "fleet")
     inner.ExportOutput(plant.get_state_output_port(), "state")
     inner.ExportOutput(u_nom_log, "u_nom")
     inner.ExportOutput(u_out, "u_applied")
     if filt is not None:
-        for name in ("status", "min_b2", "intervention", "slack"):
-            inner.ExportOutput(filt.GetOutputPort(name), f"filter_{name}")
+        for port in ("status", "min_b2", "intervention", "slack"):
+            inner.ExportOutput(filt.GetOutputPort(port), f"filter_{port}")
 
     visualizer = scene_graph = None
     if meshcat is not None:
@@ -708,10 +749,10 @@ def MakeNavigationDiagram(
             ),
         )
     diagram = inner.Build()
-    diagram.set_name("navigation")
+    diagram.set_name(name)
     root = diagram
     if builder is not None:
-        builder.AddNamedSystem("navigation", diagram)
+        builder.AddNamedSystem(name, diagram)
         root = None
     _PLACED.add(ctrl)
     return NavigationDiagram(

@@ -80,13 +80,15 @@ FALLBACK_SHARE_MAX = 0.01
 
 def add_fly_arguments(p: argparse.ArgumentParser) -> None:
     """Add the ``tcbf-drake fly`` options to the argparse parser ``p``."""
-    from tcbf_drake.resources import scenarios_dir
+    from tcbf_drake.resources import fleets_dir, scenarios_dir
 
     shipped = ", ".join(sorted(q.stem for q in scenarios_dir().glob("*.yaml")))
+    fleets = ", ".join(sorted(q.stem for q in fleets_dir().glob("*.yaml")))
     p.add_argument(
         "--scenario",
         default=None,
-        help=f"scenario YAML: a path or a shipped name ({shipped}); default: forest_demo",
+        help=f"scenario YAML: a path or a shipped name ({shipped}; fleets: {fleets}); "
+        "default: forest_demo",
     )
     p.add_argument("--out", default=None, help="output folder (default ./tcbf_out/<scenario>/)")
     p.add_argument(
@@ -317,9 +319,79 @@ def _quiet_meshcat(serve: bool):
         logger.setLevel(level)
 
 
+def _fly_fleet_and_write(args, scenario, out: Path, progress: Progress):
+    """A fleet scenario (:mod:`tcbf_drake.fleet`): the nominal and the filtered fleet flight
+    (or the nominal one with ``--no-filter``), metrics.json (the fleet's metrics and one record
+    per vehicle), replay.html (every vehicle), and the fleet's summary table. Exit code as
+    :func:`_fly_and_write`."""
+    from tcbf_drake.fleet import (
+        MakeFleetDiagram,
+        fleet_document,
+        fleet_replay,
+        fleet_summary,
+        simulate_fleet,
+    )
+    from tcbf_drake.simulate import default_duration
+
+    runs, fd = {}, None
+    try:
+        labels = ("nominal",) if args.no_filter else ("nominal", "filtered")
+        for label in labels:
+            progress(f"building the fleet ({scenario.fleet_size} vehicles, {label})")
+            fd = MakeFleetDiagram(
+                scenario, controller=args.controller, use_filter=label == "filtered"
+            )
+            duration = args.duration or max(
+                default_duration(nav.scenario, nav.plan) for nav in fd.vehicles
+            )
+            progress(f"flying the fleet, {label}")
+            runs[label] = simulate_fleet(fd, duration)
+            if not runs[label].complete:
+                break
+    except PlanningError as e:
+        print(f"tcbf-drake fly: error: {cut(str(e), MESSAGE_LIMIT)}", file=sys.stderr)
+        return 2, None
+    except KeyboardInterrupt:
+        print("\n[tcbf-drake] interrupted before anything was flown", file=sys.stderr)
+        return EXIT_INTERRUPTED, None
+    complete = all(r.complete for r in runs.values()) and len(runs) == len(labels)
+    progress("writing outputs" if complete else "interrupted: writing what was flown")
+    try:
+        doc = fleet_document(scenario, args.controller, runs)
+        doc["complete"] = complete
+        write_atomic(out / "metrics.json", json.dumps(doc, indent=2, allow_nan=False))
+        meshcat = _quiet_meshcat(False)
+        title = f"tcbf-drake: fleet {scenario.name} ({scenario.fleet_size} vehicles)"
+        write_atomic(out / "replay.html", fleet_replay(meshcat, scenario, fd, runs, title))
+    except OSError as e:
+        print(
+            f"tcbf-drake fly: error: could not write the outputs to {cut(str(out))}: "
+            f"{cut(e.strerror or str(e))}",
+            file=sys.stderr,
+        )
+        return EXIT_WRITE_FAILED, None
+    print(f"scenario {scenario.name}, fleet of {scenario.fleet_size}, formulation "
+          f"{scenario.filter.formulation}")  # fmt: skip
+    print(fleet_summary(runs))
+    filtered = runs.get("filtered")
+    if filtered is not None:
+        m = filtered.metrics
+        if not m.safe:
+            print(
+                f"note: the filtered fleet was NOT safe: {m.unsafe} unsafe vehicle(s), "
+                f"{m.vehicle_collisions} pair(s) in contact"
+            )
+        if m.goals_reached < m.vehicles:
+            print(f"note: {m.vehicles - m.goals_reached} vehicle(s) stopped short of the goal")
+    print(f"wrote {out}/ (metrics.json, replay.html)" + ("" if complete else ", INCOMPLETE"))
+    return (0 if complete else EXIT_INTERRUPTED), None
+
+
 def _fly_and_write(args, scenario, out: Path, progress: Progress):
     """Fly, write ``out`` and print the summary: ``(exit code, (meshcat, runs, nav) or
     None)``; the caller holds ``out``'s lock."""
+    if scenario.is_fleet:
+        return _fly_fleet_and_write(args, scenario, out, progress)
     try:
         meshcat = _quiet_meshcat(args.serve)
         if args.no_filter:
@@ -428,6 +500,8 @@ def run_fly_command(args) -> int:
                 f"--duration: must be a finite number in (0, {MAX_DURATION_S:g}] seconds, "
                 f"got {args.duration}"
             )
+        if scenario.is_fleet and args.serve:
+            raise ScenarioError("--serve: not available for a fleet scenario (yet)")
         out = Path(args.out) if args.out else Path("tcbf_out") / scenario.name
         lock = _prepare_out(out, getattr(args, "overwrite", False))  # before flying
     except ScenarioError as e:

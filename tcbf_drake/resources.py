@@ -66,6 +66,12 @@ def scenarios_dir() -> Path:
     return models_dir() / "scenarios"
 
 
+def fleets_dir() -> Path:
+    """Folder of the shipped fleet scenarios (:mod:`tcbf_drake.fleet`), kept apart from the
+    single-vehicle ones that the benchmarks and the flight tests fly one by one."""
+    return models_dir() / "fleets"
+
+
 def default_vehicle_file() -> Path:
     """The default vehicle parameter file (``vehicles/hummingbird.yaml``)."""
     return resolve_uri("package://tcbf_drake/vehicles/hummingbird.yaml")

@@ -51,7 +51,7 @@ from tcbf_drake.quadrotor.params import (
     load_vehicle,
     params_from_dict,
 )
-from tcbf_drake.resources import resolve_uri, scenarios_dir
+from tcbf_drake.resources import fleets_dir, resolve_uri, scenarios_dir
 from tcbf_drake.safety.braking import BrakingGains, braking_thrust_set
 from tcbf_drake.safety.filter import ROTOR_FLOOR_FRACTION, SOLVERS, FilterConfig
 from tcbf_drake.safety.formulations import (
@@ -344,6 +344,38 @@ class ModelSection:
 
 
 @dataclass
+class FleetVehicle:
+    """One vehicle of a listed fleet (``vehicles:``): its ``start`` and ``goal`` [m]."""
+
+    start: list[float] = field(default_factory=list)
+    goal: list[float] = field(default_factory=list)
+
+
+#: The fleet patterns :class:`FleetSection` generates.
+FLEET_PATTERNS = ("antipodal", "grid_swap")
+#: Most vehicles a fleet may have.
+MAX_FLEET = 256
+
+
+@dataclass
+class FleetSection:
+    """A generated fleet (:mod:`tcbf_drake.fleet`): ``count`` vehicles in a horizontal plane at
+    ``center`` [m] (default: the centre of the bounds box, at the height of its middle).
+
+    * ``antipodal``: on the circle of ``radius`` [m], evenly spaced, each flying to the
+      opposite point (every straight nominal runs through the centre: the classic deadlock);
+    * ``grid_swap``: on a square grid of pitch ``spacing`` [m] (``⌈√count⌉`` columns), each
+      flying to its mirror image through the centre.
+    """
+
+    pattern: str = "antipodal"
+    count: int = 4
+    radius: float = 4.0
+    spacing: float = 1.0
+    center: list[float] = field(default_factory=list)
+
+
+@dataclass
 class Scenario:
     name: str = ""
     bounds: Bounds = field(default_factory=Bounds)
@@ -358,8 +390,51 @@ class Scenario:
     planner: PlannerSection = field(default_factory=PlannerSection)
     disturbances: DisturbancesSection = field(default_factory=DisturbancesSection)
     models: list[ModelSection] = field(default_factory=list)
+    fleet: Optional[FleetSection] = None
+    vehicles: list[FleetVehicle] = field(default_factory=list)
 
     # -- derived quantities ----------------------------------------------------------------
+    @property
+    def is_fleet(self) -> bool:
+        """Whether the scenario flies several vehicles (``fleet:`` or ``vehicles:``)."""
+        return self.fleet is not None or len(self.vehicles) > 0
+
+    def fleet_endpoints(self) -> tuple[np.ndarray, np.ndarray]:
+        """``(starts, goals)``, each (K, 3) [m]: the listed ``vehicles``, the generated
+        ``fleet`` (:class:`FleetSection`), or the one vehicle's ``start`` and ``goal``."""
+        if self.vehicles:
+            starts = np.array([v.start for v in self.vehicles], dtype=float).reshape(-1, 3)
+            goals = np.array([v.goal for v in self.vehicles], dtype=float).reshape(-1, 3)
+            return starts, goals
+        if self.fleet is None:
+            return (np.asarray(self.start, dtype=float).reshape(1, 3),
+                    np.asarray(self.goal, dtype=float).reshape(1, 3))  # fmt: skip
+        f, K = self.fleet, int(self.fleet.count)
+        lo, hi = np.asarray(self.bounds.lower, float), np.asarray(self.bounds.upper, float)
+        c = np.asarray(f.center, dtype=float) if len(f.center) else (lo + hi) / 2
+        if f.pattern == "antipodal":
+            th = 2.0 * np.pi * np.arange(K) / K
+            ring = np.column_stack([np.cos(th), np.sin(th), np.zeros(K)]) * f.radius
+            return c + ring, c - ring
+        n = int(np.ceil(np.sqrt(K)))  # grid_swap
+        ij = np.array([(k % n, k // n) for k in range(K)], dtype=float)
+        off = (ij - (n - 1) / 2.0) * f.spacing
+        grid = np.column_stack([off, np.zeros(K)])
+        return c + grid, c - grid
+
+    @property
+    def fleet_size(self) -> int:
+        """K, the number of vehicles (1 without a fleet)."""
+        return len(self.fleet_endpoints()[0]) if self.is_fleet else 1
+
+    def vehicle_scenario(self, k: int) -> "Scenario":
+        """The scenario of vehicle ``k`` of the fleet: this one with its ``start`` and ``goal``
+        (and the fleet kept, so that its filter knows the others)."""
+        starts, goals = self.fleet_endpoints()
+        return dataclasses.replace(
+            self, name=f"{self.name}_v{k}", start=starts[k].tolist(), goal=goals[k].tolist()
+        )
+
     @property
     def spheres(self) -> list[int]:
         """Indices of the static spheres in ``obstacles`` (what :attr:`centers` and
@@ -556,6 +631,8 @@ def validate_scenario(s: Scenario) -> Scenario:
     hi = _vec3(s.bounds.upper, "bounds.upper")
     if np.any(hi <= lo):
         raise ScenarioError(f"bounds: upper {s.bounds.upper} must exceed lower {s.bounds.lower}")
+    if s.is_fleet:
+        _validate_fleet_section(s, lo, hi)
     start, goal = _vec3(s.start, "start"), _vec3(s.goal, "goal")
     _expand_models(s)
     for i, ob in enumerate(s.obstacles):
@@ -669,6 +746,8 @@ def validate_scenario(s: Scenario) -> Scenario:
                     f"{s.obstacles[s.shape_indices[j]].shape}, at t = 0; {-d[j]:.3f} m inside "
                     "its shell of body radius + filter.margin)"
                 )
+    if s.is_fleet:
+        _validate_fleet_endpoints(s, params)
     if s.shape_indices and s.filter.formulation != "braking":
         i = s.shape_indices[0]
         raise ScenarioError(
@@ -678,6 +757,78 @@ def validate_scenario(s: Scenario) -> Scenario:
             "filter: {formulation: braking} (the default)"
         )
     return s
+
+
+def _validate_fleet_section(s: Scenario, lo, hi) -> None:
+    """The fleet's own fields; then ``start``/``goal`` become vehicle 0's (a fleet scenario
+    may leave them out: it is also vehicle 0's single-vehicle scenario)."""
+    if s.fleet is not None and s.vehicles:
+        raise ScenarioError("fleet / vehicles: give one of them, not both")
+    if s.fleet is not None:
+        f = s.fleet
+        if f.pattern not in FLEET_PATTERNS:
+            raise ScenarioError(
+                f"fleet.pattern: unknown pattern {show(f.pattern)}; valid names are "
+                f"{list(FLEET_PATTERNS)}"
+            )
+        if (
+            isinstance(f.count, bool)
+            or not isinstance(f.count, int)
+            or not 1 <= f.count <= MAX_FLEET
+        ):
+            raise ScenarioError(
+                f"fleet.count: must be an integer in [1, {MAX_FLEET}], got {show(f.count)}"
+            )
+        _finite_in(f.radius, "fleet.radius", 0.0, MAX_COORDINATE_M, unit=" m")
+        _finite_in(f.spacing, "fleet.spacing", 0.0, MAX_COORDINATE_M, unit=" m")
+        if len(f.center):
+            _vec3(f.center, "fleet.center")
+    else:
+        if len(s.vehicles) > MAX_FLEET:
+            raise ScenarioError(f"vehicles: at most {MAX_FLEET} vehicles, got {len(s.vehicles)}")
+        for k, v in enumerate(s.vehicles):
+            _vec3(v.start, f"vehicles[{k}].start")
+            _vec3(v.goal, f"vehicles[{k}].goal")
+    starts, goals = s.fleet_endpoints()
+    for k in range(len(starts)):
+        for label, p in (("start", starts[k]), ("goal", goals[k])):
+            if np.any(p < lo) or np.any(p > hi):
+                raise ScenarioError(
+                    f"vehicle {k} {label}: {np.round(p, 6).tolist()} is outside the bounds "
+                    f"[{lo.tolist()}, {hi.tolist()}]"
+                )
+    s.start, s.goal = starts[0].tolist(), goals[0].tolist()
+
+
+def _validate_fleet_endpoints(s: Scenario, params) -> None:
+    """Every vehicle's start and goal as a single vehicle's (obstacles, ground, box faces),
+    and no two starts or goals closer than the pair separation ``2 r_B + filter.margin``."""
+    if s.fleet_size > 1 and s.filter.formulation != "braking":
+        raise ScenarioError(
+            f"filter.formulation: a fleet is flown by the braking formulation only (its pair "
+            f"rows keep the vehicles apart), got {s.filter.formulation!r}"
+        )
+    starts, goals = s.fleet_endpoints()
+    for k in range(1, len(starts)):
+        try:
+            validate_scenario(dataclasses.replace(
+                s, fleet=None, vehicles=[], start=starts[k].tolist(), goal=goals[k].tolist()
+            ))  # fmt: skip
+        except ScenarioError as e:
+            raise ScenarioError(f"vehicle {k}: {e}") from None
+    sep = 2.0 * params.body_radius + s.filter.margin
+    for label, P in (("start", starts), ("goal", goals)):
+        if len(P) < 2:
+            continue
+        d = np.linalg.norm(P[:, None, :] - P[None, :, :], axis=2)
+        d[np.diag_indices(len(P))] = np.inf
+        i, j = np.unravel_index(int(np.argmin(d)), d.shape)
+        if d[i, j] < sep:
+            raise ScenarioError(
+                f"vehicles {min(i, j)} and {max(i, j)}: their {label}s are {d[i, j]:.3f} m "
+                f"apart, closer than the pair separation {sep:.3f} m (2 body radii + "
+                "filter.margin); spread them out"
+            )
 
 
 #: The fields each shape reads (the others must keep their defaults: a typo is an error).
@@ -799,7 +950,8 @@ def _validate_braking(s: Scenario, params) -> None:
     for name, hi in (("a_brake", 100.0), ("k_brake", 1e3), ("epsilon", 100.0), ("k_R", 1e6),
                      ("k_Omega", 1e4), ("t_in", 10.0), ("t_out", 10.0), ("intent_horizon", 1.0),
                      ("rate_envelope", 1e3), ("k_envelope", 1e4), ("circulation", 1e3),
-                     ("speed_smoothing", 10.0), ("reaction_time", 1.0)):
+                     ("speed_smoothing", 10.0), ("reaction_time", 1.0),
+                     ("pair_slide_speed", 100.0), ("fleet_speed_limit", 1e3)):
         # fmt: on
         _finite_in(getattr(g, name), f"filter.braking.{name}", 0.0, hi, lo_open=False)
     if not 0.0 < g.thrust_floor < 1.0:
@@ -944,11 +1096,15 @@ def load_scenario(path) -> Scenario:
     if not str(path).strip():
         raise ScenarioError("scenario: expected a path or a shipped name, got an empty string")
     p = Path(resolve_uri(str(path)))
-    if not p.is_file() and (scenarios_dir() / f"{path}.yaml").is_file():
-        p = scenarios_dir() / f"{path}.yaml"
+    for folder in (scenarios_dir(), fleets_dir()):
+        if not p.is_file() and (folder / f"{path}.yaml").is_file():
+            p = folder / f"{path}.yaml"
     if not p.is_file():
         shipped = sorted(q.stem for q in scenarios_dir().glob("*.yaml"))
-        raise ScenarioError(f"scenario file not found: {path}; shipped scenarios are {shipped}")
+        fleets = sorted(q.stem for q in fleets_dir().glob("*.yaml"))
+        raise ScenarioError(
+            f"scenario file not found: {path}; shipped scenarios are {shipped}, fleets {fleets}"
+        )
     _check_yaml_text(p)
     try:
         raw = yaml_load(filename=str(p))
@@ -956,7 +1112,8 @@ def load_scenario(path) -> Scenario:
         raise ScenarioError(f"{p}: malformed YAML: {cut(' '.join(str(e).split()))}") from None
     if not isinstance(raw, dict):
         raise ScenarioError(f"{p}: expected a mapping at the top level, got {type(raw).__name__}")
-    missing = [k for k in REQUIRED if k not in raw]
+    fleet = "fleet" in raw or "vehicles" in raw  # a fleet's start and goal are its vehicles'
+    missing = [k for k in REQUIRED if k not in raw and not (fleet and k in ("start", "goal"))]
     if missing:
         raise ScenarioError(f"{p}: missing required field(s) {missing}")
     try:

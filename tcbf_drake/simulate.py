@@ -236,6 +236,12 @@ def fly(
         simulator_config, progress: as :func:`simulate`.
         reuse: fly a diagram built for an equal flight before (above).
     """
+    if scenario.is_fleet:
+        raise ValueError(
+            f"fly: {scenario.name!r} is a fleet of {scenario.fleet_size} vehicles; fly it with "
+            "tcbf_drake.fleet.fly_fleet (or one vehicle: fly(scenario.vehicle_scenario(k)) "
+            "with the fleet removed)"
+        )
     key = _reuse_key(scenario, controller, use_filter, plan, meshcat) if reuse else None
     nav = None if key is None else _REUSED.get(key)
     if nav is not None:

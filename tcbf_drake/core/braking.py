@@ -272,3 +272,116 @@ def bounds_half_spaces(lower, upper, inflation: float, keep_inside: bool = False
             normals.append(-e)
             offsets.append(-(hi[axis] - inflation))
     return np.array(normals), np.array(offsets)
+
+
+class ReciprocalPairs:
+    """The braking barrier (B1) between one vehicle and each of ``count`` others, each pair's
+    condition shared half and half between its two vehicles (reciprocal, as Wang, Ames and
+    Egerstedt 2017 split theirs): the Σ1 half of a fleet's inter-vehicle safety.
+
+    **Barrier.** For vehicles ``i`` (this one, at ``(p, v)``) and ``j`` (at ``(p_j, v_j)``), with
+    ``d = p − p_j``, ``n = d/‖d‖``, ``s = ‖d‖ − ρ`` (``ρ`` [m] the separation kept between the
+    centres: both bodies and the margin), the relative approach speed ``u = −n·(v − v_j)`` and
+    ``Q, D`` of (B1) at the *pair's* budget ``a_p = 2 a_b`` (both vehicles brake, each at
+    ``a_b``): ``b_ij = s − τ_r Q − Q²/(2 a_p)``, symmetric in ``i, j``. Along ``v̇ = a``,
+    ``v̇_j = a_j`` (B2 with the relative acceleration, ``κ = (‖v_r‖² − (n·v_r)²)/‖d‖``):
+
+        ḃ_ij = −u + (G/a_p)(n·(a − a_j) + κ),    G = a_p D'(u) = (Q + a_p τ_r) Q'.       (R1)
+
+    **The split.** ``ḃ_ij ≥ −k b_ij`` is ``G n·(a − a_j) ≥ −a_p (k b_ij − u) − G κ``. Vehicle ``i``
+    takes half of the right-hand side on its own acceleration, and ``j`` the other half on its
+    own (its normal is ``−n``, its row the same):
+
+        A = G nᵀ,    b = ½ (−a_p (k b_ij − u) − G κ) + G ε.                               (R2)
+
+    If both rows hold, their sum is the pair's CBF condition (tightened by ``ε`` on each side),
+    whatever the two vehicles do otherwise; each vehicle solves its own QP. Each row is met by
+    the vehicle's own braking ``a = (a_b + ε) n`` on ``{b_ij ≥ 0}``: there the right-hand side
+    is at most ``a_b u + G ε ≤ (a_b + ε) G`` (``G ≥ u``, as in (B3)), so a pair row asks no more
+    of the input set than an obstacle row does. *Not guaranteed*: that the other vehicle meets
+    its half (a vehicle without this filter is a moving obstacle, not a partner), nor that a
+    vehicle's rows hold together (its slack stage reports such ticks).
+
+    Args:
+        count: the number of other vehicles (rows).
+        separation: ``ρ`` [m] > 0.
+        a_brake, k, epsilon, sigma, reaction: as :class:`BrakingBarrier` (``a_brake`` is one
+            vehicle's budget; the pair's is twice it).
+    """
+
+    def __init__(self, count, separation, *, a_brake, k, epsilon=0.0, sigma=0.2, reaction=0.0):
+        if not (isinstance(count, int | np.integer) and count >= 0):
+            raise ValueError(f"ReciprocalPairs: count must be an integer >= 0, got {count!r}")
+        for name, value in (
+            ("separation", separation), ("a_brake", a_brake), ("k", k), ("sigma", sigma)
+        ):  # fmt: skip
+            if not (np.isfinite(value) and value > 0):
+                raise ValueError(f"ReciprocalPairs: {name} must be finite and > 0, got {value}")
+        for name, value in (("epsilon", epsilon), ("reaction", reaction)):
+            if not (np.isfinite(value) and value >= 0):
+                raise ValueError(f"ReciprocalPairs: {name} must be finite and >= 0, got {value}")
+        self.count = int(count)
+        self.separation = float(separation)
+        self.a_brake, self.k, self.epsilon = float(a_brake), float(k), float(epsilon)
+        self.sigma, self.reaction = float(sigma), float(reaction)
+        self.a_pair = 2.0 * self.a_brake
+
+    def geometry(self, p, v, P, V):
+        """``(s, n, u, κ)`` per other vehicle (positions ``P``, velocities ``V``: (count, 3)):
+        the signed distance to the separation [m], the unit normal from the other toward this
+        one, the relative approach speed [m/s] and the curvature term [m/s²] of (R1)."""
+        d = np.asarray(p, dtype=float) - np.asarray(P, dtype=float).reshape(-1, 3)
+        vr = np.asarray(v, dtype=float) - np.asarray(V, dtype=float).reshape(-1, 3)
+        nd = np.sqrt(np.einsum("ij,ij->i", d, d))
+        safe = np.where(nd > 0.0, nd, 1.0)  # coincident: any normal (the pair has collided)
+        n = d / safe[:, None]
+        n[nd == 0.0] = (1.0, 0.0, 0.0)
+        vn = np.einsum("ij,ij->i", n, vr)
+        kappa = np.maximum(0.0, np.einsum("ij,ij->i", vr, vr) - vn * vn) / safe
+        return nd - self.separation, n, -vn, kappa
+
+    def _smooth(self, u):
+        """``(D, G)`` of (R1) at the pair's budget ``a_p``."""
+        r = np.sqrt(u * u + self.sigma**2)
+        Q = 0.5 * (u + r)
+        a = self.a_pair
+        return self.reaction * Q + Q * Q / (2.0 * a), (Q + a * self.reaction) * Q / r
+
+    def value(self, p, v, P, V):
+        """``b_ij`` [m] per other vehicle."""
+        s, _, u, _ = self.geometry(p, v, P, V)
+        return s - self._smooth(u)[0]
+
+    def rows(self, p, v, P, V):
+        """``(A, b, b_ij)`` of (R2): this vehicle's half of each pair's condition, on its
+        acceleration ``a`` [m/s²] (``A a ≥ b``)."""
+        s, n, u, kappa = self.geometry(p, v, P, V)
+        D, G = self._smooth(u)
+        b1 = s - D
+        A = G[:, None] * n
+        b = 0.5 * (-self.a_pair * (self.k * b1 - u) - G * kappa) + G * self.epsilon
+        return A, b, b1
+
+    def time_derivative(self, p, v, a, P, V, A_other):
+        """``ḃ_ij`` (R1) along ``v̇ = a``, ``v̇_j = A_other[j]`` [m/s] (the reference the rows
+        are tested against)."""
+        _, n, u, kappa = self.geometry(p, v, P, V)
+        _, G = self._smooth(u)
+        rel = np.asarray(a, dtype=float) - np.asarray(A_other, dtype=float).reshape(-1, 3)
+        return -u + (G / self.a_pair) * (np.einsum("ij,ij->i", n, rel) + kappa)
+
+
+def speed_limit_rows(v, limit, *, a_brake, k, epsilon=0.0):
+    """``(A (1, 3), b (1,), b1 (1,))``: the speed limit ``‖v‖ ≤ limit`` [m/s] as a CBF row of
+    Σ1 on ``a`` (a fleet's vehicles keep one: :class:`ReciprocalPairs`).
+
+    ``b_v = (limit² − ‖v‖²)/(2 a_b)`` [m] (the distance braking at ``a_b`` takes from
+    ``limit`` down to ``‖v‖``, so that it reads in the units of the other rows),
+    ``ḃ_v = −v·a/a_b``; the condition ``ḃ_v ≥ −k b_v`` times ``a_b``, tightened by ``ε``:
+    ``−vᵀ a ≥ −a_b k b_v + ε ‖v‖``. Met by braking along the velocity,
+    ``a = −(a_b + ε) v/‖v‖``, on ``{b_v ≥ 0}``: a valid CBF under the same ball as (B3)."""
+    v = np.asarray(v, dtype=float)
+    b1 = (limit * limit - float(v @ v)) / (2.0 * a_brake)
+    A = -v.reshape(1, 3)
+    b = np.array([-a_brake * k * b1 + epsilon * float(np.sqrt(v @ v))])
+    return A, b, np.array([b1])

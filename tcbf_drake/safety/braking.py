@@ -100,7 +100,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from tcbf_drake.core.braking import BrakingBarrier
+from tcbf_drake.core.braking import BrakingBarrier, speed_limit_rows
 from tcbf_drake.quadrotor.params import mixer_matrix
 from tcbf_drake.safety import braking_tick, ldp  # noqa: F401 (registers its warm-up)
 from tcbf_drake.safety.braking_tick import NO_GRID
@@ -191,6 +191,15 @@ class BrakingGains:
         broad_phase_rows: with at least this many rows the compiled tick computes only the
             rows that can matter (:mod:`tcbf_drake.core.broad_phase`; the others report a
             lower bound of their ``b1``); 0: never.
+        pair_slide_speed: [m/s] the roundabout speed of a fleet's deadlock breaking on the
+            pair rows (``slide`` of :func:`~tcbf_drake.safety.formulations.circulation_push`;
+            0: the obstacles' push).
+        fleet_speed_limit: [m/s] the speed a fleet's vehicle keeps below (a CBF row,
+            :func:`~tcbf_drake.core.braking.speed_limit_rows`; 0: none; a single vehicle has
+            none). Measured (16 vehicles swapping across a circle, docs/fleets.md): without it
+            the SE(3) nominals, far behind their references after the roundabout, sprinted
+            out at 5 m/s, the owned attitude loop lagged by 10–13 m/s² and two vehicles'
+            bodies touched (4 mm); with 2.5 m/s none did, and all 16 arrived.
     """
 
     a_brake: float = 3.0
@@ -216,6 +225,8 @@ class BrakingGains:
     disturbance_tau: float = 0.1
     disturbance_cap: float = 19.62
     broad_phase_rows: int = 64
+    pair_slide_speed: float = 0.5
+    fleet_speed_limit: float = 2.5
 
     def validate(self) -> None:
         for name in (
@@ -244,6 +255,8 @@ class BrakingGains:
             "disturbance_tau",
             "disturbance_cap",
             "reaction_time",
+            "pair_slide_speed",
+            "fleet_speed_limit",
         ):
             value = getattr(self, name)
             if not (isinstance(value, int | float) and math.isfinite(value) and value >= 0):
@@ -268,6 +281,16 @@ class BrakingFormulation:
             barrier's; the others are read here).
         thrust_set: :class:`ThrustVectorSet` (the QP's input set on ``a``; default: the
             :func:`braking_thrust_set` of ``gains``).
+        pairs: :class:`~tcbf_drake.core.braking.ReciprocalPairs` of a fleet of
+            ``pairs.count + 1`` vehicles (or ``None``): the filter's ``state`` input is then
+            this vehicle's 18 states followed by every vehicle's position and velocity (6 each,
+            in fleet order, this one's included: :class:`tcbf_drake.fleet.FleetPositions`),
+            and the rows end with one pair row (R2) per other vehicle. The tick then runs the
+            general (Python) path: the compiled whole tick has no pair rows.
+        fleet_index: this vehicle's place in the fleet (its own entry is skipped).
+
+    With pairs and ``gains.fleet_speed_limit`` > 0, the rows end with the speed limit
+    (:func:`~tcbf_drake.core.braking.speed_limit_rows`) after the pair rows.
 
     Raises:
         ValueError: the thrust-vector set does not contain the ball ``‖a‖ ≤ a_b + ε`` (a row
@@ -280,7 +303,17 @@ class BrakingFormulation:
     #: (3), body axis (3) and realised thrust (1; 0: no previous tick), its estimate d̂ (3))
     memory_size = 17
 
-    def __init__(self, barrier: BrakingBarrier, params, *, period, gains=None, thrust_set=None):
+    def __init__(
+        self,
+        barrier: BrakingBarrier,
+        params,
+        *,
+        period,
+        gains=None,
+        thrust_set=None,
+        pairs=None,
+        fleet_index: int = 0,
+    ):
         self.gains = gains or BrakingGains()
         self.gains.validate()
         if not (np.isfinite(period) and period > 0):
@@ -301,8 +334,19 @@ class BrakingFormulation:
                 f"(tilt {self.thrust_set.max_tilt_deg}°, floor {self.thrust_set.floor_fraction} g)"
                 "; lower them or widen the set"
             )
-        self.num_x2, self.num_u2, self.num_decision = 18, 4, 3
-        self.num_rows = barrier.num_rows
+        self.pairs = pairs if pairs is not None and pairs.count else None
+        others = 0 if self.pairs is None else self.pairs.count
+        if not (isinstance(fleet_index, int | np.integer) and 0 <= fleet_index <= others):
+            raise ValueError(
+                f"BrakingFormulation: fleet_index must be an integer in [0, {others}], got "
+                f"{fleet_index!r}"
+            )
+        self.fleet_index = int(fleet_index)
+        fleet = 0 if self.pairs is None else others + 1
+        self.num_x2, self.num_u2, self.num_decision = 18 + 6 * fleet, 4, 3
+        # a fleet's vehicles keep a speed limit too (speed_limit_rows): the last row
+        self.speed_limit = float(self.gains.fleet_speed_limit) if others else 0.0
+        self.num_rows = barrier.num_rows + others + (1 if self.speed_limit else 0)
         self.initial_memory = np.zeros(self.memory_size)
         m, g = params.mass, params.gravity
         self._m, self._g = m, g
@@ -344,7 +388,19 @@ class BrakingFormulation:
             t = self._now
         else:
             self._now = float(t)
-        return self.barrier.rows(x2[0:3], x2[3:6], t=t)
+        A, b, b1 = self.barrier.rows(x2[0:3], x2[3:6], t=t)
+        if self.pairs is None:
+            return A, b, b1
+        fleet = np.asarray(x2[18:], dtype=float).reshape(-1, 6)
+        others = np.delete(fleet, self.fleet_index, axis=0)
+        Ap, bp, b1p = self.pairs.rows(x2[0:3], x2[3:6], others[:, 0:3], others[:, 3:6])
+        if self.speed_limit:
+            bar = self.barrier
+            Av, bv, b1v = speed_limit_rows(
+                x2[3:6], self.speed_limit, a_brake=bar.a_brake, k=bar.k, epsilon=bar.epsilon
+            )
+            Ap, bp, b1p = np.vstack([Ap, Av]), np.concatenate([bp, bv]), np.concatenate([b1p, b1v])
+        return np.vstack([A, Ap]), np.concatenate([b, bp]), np.concatenate([b1, b1p])
 
     def nominal(self, x2, u_nom, a_nom=None):
         """The hint ``a_nom`` if given (finite), else the intent read off ``u_nom``."""
@@ -394,7 +450,14 @@ class BrakingFormulation:
         kappa = self.gains.circulation
         if not kappa:
             return a_nom
-        return push_on_violated_rows(a_nom, x2[3:6], A, b, 1.0, kappa)
+        if self.pairs is None:
+            return push_on_violated_rows(a_nom, x2[3:6], A, b, 1.0, kappa)
+        n = self.barrier.num_rows  # the obstacles' push, then the pairs' roundabout
+        m = n + self.pairs.count  # (not on the speed limit's row, the last)
+        a = push_on_violated_rows(a_nom, x2[3:6], A[:n], b[:n], 1.0, kappa)
+        slide = self.gains.pair_slide_speed
+        pair = push_on_violated_rows(a_nom, x2[3:6], A[n:m], b[n:m], 1.0, kappa, slide)
+        return a + pair - a_nom
 
     def error_of(self, x2, u2, a, d_hat=None) -> float:
         """``‖e_a‖ = ‖(f/m) R e3 − g e3 + d̂ − a‖`` [m/s²] (``d̂``: the compensated estimate,
@@ -459,7 +522,9 @@ class BrakingFormulation:
 
     def kernel_tick_data(self):
         """``("braking", data)`` for :func:`tcbf_drake.safety.braking_tick.braking_tick` (the
-        filter's compiled whole tick)."""
+        filter's compiled whole tick); ``None`` with pair rows (the general path)."""
+        if self.pairs is not None:
+            return None
         bar, gn = self.barrier, self.gains
         return "braking", {
             "rows": (

@@ -183,17 +183,34 @@ class ThrustVectorSet:
         return G, h - gravity * G[:, 2], pts[hull.vertices] - gravity * e3
 
 
-def circulation_push(a_nom, v, k_b1, kappa, normals, corrections):
+def circulation_push(a_nom, v, k_b1, kappa, normals, corrections, slide=0.0):
     """The deadlock-breaking push (:class:`AccelerationFormulation`): for each obstacle row
     with outward unit normal ``n_i`` and correction ``c_i > 0`` [m/s²] that ``a_nom`` needs,
     ``κ c_i max(0, 1 − ‖τ_i‖/(κ c_i)) (e3 × n_i)`` with the tangential drive
-    ``τ_i = (I − n_i n_iᵀ)(a_nom + k_b1 v)``; returns the sum [m/s²] (3,)."""
+    ``τ_i = (I − n_i n_iᵀ)(a_nom + k_b1 v)``; returns the sum [m/s²] (3,).
+
+    With ``slide`` [m/s] > 0 (a fleet's pair rows, :mod:`tcbf_drake.fleet`) the push along
+    ``t̂_i = e3 × n_i/‖e3 × n_i‖`` is ``max(0, min(κ c_i, k_b1 slide) − τ_i·t̂_i)`` instead: it
+    cancels a drive that opposes the circulation (the nominal's pull back to its straight
+    line, which otherwise balances the push and stops a ring of vehicles at rest around the
+    point they all aim at), so that along ``t̂_i`` the vehicle obeys
+    ``v̇ ≈ k_b1 (slide − v)`` while the row is violated (a roundabout at ``slide``)."""
     push = np.zeros(3)
     if not kappa:
         return push
     drive = np.asarray(a_nom, dtype=float) + k_b1 * np.asarray(v, dtype=float)
     for n, c in zip(normals, corrections, strict=True):
         tau = drive - (n @ drive) * n
+        if slide > 0.0:
+            cn = math.hypot(n[0], n[1])
+            if cn == 0.0:
+                continue
+            t0, t1 = -n[1] / cn, n[0] / cn
+            k = min(kappa * c, k_b1 * slide) - (tau[0] * t0 + tau[1] * t1)
+            if k > 0.0:
+                push[0] += k * t0
+                push[1] += k * t1
+            continue
         k = kappa * c - math.sqrt(tau @ tau)
         if k > 0.0:  # e3 × n_i, scaled
             push[0] -= k * n[1]
@@ -201,9 +218,9 @@ def circulation_push(a_nom, v, k_b1, kappa, normals, corrections):
     return push
 
 
-def push_on_violated_rows(a_nom, v, A, b, k_b1, kappa):
-    """``a_nom`` plus :func:`circulation_push` over the rows ``A a ≥ b`` that ``a_nom``
-    violates, with their unit normals ``A_i/‖A_i‖`` and corrections
+def push_on_violated_rows(a_nom, v, A, b, k_b1, kappa, slide=0.0):
+    """``a_nom`` plus :func:`circulation_push` (with ``slide``) over the rows ``A a ≥ b`` that
+    ``a_nom`` violates, with their unit normals ``A_i/‖A_i‖`` and corrections
     ``(b_i − A_i a_nom)/‖A_i‖`` (rows with ``A_i = 0`` are skipped)."""
     bad = np.flatnonzero(A @ a_nom < b)
     norms = np.sqrt(np.einsum("ij,ij->i", A[bad], A[bad]))
@@ -213,7 +230,7 @@ def push_on_violated_rows(a_nom, v, A, b, k_b1, kappa):
         return a_nom
     normals = A[bad] / norms[:, None]
     corrections = (b[bad] - A[bad] @ a_nom) / norms
-    return a_nom + circulation_push(a_nom, v, k_b1, kappa, normals, corrections)
+    return a_nom + circulation_push(a_nom, v, k_b1, kappa, normals, corrections, slide)
 
 
 def _e_R(cols, w, cp, sp):

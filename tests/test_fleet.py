@@ -1,0 +1,223 @@
+"""Fleets (tcbf_drake.fleet): the reciprocal pair barrier against finite differences and its
+split identity, the fleet scenarios' validation, K = 1 against the single-vehicle flight, and
+fleets flown through each other and through a pillar."""
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from tcbf_drake.core.braking import ReciprocalPairs, speed_limit_rows
+from tcbf_drake.fleet import MakeFleetDiagram, fly_fleet, simulate_fleet
+from tcbf_drake.scenario import (
+    FleetSection,
+    FleetVehicle,
+    ScenarioError,
+    load_scenario,
+    validate_scenario,
+)
+from tcbf_drake.simulate import fly
+
+PAIRS = dict(a_brake=3.0, k=2.0, sigma=0.2, reaction=0.1)
+
+
+def _states(rng, n):
+    """Random pair states: positions 0.7–3 m apart, velocities up to 2 m/s each."""
+    out = []
+    while len(out) < n:
+        p, pj = rng.uniform(-2, 2, 3), rng.uniform(-2, 2, 3)
+        if 0.7 < np.linalg.norm(p - pj) < 3.0:
+            out.append((p, rng.uniform(-2, 2, 3), pj, rng.uniform(-2, 2, 3)))
+    return out
+
+
+def test_pair_barrier_is_symmetric_and_its_derivative_matches_finite_differences():
+    pairs = ReciprocalPairs(1, 0.6, **PAIRS)
+    rng = np.random.default_rng(0)
+    for p, v, pj, vj in _states(rng, 50):
+        a, aj = rng.uniform(-3, 3, 3), rng.uniform(-3, 3, 3)
+        b = pairs.value(p, v, pj[None], vj[None])[0]
+        assert b == pytest.approx(pairs.value(pj, vj, p[None], v[None])[0], abs=1e-12)
+        h = 1e-6
+
+        def at(s, p=p, v=v, a=a, pj=pj, vj=vj, aj=aj):
+            return pairs.value(
+                p + s * v + 0.5 * s * s * a, v + s * a,
+                (pj + s * vj + 0.5 * s * s * aj)[None], (vj + s * aj)[None],
+            )[0]  # fmt: skip
+
+        fd = (at(h) - at(-h)) / (2 * h)
+        assert pairs.time_derivative(p, v, a, pj[None], vj[None], aj[None])[0] == pytest.approx(
+            fd, rel=1e-5, abs=1e-6
+        )
+
+
+def test_the_two_halves_add_up_to_the_pair_condition():
+    """Each vehicle meeting its row with equality gives ḃ = −k b (ε = 0): the split is
+    exactly half and half (a full-responsibility row would not add up)."""
+    pairs = ReciprocalPairs(1, 0.6, **PAIRS)
+    rng = np.random.default_rng(1)
+    for p, v, pj, vj in _states(rng, 50):
+        Ai, bi, b1 = pairs.rows(p, v, pj[None], vj[None])
+        Aj, bj, _ = pairs.rows(pj, vj, p[None], v[None])
+        # the least-norm accelerations meeting each row with equality
+        ai = Ai[0] * bi[0] / (Ai[0] @ Ai[0])
+        aj = Aj[0] * bj[0] / (Aj[0] @ Aj[0])
+        bdot = pairs.time_derivative(p, v, ai, pj[None], vj[None], aj[None])[0]
+        assert bdot == pytest.approx(-PAIRS["k"] * b1[0], rel=1e-9, abs=1e-9)
+
+
+def test_each_row_is_met_by_the_vehicles_own_braking_on_the_safe_set():
+    eps = 1.0
+    pairs = ReciprocalPairs(1, 0.6, epsilon=eps, **PAIRS)
+    rng = np.random.default_rng(2)
+    met = 0
+    for p, v, pj, vj in _states(rng, 400):
+        A, b, b1 = pairs.rows(p, v, pj[None], vj[None])
+        if b1[0] < 0:
+            continue
+        n = (p - pj) / np.linalg.norm(p - pj)
+        assert A[0] @ ((PAIRS["a_brake"] + eps) * n) >= b[0] - 1e-9
+        met += 1
+    assert met > 50
+
+
+def test_the_speed_limit_row_is_a_cbf_met_by_braking_along_the_velocity():
+    rng = np.random.default_rng(3)
+    for _ in range(100):
+        v, a = rng.uniform(-3, 3, 3), rng.uniform(-5, 5, 3)
+        A, b, b1 = speed_limit_rows(v, 2.5, a_brake=3.0, k=2.0, epsilon=1.0)
+        assert b1[0] == pytest.approx((2.5**2 - v @ v) / 6.0)
+        h = 1e-6  # ḃ_v along v̇ = a, by central differences, against the row's coefficient
+        fd = (
+            speed_limit_rows(v + h * a, 2.5, a_brake=3.0, k=2.0)[2][0]
+            - speed_limit_rows(v - h * a, 2.5, a_brake=3.0, k=2.0)[2][0]
+        ) / (2 * h)
+        assert 3.0 * fd == pytest.approx(A[0] @ a, rel=1e-6, abs=1e-6)
+        if b1[0] >= 0 and v @ v > 0:
+            assert A[0] @ (-4.0 * v / np.linalg.norm(v)) >= b[0] - 1e-9
+
+
+def test_pairs_reject_bad_arguments():
+    with pytest.raises(ValueError, match="separation"):
+        ReciprocalPairs(1, 0.0, **PAIRS)
+    with pytest.raises(ValueError, match="count"):
+        ReciprocalPairs(-1, 0.6, **PAIRS)
+
+
+def _fleet(K=4, **kw):
+    s = load_scenario("head_on")
+    s = dataclasses.replace(s, obstacles=[], duration=kw.pop("duration", 12.0))
+    s.bounds.lower, s.bounds.upper = [0.0, 0.0, 0.0], [12.0, 12.0, 4.0]
+    s.fleet = FleetSection(count=K, radius=kw.pop("radius", 4.0), center=[6.0, 6.0, 2.0], **kw)
+    return validate_scenario(s)
+
+
+def test_generated_fleets_and_their_endpoints():
+    s = _fleet(4)
+    starts, goals = s.fleet_endpoints()
+    assert s.fleet_size == 4 and starts.shape == (4, 3)
+    np.testing.assert_allclose(starts + goals - [12.0, 12.0, 4.0], 0.0, atol=1e-12)
+    np.testing.assert_allclose(np.linalg.norm(starts - [6, 6, 2], axis=1), 4.0)
+    assert s.start == starts[0].tolist() and s.vehicle_scenario(2).start == starts[2].tolist()
+    g = _fleet(5, pattern="grid_swap", spacing=1.0)
+    starts, goals = g.fleet_endpoints()
+    assert len(starts) == 5
+    np.testing.assert_allclose(starts + goals - [12.0, 12.0, 4.0], 0.0, atol=1e-12)
+
+
+@pytest.mark.parametrize(
+    ("change", "message"),
+    [
+        (dict(pattern="spiral"), "fleet.pattern"),
+        (dict(count=0), "fleet.count"),
+        (dict(count=300), "fleet.count"),
+        (dict(radius=-1.0), "fleet.radius"),
+        (dict(radius=20.0), "outside the bounds"),
+        (dict(count=64, radius=2.0), "pair separation"),
+    ],
+)
+def test_bad_fleets_are_refused_naming_the_field(change, message):
+    with pytest.raises(ScenarioError, match=message):
+        _fleet(change.pop("count", 4), **change)
+
+
+def test_a_fleet_needs_the_braking_formulation_and_one_of_fleet_or_vehicles():
+    s = _fleet(4)
+    s.filter.formulation = "acceleration"
+    with pytest.raises(ScenarioError, match="braking formulation only"):
+        validate_scenario(s)
+    s = _fleet(4)
+    s.vehicles = [FleetVehicle(start=[1, 1, 1], goal=[2, 2, 1])]
+    with pytest.raises(ScenarioError, match="not both"):
+        validate_scenario(s)
+
+
+def test_a_listed_vehicle_inside_an_obstacle_is_named():
+    s = load_scenario("crossing_4")
+    s.vehicles[2].start = [6.0, 6.0, 1.5]  # inside the pillar
+    with pytest.raises(ScenarioError, match="vehicle 2: start"):
+        validate_scenario(s)
+
+
+def test_fly_refuses_a_fleet_and_the_fleet_diagram_refuses_one_controller_for_all():
+    s = _fleet(4)
+    with pytest.raises(ValueError, match="fly_fleet"):
+        fly(s)
+    from tcbf_drake.nominal.se3 import SE3Controller
+
+    with pytest.raises(TypeError, match="one controller per vehicle"):
+        MakeFleetDiagram(s, controller=SE3Controller(s.vehicle_params()))
+
+
+def test_each_filter_sees_the_fleet_and_skips_itself():
+    fd = MakeFleetDiagram(_fleet(3))
+    for k, nav in enumerate(fd.vehicles):
+        form = nav.filter.formulation
+        assert form.fleet_index == k and form.num_x2 == 18 + 6 * 3
+        assert form.num_rows == form.barrier.num_rows + 2 + 1  # the pairs, the speed limit
+        assert nav.diagram.HasInputPort("fleet")
+        x2 = np.zeros(form.num_x2)
+        x2[:18] = nav.initial_state()
+        x2[18:] = np.concatenate([np.r_[v.initial_state()[0:3], 0, 0, 0] for v in fd.vehicles])
+        A, b, b1 = form.rows(x2, t=0.0)
+        starts = np.array([v.scenario.start for v in fd.vehicles])
+        others = np.delete(starts, k, axis=0)
+        np.testing.assert_allclose(
+            b1[form.barrier.num_rows : -1],
+            np.linalg.norm(others - starts[k], axis=1) - 0.6 - 0.1 * 0.2 / 2 - 0.2**2 / 48,
+            atol=1e-3,
+        )
+
+
+@pytest.mark.slow
+def test_a_fleet_of_one_is_the_single_vehicle_flight():
+    s = load_scenario("head_on")
+    single = fly(s, duration=2.0, reuse=False)
+    fd = MakeFleetDiagram(s)
+    fleet = simulate_fleet(fd, 2.0)
+    np.testing.assert_array_equal(fleet.vehicles[0].logs.state, single.logs.state)
+    np.testing.assert_array_equal(fleet.vehicles[0].logs.u_applied, single.logs.u_applied)
+
+
+@pytest.mark.slow
+def test_a_crossing_fleet_is_safe_and_arrives_where_the_nominal_collides():
+    s = load_scenario("crossing_4")
+    nominal = fly_fleet(s, use_filter=False)
+    assert nominal.metrics.vehicle_collisions > 0 and nominal.metrics.obstacle_collisions > 0
+    filtered = fly_fleet(s)
+    m = filtered.metrics
+    assert m.safe and m.vehicle_collisions == 0 and m.obstacle_collisions == 0
+    assert m.min_pair_clearance_inflated >= -1e-3
+    assert m.qp_failures == 0 and m.slack_ticks == 0
+    assert m.goals_reached == 4
+
+
+@pytest.mark.slow
+def test_an_antipodal_swap_passes_the_centre():
+    """Four vehicles aimed at one point: without the pairs' roundabout they stop in a ring
+    around it (measured); with it every one arrives."""
+    m = fly_fleet(_fleet(4)).metrics
+    assert m.vehicle_collisions == 0 and m.unsafe == 0
+    assert m.min_pair_clearance_inflated >= -1e-3
+    assert m.goals_reached == 4 and m.qp_failures == 0
