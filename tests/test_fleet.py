@@ -221,3 +221,22 @@ def test_an_antipodal_swap_passes_the_centre():
     assert m.vehicle_collisions == 0 and m.unsafe == 0
     assert m.min_pair_clearance_inflated >= -1e-3
     assert m.goals_reached == 4 and m.qp_failures == 0
+
+
+def test_the_roundabout_push_cancels_the_opposing_drive_once_for_all_rows():
+    """Three violated pair rows with nearby normals and a nominal that pulls against the
+    circulation: the target's speed-up along the circulation is min(κ c_max, k_b1 slide),
+    not three times the cancelled drive."""
+    from tcbf_drake.safety.formulations import circulation_push
+
+    normals = np.array([[-1.0, 0.0, 0.0], [-0.9, 0.3, 0.0], [-0.9, -0.3, 0.0]])
+    normals /= np.linalg.norm(normals, axis=1)[:, None]
+    corrections = np.array([4.0, 3.0, 3.0])
+    a_nom = np.array([0.0, 3.0, 0.0])  # pulls along +y; the circulation e3 × n is −y here
+    push = circulation_push(a_nom, np.zeros(3), 1.0, 0.5, normals, corrections, slide=0.5)
+    t = -np.array([0.0, 1.0, 0.0])
+    assert (a_nom + push) @ t == pytest.approx(min(0.5 * 4.0, 0.5))
+    assert np.linalg.norm(push) == pytest.approx(3.5)
+    # circulating fast enough that the drive a_nom + k_b1 v points along t: no push
+    push = circulation_push(a_nom, 4.0 * t, 1.0, 0.5, normals, corrections, slide=0.5)
+    assert not push.any()
