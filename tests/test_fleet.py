@@ -225,18 +225,38 @@ def test_an_antipodal_swap_passes_the_centre():
 
 def test_the_roundabout_push_cancels_the_opposing_drive_once_for_all_rows():
     """Three violated pair rows with nearby normals and a nominal that pulls against the
-    circulation: the target's speed-up along the circulation is min(κ c_max, k_b1 slide),
-    not three times the cancelled drive."""
+    circulation and into the neighbours: the target's speed-up along the circulation is
+    k_b1 slide (not three times the cancelled drive), and its drive into them is taken out."""
     from tcbf_drake.safety.formulations import circulation_push
 
     normals = np.array([[-1.0, 0.0, 0.0], [-0.9, 0.3, 0.0], [-0.9, -0.3, 0.0]])
     normals /= np.linalg.norm(normals, axis=1)[:, None]
     corrections = np.array([4.0, 3.0, 3.0])
-    a_nom = np.array([0.0, 3.0, 0.0])  # pulls along +y; the circulation e3 × n is −y here
+    a_nom = np.array([2.0, 3.0, 0.0])  # into the rows (+x) and along +y; e3 × n is −y here
     push = circulation_push(a_nom, np.zeros(3), 1.0, 0.5, normals, corrections, slide=0.5)
     t = -np.array([0.0, 1.0, 0.0])
-    assert (a_nom + push) @ t == pytest.approx(min(0.5 * 4.0, 0.5))
-    assert np.linalg.norm(push) == pytest.approx(3.5)
-    # circulating fast enough that the drive a_nom + k_b1 v points along t: no push
+    assert (a_nom + push) @ t == pytest.approx(0.5)
+    assert (a_nom + push) @ np.array([1.0, 0.0, 0.0]) == pytest.approx(0.0, abs=1e-12)
+    np.testing.assert_allclose(push, [-2.0, -3.5, 0.0], atol=1e-12)
+    # circulating fast enough that the drive a_nom + k_b1 v points along t: no tangential push
     push = circulation_push(a_nom, 4.0 * t, 1.0, 0.5, normals, corrections, slide=0.5)
-    assert not push.any()
+    np.testing.assert_allclose(push, [-2.0, 0.0, 0.0], atol=1e-12)
+
+
+def test_tcbf_drake_fly_flies_a_fleet_scenario(tmp_path, capsys):
+    import json
+
+    from tcbf_drake.cli import main
+
+    out = tmp_path / "c4"
+    code = main(["fly", "--scenario", "crossing_4", "--no-filter", "--duration", "1.5",
+                 "--out", str(out)])  # fmt: skip
+    assert code == 0
+    doc = json.loads((out / "metrics.json").read_text())
+    assert doc["vehicles"] == 4 and len(doc["nominal"]["vehicles"]) == 4
+    assert doc["nominal"]["fleet"]["vehicles"] == 4
+    html = (out / "replay.html").read_text()
+    assert "tcbf-legend" in html and "fleet crossing_4 (4 vehicles)" in html
+    printed = capsys.readouterr().out
+    assert "fleet of 4" in printed and "min_separation [m]" in printed
+    assert main(["fly", "--scenario", "crossing_4", "--serve", "--out", str(tmp_path / "s")]) == 2

@@ -189,31 +189,40 @@ def circulation_push(a_nom, v, k_b1, kappa, normals, corrections, slide=0.0):
     ``κ c_i max(0, 1 − ‖τ_i‖/(κ c_i)) (e3 × n_i)`` with the tangential drive
     ``τ_i = (I − n_i n_iᵀ)(a_nom + k_b1 v)``; returns the sum [m/s²] (3,).
 
-    With ``slide`` [m/s] > 0 (a fleet's pair rows, :mod:`tcbf_drake.fleet`) the rows' push
-    is one push along ``t̄ = Σ c_i t̂_i/‖Σ c_i t̂_i‖`` (``t̂_i = e3 × n_i/‖e3 × n_i‖``), of
-    ``max(0, min(κ max c_i, k_b1 slide) − d·t̄)`` with the drive ``d = a_nom + k_b1 v``: it
-    cancels a drive that opposes the circulation (the nominal's pull back to its straight
-    line, which otherwise balances the push and stops a ring of vehicles at rest around the
-    point they all aim at), so that along ``t̄`` the target obeys ``v̇ ≈ k_b1 (slide − v)``
-    while the rows are violated (a roundabout at ``slide``). Once for all the rows: summed
-    row by row, the cancellation counted the opposing drive once per row (measured: a 7 m/s²
-    target, a 58° tilt and a vehicle flown into a sphere)."""
+    With ``slide`` [m/s] > 0 (a fleet's pair rows, :mod:`tcbf_drake.fleet`) the rows get one
+    push for all of them, a roundabout: with the drive ``d = a_nom + k_b1 v``, the mean normal
+    ``n̄ ∝ Σ c_i n_i`` and the circulation ``t̄ ∝ Σ c_i t̂_i`` (``t̂_i = e3 × n_i/‖e3 × n_i‖``),
+    the push ``−min(0, d·n̄) n̄ + max(0, k_b1 slide − d·t̄) t̄`` takes the drive into the
+    neighbours out of the target and drives the circulation, so that along ``t̄`` the target
+    obeys ``v̇ ≈ k_b1 (slide − v)`` while the rows are violated. Measured: with the obstacles'
+    push (which weakens under the nominal's pull) four vehicles aimed at one point stop in a
+    ring around it; without taking the inward drive out, the QP's projection of a target
+    still pulling 8 m/s² inward left them at rest too; summed row by row, the cancellation
+    counted the opposing drive once per row (a 7 m/s² target, a 58° tilt and a vehicle flown
+    into a sphere)."""
     push = np.zeros(3)
     if not kappa:
         return push
     drive = np.asarray(a_nom, dtype=float) + k_b1 * np.asarray(v, dtype=float)
     if slide > 0.0:
-        t0 = t1 = c_max = 0.0
+        t0 = t1 = 0.0
+        nbar = np.zeros(3)
         for n, c in zip(normals, corrections, strict=True):
             cn = math.hypot(n[0], n[1])
+            nbar += c * n
             if cn > 0.0:
-                t0, t1, c_max = t0 - c * n[1] / cn, t1 + c * n[0] / cn, max(c_max, c)
+                t0, t1 = t0 - c * n[1] / cn, t1 + c * n[0] / cn
+        nn = math.sqrt(nbar @ nbar)
+        if nn > 0.0:  # the drive into the neighbours, taken out of the target
+            nbar /= nn
+            push -= min(0.0, float(nbar @ drive)) * nbar
         tn = math.hypot(t0, t1)
         if tn > 0.0:
             t0, t1 = t0 / tn, t1 / tn
-            k = min(kappa * c_max, k_b1 * slide) - (drive[0] * t0 + drive[1] * t1)
+            k = k_b1 * slide - (drive[0] * t0 + drive[1] * t1)
             if k > 0.0:
-                push[0], push[1] = k * t0, k * t1
+                push[0] += k * t0
+                push[1] += k * t1
         return push
     for n, c in zip(normals, corrections, strict=True):
         tau = drive - (n @ drive) * n
