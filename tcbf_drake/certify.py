@@ -1088,6 +1088,12 @@ def run_certify_command(args) -> int:
         scenario = load_scenario(
             default_scenario_path() if args.scenario is None else args.scenario
         )
+        if scenario.is_fleet:
+            raise ScenarioError(
+                f"--scenario: {scenario.name!r} is a fleet of {scenario.fleet_size} vehicles; "
+                "certify samples one vehicle's obstacle rows, not a pair's (docs/fleets.md): "
+                "give a single-vehicle scenario"
+            )
         if not 1 <= args.samples <= MAX_SAMPLES:
             raise ValueError(
                 f"--samples: samples must be an integer >= 1 and at most {MAX_SAMPLES}, got "

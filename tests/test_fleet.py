@@ -260,3 +260,11 @@ def test_tcbf_drake_fly_flies_a_fleet_scenario(tmp_path, capsys):
     printed = capsys.readouterr().out
     assert "fleet of 4" in printed and "min_separation [m]" in printed
     assert main(["fly", "--scenario", "crossing_4", "--serve", "--out", str(tmp_path / "s")]) == 2
+
+
+def test_certify_refuses_a_fleet_in_one_line(capsys):
+    from tcbf_drake.cli import main
+
+    assert main(["certify", "--scenario", "antipodal_8", "--formulation", "braking"]) == 2
+    err = capsys.readouterr().err
+    assert "is a fleet of 8 vehicles" in err and "Traceback" not in err
