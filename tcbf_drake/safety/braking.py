@@ -196,10 +196,11 @@ class BrakingGains:
             0: the obstacles' push).
         fleet_speed_limit: [m/s] the speed a fleet's vehicle keeps below (a CBF row,
             :func:`~tcbf_drake.core.braking.speed_limit_rows`; 0: none; a single vehicle has
-            none). Measured (16 vehicles swapping across a circle, docs/fleets.md): without it
-            the SE(3) nominals, far behind their references after the roundabout, sprinted
-            out at 5 m/s, the owned attitude loop lagged by 10–13 m/s² and two vehicles'
-            bodies touched (4 mm); with 2.5 m/s none did, and all 16 arrived.
+            none). Measured (16 vehicles swapping across a circle, with the first, row-by-row
+            roundabout; docs/fleets.md): without it the SE(3) nominals, far behind their
+            references after the roundabout, sprinted out at 5 m/s, the owned attitude loop
+            lagged by 10–13 m/s² and two vehicles' bodies touched (4 mm); with 2.5 m/s none
+            did.
     """
 
     a_brake: float = 3.0
