@@ -15,6 +15,9 @@ an estimator or a logger there.
 
 from __future__ import annotations
 
+import dataclasses
+import hashlib
+import pickle
 import warnings
 import weakref
 from collections.abc import Callable
@@ -52,11 +55,11 @@ from tcbf_drake.nominal.minsnap import minimum_snap
 from tcbf_drake.nominal.planner import plan_rrt_star
 from tcbf_drake.nominal.reference import check_controller_contract
 from tcbf_drake.nominal.se3 import SE3Controller
-from tcbf_drake.nominal.source import MinimumSnapSource
+from tcbf_drake.nominal.source import MinimumSnapSource, ReferencePlan, yaw_profile
 from tcbf_drake.quadrotor.params import QuadrotorParams, mixer_matrix
 from tcbf_drake.quadrotor.plant import QuadrotorGeometry, QuadrotorPlant, RotorMixer, rotor_polytope
 from tcbf_drake.safety.braking import BrakingFormulation, braking_thrust_set
-from tcbf_drake.safety.filter import TcbfFilter
+from tcbf_drake.safety.filter import FilterWorld, TcbfFilter
 from tcbf_drake.safety.formulations import (
     AccelerationFormulation,
     BackstepFormulation,
@@ -474,6 +477,8 @@ class NavigationDiagram:
     scene_graph: SceneGraph | None = None
     root: Diagram | None = None
     scenario: Scenario | None = None
+    world: NavigationWorld | None = None
+    shape: str | None = None
 
     @property
     def disturbance_input(self):
@@ -494,8 +499,108 @@ class NavigationDiagram:
         """Hover at the start at the reference's initial yaw."""
         from tcbf_drake.quadrotor.state import QuadrotorState
 
-        r0 = self.source.evaluate(self.plan.trajectory.start_time())
+        if self.world is None:
+            r0 = self.source.evaluate(self.plan.trajectory.start_time())
+        else:
+            r0 = np.zeros(17)
+            self.world.reference.fill(self.plan.trajectory.start_time(), r0)
         return QuadrotorState.hover(self.plan.waypoints[0], yaw=r0[15])
+
+    # -- worlds: one diagram, many flights (the world's data lives in the context) ----------
+    def make_world(self, scenario: Scenario, plan: NominalPlan | None = None) -> NavigationWorld:
+        """The :class:`NavigationWorld` of ``scenario``, another world of this diagram's
+        shape (:func:`world_shape`: the same vehicle, controller, filter configuration,
+        formulation, disturbances, and obstacles of the same kinds in the same order; their
+        places and sizes, the bounds, the start, the goal, the plan and the seed may differ).
+
+        Args:
+            scenario: a validated scenario.  plan: its nominal plan (default: planned here).
+
+        Raises:
+            ValueError: ``scenario`` is not of this diagram's shape (build a diagram for it).
+        """
+        shape = world_shape(scenario)
+        if self.shape is None or shape != self.shape:
+            raise ValueError(
+                f"make_world: scenario {scenario.name!r} is not of this navigation diagram's "
+                "shape (vehicle, controller and filter settings, disturbances, obstacle kinds "
+                "and their order must be equal); build a diagram for it"
+            )
+        params = scenario.vehicle_params()
+        plan = plan or plan_nominal(scenario, params)
+        if plan.yaw is None:
+            plan.yaw = yaw_profile(plan.trajectory, self.source.speed_threshold)
+        transfer = make_transfer(scenario, params)
+        reference = self.source.make_plan(plan.trajectory, plan.yaw)
+        filter_world = None
+        if self.filter is not None:
+            filter_world = self.filter.world(make_formulation(scenario, params, transfer))
+        return NavigationWorld(scenario, plan, transfer, reference, filter_world)
+
+    def with_world(self, world: NavigationWorld) -> NavigationDiagram:
+        """This diagram flying ``world``: the same systems (nothing is built), with the
+        world's ``scenario``, ``plan`` and ``transfer`` in the record;
+        :func:`tcbf_drake.simulate.simulate` puts the world into the flight's context
+        (:meth:`set_world`), so the flight equals one of a diagram built for the world (to the
+        bit, ``tests/test_reuse.py``)."""
+        if not isinstance(world, NavigationWorld):
+            raise TypeError(f"with_world: expected a NavigationWorld, got {type(world).__name__}")
+        return dataclasses.replace(
+            self, scenario=world.scenario, plan=world.plan, transfer=world.transfer, world=world
+        )
+
+    def set_world(self, root_context) -> None:
+        """Put this record's world into ``root_context`` (a context of the root diagram; no-op
+        for the world the diagram was built for)."""
+        w = self.world
+        if w is None:
+            return
+        self.source.set_plan(self.source.GetMyMutableContextFromRoot(root_context), w.reference)
+        self.monitor.set_transfer(
+            self.monitor.GetMyMutableContextFromRoot(root_context), w.transfer
+        )
+        if self.filter is not None:
+            self.filter.set_world(self.filter.GetMyMutableContextFromRoot(root_context), w.filter)
+
+
+@dataclass(frozen=True)
+class NavigationWorld:
+    """What changes between flights of one navigation diagram (:meth:`NavigationDiagram.
+    make_world`): the scenario, its plan, its transferred barrier, the reference the source
+    flies (:class:`~tcbf_drake.nominal.source.ReferencePlan`) and the filter's formulation
+    (:class:`~tcbf_drake.safety.filter.FilterWorld`, ``None`` without a filter). Each lives
+    in the flight's context (abstract parameters), not in the systems."""
+
+    scenario: Scenario
+    plan: NominalPlan
+    transfer: TransferredBarrier
+    reference: ReferencePlan
+    filter: FilterWorld | None
+
+
+def world_shape(scenario: Scenario) -> str:
+    """A digest of what a navigation diagram is built from, less what a world may change: the
+    vehicle's parameters, the controller gains, the filter's configuration and formulation
+    (its gains included: they size nothing, but a diagram's formulation is checked against
+    them), the disturbances, the bounds' ``keep_inside``, the model files, and per obstacle its
+    shape and whether it moves. Two scenarios with one digest fly in one diagram
+    (:meth:`NavigationDiagram.make_world`)."""
+    kinds = [
+        (o.shape, bool(o.path is not None or any(o.velocity)), o.file, o.scale)
+        for o in scenario.obstacles
+    ]
+    data = (
+        scenario.vehicle_params(),
+        scenario.vehicle,
+        scenario.gains,
+        scenario.filter,
+        scenario.disturbances,
+        scenario.bounds.keep_inside,
+        scenario.models,
+        kinds,
+        scenario.is_fleet,
+    )
+    return hashlib.sha256(pickle.dumps(data, protocol=5)).hexdigest()
 
 
 def _make_controller(controller, params, scenario):
@@ -771,4 +876,5 @@ def MakeNavigationDiagram(
         scene_graph,
         root,
         scenario,
+        shape=None if scenario.is_fleet else world_shape(scenario),
     )

@@ -25,7 +25,7 @@ import numpy as np
 from pydrake.systems.framework import EventStatus
 
 from tcbf_drake import kernels
-from tcbf_drake.builder import MakeNavigationDiagram, NominalPlan, plan_nominal
+from tcbf_drake.builder import MakeNavigationDiagram, NominalPlan, plan_nominal, world_shape
 from tcbf_drake.metrics import FlightLogs, FlightMetrics
 from tcbf_drake.scenario import Scenario
 from tcbf_drake.simconfig import FLIGHT_SIMULATOR_CONFIG, make_simulator
@@ -140,6 +140,7 @@ def simulate(
         raise ValueError("simulate: record=True needs a diagram built with meshcat=...")
     sim = make_simulator(root, simulator_config)
     ctx = sim.get_mutable_context()
+    nav.set_world(ctx)  # a record flying another world of its shape (NavigationDiagram.with_world)
     x0 = nav.initial_state() if initial_state is None else np.asarray(initial_state, float)
     nav.plant.GetMyMutableContextFromRoot(ctx).SetContinuousState(x0)
     if progress is not None:
@@ -183,24 +184,43 @@ def default_duration(scenario: Scenario, plan: NominalPlan) -> float:
     return float(scenario.duration or (plan.trajectory.end_time() + 3.0))
 
 
-#: How many navigation diagrams :func:`fly` keeps for reuse (least recently flown dropped
-#: first; pydrake never frees a Python ``LeafSystem``, so a dropped diagram's memory stays).
+#: How many navigation diagrams :func:`fly` keeps for reuse, one per world shape (least
+#: recently flown dropped first; pydrake never frees a Python ``LeafSystem``, so a dropped
+#: diagram's memory stays).
 REUSE_CAPACITY = 16
 _REUSED: OrderedDict = OrderedDict()
 
+#: The controllers :func:`fly` reuses across worlds: registered factories that read nothing
+#: of the scenario but its gains (another registered name is reused only for an equal
+#: scenario, since its factory may read the start, the goal or the obstacles).
+WORLD_FREE_CONTROLLERS = frozenset({"se3", "lqr"})
 
-def _reuse_key(scenario, controller, use_filter, plan, meshcat):
-    """The key under which :func:`fly` reuses a diagram, or ``None`` (not reusable: a
-    meshcat, or a controller given as a factory or a system rather than a registered name)."""
-    if meshcat is not None or not isinstance(controller, str):
-        return None
+
+def _content(scenario) -> str | None:
+    """A digest of the scenario and its vehicle file's parameters (``None``: not picklable)."""
     try:
         # the vehicle file's parameters too: the file may change under the same scenario
         data = pickle.dumps((scenario, scenario.vehicle_params()), protocol=5)
-        content = hashlib.sha256(data).hexdigest()
     except (pickle.PicklingError, TypeError, AttributeError):
         return None
-    return (content, controller, bool(use_filter), None if plan is None else id(plan))
+    return hashlib.sha256(data).hexdigest()
+
+
+def _reuse_key(scenario, controller, use_filter, meshcat):
+    """The key under which :func:`fly` reuses a diagram, or ``None`` (not reusable: a
+    meshcat, or a controller given as a factory or a system rather than a registered name):
+    the world shape (:func:`~tcbf_drake.builder.world_shape`) for the controllers of
+    :data:`WORLD_FREE_CONTROLLERS`, else the scenario's whole content."""
+    if meshcat is not None or not isinstance(controller, str) or scenario.is_fleet:
+        return None
+    if controller in WORLD_FREE_CONTROLLERS:
+        try:
+            shape = world_shape(scenario)
+        except (pickle.PicklingError, TypeError, AttributeError):
+            return None
+        return ("shape", shape, controller, bool(use_filter))
+    content = _content(scenario)
+    return None if content is None else ("content", content, controller, bool(use_filter))
 
 
 def fly(
@@ -220,13 +240,18 @@ def fly(
     :class:`Flight`: ``fly(s).metrics``, or ``result, nav = fly(s)``.
 
     **Reuse.** pydrake never frees a Python ``LeafSystem``, so every diagram built stays in
-    the process (≈ 3 MB a flight). With ``reuse`` (the default), a flight of a scenario whose
-    content, controller name, ``use_filter`` and plan equal an earlier one's flies the same
-    diagram again in a fresh context (logs, discrete state and the plant's state are the
-    context's, so the flight is the same: tested to the bit); re-flying in a notebook or
-    repeating a flight keeps the memory flat (``python -m benchmarks.flight_memory``). Not
-    reused: flights with ``meshcat``, controllers given as factories or systems, and after
-    :data:`REUSE_CAPACITY` other diagrams. A scenario changed in place is a new key.
+    the process (≈ 3 MB a flight). With ``reuse`` (the default), a flight flies a diagram
+    built before for a world of the same shape (:func:`~tcbf_drake.builder.world_shape`: the
+    same vehicle, controller, filter settings, disturbances and obstacle kinds; the
+    obstacles' places and sizes, the bounds, start, goal, plan and seed may differ): the
+    world goes into a fresh context (:meth:`~tcbf_drake.builder.NavigationDiagram.
+    with_world`), and the flight equals one of a diagram built for it (tested to the bit).
+    So a campaign, a notebook re-flying, or repeated flights keep the memory flat
+    (``python -m benchmarks.flight_memory``). Not reused: flights with ``meshcat``,
+    controllers given as factories or systems (and, across worlds, registered names outside
+    :data:`WORLD_FREE_CONTROLLERS`), fleets, and after :data:`REUSE_CAPACITY` other shapes.
+    The returned ``nav`` is the record of the world flown (its ``scenario``, ``plan``,
+    ``transfer``).
 
     Args:
         scenario: a validated scenario.  use_filter: insert the tCBF filter.
@@ -234,7 +259,7 @@ def fly(
         meshcat: visualize in this Meshcat; ``record`` keeps an animation recording.
         controller, plan: as :func:`~tcbf_drake.builder.MakeNavigationDiagram`.
         simulator_config, progress: as :func:`simulate`.
-        reuse: fly a diagram built for an equal flight before (above).
+        reuse: fly a diagram built for a world of this shape before (above).
     """
     if scenario.is_fleet:
         raise ValueError(
@@ -242,16 +267,21 @@ def fly(
             "tcbf_drake.fleet.fly_fleet (or one vehicle: fly(scenario.vehicle_scenario(k)) "
             "with the fleet removed)"
         )
-    key = _reuse_key(scenario, controller, use_filter, plan, meshcat) if reuse else None
-    nav = None if key is None else _REUSED.get(key)
-    if nav is not None:
+    key = _reuse_key(scenario, controller, use_filter, meshcat) if reuse else None
+    hit = None if key is None else _REUSED.get(key)
+    if hit is not None:
         _REUSED.move_to_end(key)
+        base, built_from = hit  # the diagram and the digest of the scenario it was built from
+        if (plan is None or plan is base.plan) and _content(scenario) == built_from:
+            nav = base  # the diagram's own world (its plan too)
+        else:
+            nav = base.with_world(base.make_world(scenario, plan))
     else:
         nav = MakeNavigationDiagram(
             scenario, controller=controller, use_filter=use_filter, meshcat=meshcat, plan=plan
         )
-        if key is not None:
-            _REUSED[key] = nav  # (the plan is held by nav: its id stays unique)
+        if key is not None:  # (a scenario changed in place later is another world)
+            _REUSED[key] = (nav, _content(scenario))
             while len(_REUSED) > REUSE_CAPACITY:
                 _REUSED.popitem(last=False)
     if duration is None:

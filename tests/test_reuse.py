@@ -3,6 +3,7 @@ before in a fresh context, and the flight is the same to the bit (with the defau
 memory, the seeded disturbances and the sensor noise); a changed scenario, a meshcat or a
 controller factory builds a new diagram."""
 
+import copy
 import dataclasses
 
 import numpy as np
@@ -68,3 +69,92 @@ def _lqr(params):
     from tcbf_drake.nominal.lqr import LqrController
 
     return LqrController(params)
+
+
+# -- worlds of one shape: one diagram, the world in the context ---------------------------------
+
+
+def _moved(name, dy, formulation=None):
+    """``name`` with every centred obstacle moved by ``dy`` [m] along y and the start by
+    ``dy/2``: another world of the same shape."""
+    sc = copy.deepcopy(load_scenario(name))
+    sc.name = f"{name}_{round(100 * dy)}cm"
+    for o in sc.obstacles:
+        if o.center:
+            o.center = [o.center[0], o.center[1] + dy, o.center[2]]
+    sc.start = [sc.start[0], sc.start[1] + dy / 2, sc.start[2]]
+    if formulation is not None:
+        sc.filter.formulation = formulation
+    return validate_scenario(sc)
+
+
+WORLD_CASES = [
+    ("head_on", None, "se3"),  # the default (braking): its compiled tick
+    ("head_on", "acceleration", "lqr"),
+    ("head_on", "paper", "se3"),
+    ("head_on", "backstep", "se3"),
+    ("shapes_poles", None, "lqr"),  # shapes
+    ("moving_door", None, "se3"),  # a moving obstacle (the rows read the time)
+]
+
+
+@pytest.mark.parametrize(("name", "formulation", "controller"), WORLD_CASES)
+def test_another_world_of_the_shape_flies_the_same_diagram_as_a_fresh_one(
+    name, formulation, controller
+):
+    """World B flown in the diagram built for world A equals B flown in a diagram built for B,
+    to the bit; and B's flight is not A's (the world really changed)."""
+    a, b = _moved(name, 0.0, formulation), _moved(name, 0.35, formulation)
+    first, nav_a = fly(a, duration=4.0, controller=controller)
+    second, nav_b = fly(b, duration=4.0, controller=controller)
+    fresh, nav_f = fly(b, duration=4.0, controller=controller, reuse=False)
+    assert nav_b.diagram is nav_a.diagram and nav_f.diagram is not nav_a.diagram
+    assert nav_b.world is not None and nav_b.scenario is b and nav_b.plan is not nav_a.plan
+    same_flight(fresh, second)
+    assert not np.array_equal(first.logs["state"], second.logs["state"])
+    # the record's world is what was flown: its start, its transfer
+    np.testing.assert_array_equal(second.logs["state"][0:3, 0], b.start)
+    assert nav_b.transfer is not nav_a.transfer
+    # flying A again in the same diagram gives A's flight (the context, not the system, changed)
+    again, nav_a2 = fly(a, duration=4.0, controller=controller)
+    assert nav_a2.diagram is nav_a.diagram
+    same_flight(first, again)
+
+
+def test_many_worlds_build_one_diagram(monkeypatch):
+    """Six worlds of one shape, planned by RRT* (the campaign's case: a plan per world): one
+    diagram is built; a world of another shape (one obstacle more) builds a second."""
+    from tcbf_drake.builder import plan_nominal
+
+    built = []
+    make = simulate.MakeNavigationDiagram
+
+    def counting(*args, **kwargs):
+        built.append(1)
+        return make(*args, **kwargs)
+
+    monkeypatch.setattr(simulate, "MakeNavigationDiagram", counting)
+    monkeypatch.setattr(simulate, "_REUSED", simulate.OrderedDict())
+    for k in range(6):
+        sc = _moved("forest_b", 0.05 * k)
+        result, nav = fly(sc, duration=1.0, plan=plan_nominal(sc))
+        assert result.metrics.sim_time > 0.9 and nav.scenario is sc
+    assert len(built) == 1
+    more = _moved("forest_b", 0.0)
+    more.obstacles.append(dataclasses.replace(more.obstacles[0], center=[5.0, 9.0, 3.5]))
+    more = validate_scenario(more)
+    fly(more, duration=1.0)
+    assert len(built) == 2
+
+
+def test_make_world_refuses_another_shape():
+    _, nav = fly(load_scenario("head_on"), duration=1.0)
+    other = load_scenario("forest_b")  # other obstacles
+    with pytest.raises(ValueError, match="not of this navigation diagram's shape"):
+        nav.make_world(other)
+    sc = load_scenario("head_on")
+    sc.filter.formulation = "acceleration"
+    with pytest.raises(ValueError, match="shape"):
+        nav.make_world(validate_scenario(sc))
+    with pytest.raises(TypeError, match="NavigationWorld"):
+        nav.with_world(other)

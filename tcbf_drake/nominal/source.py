@@ -3,10 +3,10 @@
 from __future__ import annotations
 
 import numpy as np
-from pydrake.systems.framework import Diagram, DiagramBuilder
-from pydrake.systems.primitives import Multiplexer, TrajectorySource
+from pydrake.systems.framework import AbstractParameterIndex, LeafSystem
 from pydrake.trajectories import PiecewisePolynomial
 
+from tcbf_drake.drake_compat import Shared, shared_value
 from tcbf_drake.nominal import reference as ref
 
 
@@ -58,7 +58,64 @@ def yaw_profile(
     return PiecewisePolynomial.CubicHermite(ts, psi.reshape(1, -1), rate.reshape(1, -1))
 
 
-class MinimumSnapSource(Diagram):
+def _check_trajectory(trajectory) -> None:
+    if trajectory.rows() != 3 or trajectory.cols() != 1:
+        raise ValueError(
+            f"MinimumSnapSource: trajectory must be 3x1, got "
+            f"{trajectory.rows()}x{trajectory.cols()}"
+        )
+
+
+def _stacked(trajectories) -> PiecewisePolynomial:
+    """One ``PiecewisePolynomial`` whose rows are those of ``trajectories`` (same breaks),
+    stacked: its ``value(t)`` equals the trajectories' values, stacked, bit for bit (the same
+    polynomials evaluated by the same code), in one call."""
+    first = trajectories[0]
+    segments = [
+        np.vstack([np.asarray(tr.getPolynomialMatrix(k)) for tr in trajectories])
+        for k in range(first.get_number_of_segments())
+    ]
+    return PiecewisePolynomial(segments, first.get_segment_times())
+
+
+class ReferencePlan:
+    """The reference of one trajectory, ready to evaluate: what a :class:`MinimumSnapSource`
+    holds in its context (its ``plan`` parameter), so that one source flies any trajectory.
+
+    Shared, never copied, between contexts (:func:`~tcbf_drake.drake_compat.shared_value`):
+    treat it as immutable.
+
+    Args:
+        trajectory: (3×1) ``PiecewisePolynomial`` position [m], at least C⁴.
+        yaw: its yaw spline (:func:`yaw_profile`).
+    """
+
+    def __init__(self, trajectory: PiecewisePolynomial, yaw: PiecewisePolynomial):
+        _check_trajectory(trajectory)
+        self.trajectory, self.yaw = trajectory, yaw
+        self.t0, self.t1 = trajectory.start_time(), trajectory.end_time()
+        derivs = [trajectory] + [trajectory.derivative(n) for n in range(1, 5)]
+        self._flat = _stacked(derivs)  # p, ṗ, p̈, p⃛, p⁗ (15)
+        self._yaw = _stacked([yaw, yaw.derivative(1)])  # ψ, ψ̇ (2)
+
+    def fill(self, t: float, out: np.ndarray) -> None:
+        """Write the 17-vector reference at ``t`` into ``out``: inside ``[t0, t1]`` the flat
+        outputs and the yaw with its rate; outside, the end point held and every derivative
+        zero (Drake's ``zero_derivatives_beyond_limits``)."""
+        tc = min(max(t, self.t0), self.t1)
+        flat = self._flat.value(tc)
+        yaw = self._yaw.value(tc)
+        if self.t0 <= t <= self.t1:
+            out[0:15] = flat[:, 0]
+            out[ref.YAW_RATE] = yaw[1, 0]
+        else:
+            out[0:3] = flat[0:3, 0]
+            out[3:15] = 0.0
+            out[ref.YAW_RATE] = 0.0
+        out[ref.YAW] = yaw[0, 0]
+
+
+class MinimumSnapSource(LeafSystem):
     """Outputs the flat outputs ``p_d, v_d, a_d, j_d, s_d`` of a position trajectory and the
     velocity-aligned yaw ``ψ_d`` and its rate (layout in :mod:`tcbf_drake.nominal.reference`).
 
@@ -72,11 +129,14 @@ class MinimumSnapSource(Diagram):
     :func:`yaw_profile`. Before the trajectory's start and after its end the reference holds
     the end points (zero velocity and higher derivatives).
 
-    A small Diagram of Drake's C++ systems (no Python callback per tick): a
-    ``TrajectorySource`` of the position with ``output_derivative_order=4`` (its output is
-    ``p, ṗ, p̈, p⃛, p⁗`` stacked, exactly the reference's first 15 entries), one of the yaw
-    spline with order 1, both with ``zero_derivatives_beyond_limits``, and a ``Multiplexer``.
-    :meth:`evaluate` is the same signal written out in Python (equal bit for bit, tested).
+    **The trajectory is a parameter.** The context's abstract parameter ``plan`` holds a
+    :class:`ReferencePlan` (default: the constructor's trajectory); :meth:`set_plan` puts
+    another one into a context, so one source (and one navigation diagram) flies any
+    trajectory without being built again (:meth:`tcbf_drake.builder.NavigationDiagram.
+    with_world`). Per tick one Python callback evaluates two stacked ``PiecewisePolynomial``
+    (the five position derivatives in one, the yaw and its rate in the other): bit for bit what
+    Drake's ``TrajectorySource`` of the trajectory and its derivatives gives, and
+    :meth:`evaluate`, the same signal written out per derivative (tested).
 
     Args:
         trajectory: (3×1) ``PiecewisePolynomial`` position [m], at least C⁴.
@@ -92,28 +152,46 @@ class MinimumSnapSource(Diagram):
         yaw: PiecewisePolynomial | None = None,
     ):
         super().__init__()
-        if trajectory.rows() != 3 or trajectory.cols() != 1:
-            raise ValueError(
-                f"MinimumSnapSource: trajectory must be 3x1, got "
-                f"{trajectory.rows()}x{trajectory.cols()}"
-            )
+        _check_trajectory(trajectory)
+        self.speed_threshold = float(speed_threshold)
         self.trajectory = trajectory
         self._derivs = [trajectory] + [trajectory.derivative(n) for n in range(1, 5)]
         self.yaw = yaw if yaw is not None else yaw_profile(trajectory, speed_threshold)
         self._yaw_rate = self.yaw.derivative(1)
-        builder = DiagramBuilder()
-        flat = builder.AddNamedSystem(
-            "flat_outputs", TrajectorySource(trajectory, 4, zero_derivatives_beyond_limits=True)
+        self.default_plan = ReferencePlan(trajectory, self.yaw)
+        self._plan = self.DeclareAbstractParameter(shared_value(self.default_plan))
+        self._port = self.DeclareVectorOutputPort(
+            "reference",
+            ref.REFERENCE_SIZE,
+            self._calc,
+            prerequisites_of_calc={
+                self.time_ticket(),
+                self.abstract_parameter_ticket(AbstractParameterIndex(self._plan)),
+            },
         )
-        yaw = builder.AddNamedSystem(
-            "yaw", TrajectorySource(self.yaw, 1, zero_derivatives_beyond_limits=True)
-        )
-        mux = builder.AddNamedSystem("reference_mux", Multiplexer([15, 2]))
-        builder.Connect(flat.get_output_port(), mux.get_input_port(0))
-        builder.Connect(yaw.get_output_port(), mux.get_input_port(1))
-        builder.ExportOutput(mux.get_output_port(), "reference")
-        builder.BuildInto(self)
-        self._port = self.GetOutputPort("reference")
+
+    def _calc(self, context, output):
+        plan = context.get_abstract_parameter(self._plan).get_value().value
+        plan.fill(context.get_time(), output.get_mutable_value())
+
+    def make_plan(self, trajectory: PiecewisePolynomial, yaw=None) -> ReferencePlan:
+        """The :class:`ReferencePlan` of another trajectory (its yaw computed with this
+        source's speed threshold unless given)."""
+        if yaw is None:
+            yaw = yaw_profile(trajectory, self.speed_threshold)
+        return ReferencePlan(trajectory, yaw)
+
+    def set_plan(self, context, plan: ReferencePlan) -> None:
+        """Fly ``plan`` (a :class:`ReferencePlan`) in ``context`` (this system's context)."""
+        if not isinstance(plan, ReferencePlan):
+            raise TypeError(
+                f"MinimumSnapSource.set_plan: expected a ReferencePlan, got {type(plan).__name__}"
+            )
+        context.get_mutable_abstract_parameter(self._plan).set_value(Shared(plan))
+
+    def plan_of(self, context) -> ReferencePlan:
+        """The :class:`ReferencePlan` ``context`` flies."""
+        return context.get_abstract_parameter(self._plan).get_value().value
 
     def get_reference_output_port(self):
         return self._port

@@ -65,6 +65,7 @@ from pydrake.systems.framework import LeafSystem
 
 from tcbf_drake import kernels
 from tcbf_drake.core.transfer import TransferredBarrier
+from tcbf_drake.drake_compat import Shared, shared_value
 from tcbf_drake.quadrotor.plant import ROTOR_FLOOR_FRACTION, rotor_polytope  # noqa: F401
 from tcbf_drake.safety import ldp
 from tcbf_drake.safety.braking_tick import braking_tick
@@ -139,6 +140,22 @@ def _finite_norm(v) -> float:
     finite; NaN entries give 1e300 too)."""
     r = math.hypot(*v.tolist())
     return r if r < 1e300 else 1e300
+
+
+class FilterWorld:
+    """What a :class:`TcbfFilter` reads of one world: the formulation (its rows hold the
+    world's obstacles) and its compiled tick's arguments (or ``None``). The filter's context
+    holds one (its abstract parameter ``world``); :meth:`TcbfFilter.world` makes another of
+    the same shape. Shared between contexts, read-only.
+
+    Attributes:
+        formulation: the formulation object.  fused: ``(kind, args)`` of the compiled tick.
+    """
+
+    __slots__ = ("formulation", "fused")
+
+    def __init__(self, formulation, fused):
+        self.formulation, self.fused = formulation, fused
 
 
 class _Qp:
@@ -237,6 +254,13 @@ class TcbfFilter(LeafSystem):
 
     Every output is computed at the tick from the state and ``u_nom`` sampled then (no direct
     feedthrough). Also runs at initialization, so ``u_safe`` is valid from t = 0.
+
+    **The world is a parameter.** The context's abstract parameter ``world`` holds a
+    :class:`FilterWorld` (default: the constructor's formulation, :attr:`default_world`);
+    :meth:`set_world` puts another formulation of the same kind and sizes into a context (its
+    obstacles moved: :meth:`world`), so one filter flies many worlds of one shape
+    (:meth:`tcbf_drake.builder.NavigationDiagram.with_world`). :meth:`step` and :meth:`filter`
+    (outside a simulation) use the constructor's.
 
     Args:
         transfer: the transferred barrier (supplies ``qp_rows``).
@@ -357,30 +381,16 @@ class TcbfFilter(LeafSystem):
         if self._memory_size:
             t0[self.telemetry_layout["memory"]] = np.asarray(form.initial_memory, dtype=float)
         self._t_group = self.DeclareDiscreteState(t0)
-        self._fused = None  # the compiled whole-tick path (kernels.*_tick), if any
-        data = getattr(form, "kernel_tick_data", lambda: None)()
         usable = self.G is not None and self._box is not None and m2 == 4 and N > 0
-        if kernels.ENABLED and self.config.fast_paths and data is not None and usable:
-            kind, args = data
-            center, reach = (np.array(v) for v in self._box_reach)
-            tol = float(self.config.residual_tol)
-            V = self._vertices if self._vertices is not None else np.zeros((0, m))
-            # the exact hard stage inside the kernel only for the exact solver (else Drake's)
-            solve = (np.ascontiguousarray(V), bool(self.config.prune_rows and len(V)),
-                     self._active_set)  # fmt: skip
-            if kind == "acceleration" and m == 3:
-                c, rho2, k1, k2, eps, kappa, mass, g, Jk = args
-                self._fused = (kind, (c, rho2, k1, k2, eps, self.G, self.h, center, reach,
-                                      kappa, mass, g, Jk, tol, *solve))  # fmt: skip
-            elif kind == "braking" and m == 3:
-                self._fused = (kind, (*args["rows"], self.G, self.h, center, reach,
-                                      *args["target"], *args["own"], tol, *solve))  # fmt: skip
-            elif kind == "paper" and m == 4:
-                self._fused = (kind, (*args, self.G, self.h, center, reach, tol, *solve))
+        self._fusable = kernels.ENABLED and self.config.fast_paths and usable
+        self._fused = self._fuse(form)  # the compiled whole-tick path (kernels.*_tick), if any
+        if self._fusable:
             self._work = (np.empty((N, m)), np.empty(N), np.empty(N))
             # the braking tick's broad phase: candidate rows, compacted telemetry
             self._braking_work = (np.empty(N, dtype=np.int64), np.empty(self._telemetry_size))
             self._no_a = np.zeros(3)
+        self.default_world = FilterWorld(form, self._fused)
+        self._world = self.DeclareAbstractParameter(shared_value(self.default_world))
         self._state = self.DeclareVectorInputPort("state", n2)
         self._u_nom = self.DeclareVectorInputPort("u_nom", m2)
         k = form.nominal_input_size
@@ -394,6 +404,79 @@ class TcbfFilter(LeafSystem):
                 name, sl.stop - sl.start, self._slice_of(sl), prerequisites_of_calc=only_state
             )
         self._outs["telemetry"] = self.DeclareStateOutputPort("telemetry", self._t_group)
+
+    def _fuse(self, form):
+        """The compiled whole tick's arguments for ``form`` (``(kind, args)``), or ``None``
+        (the general path)."""
+        data = getattr(form, "kernel_tick_data", lambda: None)()
+        if not self._fusable or data is None:
+            return None
+        m = self.m
+        kind, args = data
+        center, reach = (np.array(v) for v in self._box_reach)
+        tol = float(self.config.residual_tol)
+        V = self._vertices if self._vertices is not None else np.zeros((0, m))
+        # the exact hard stage inside the kernel only for the exact solver (else Drake's)
+        solve = (np.ascontiguousarray(V), bool(self.config.prune_rows and len(V)),
+                 self._active_set)  # fmt: skip
+        if kind == "acceleration" and m == 3:
+            c, rho2, k1, k2, eps, kappa, mass, g, Jk = args
+            return (kind, (c, rho2, k1, k2, eps, self.G, self.h, center, reach,
+                           kappa, mass, g, Jk, tol, *solve))  # fmt: skip
+        if kind == "braking" and m == 3:
+            return (kind, (*args["rows"], self.G, self.h, center, reach,
+                           *args["target"], *args["own"], tol, *solve))  # fmt: skip
+        if kind == "paper" and m == 4:
+            return (kind, (*args, self.G, self.h, center, reach, tol, *solve))
+        return None
+
+    def world(self, form) -> FilterWorld:
+        """The :class:`FilterWorld` of ``form``, a formulation of the same kind and sizes as
+        this filter's (another world of the same shape: its obstacles moved), for
+        :meth:`set_world`.
+
+        Raises:
+            ValueError: ``form`` differs from the filter's formulation in its kind, its sizes
+                (state, input, decision, rows, memory), its input set or whether its rows
+                move.
+        """
+        own = self.formulation
+        for name in ("name", "num_x2", "num_u2", "num_decision", "num_rows",
+                     "nominal_input_size"):  # fmt: skip
+            a, b = getattr(form, name, None), getattr(own, name, None)
+            if a != b:
+                raise ValueError(
+                    f"TcbfFilter.world: the formulation's {name} is {a!r}, but this filter was "
+                    f"built for {b!r} (build a filter for it)"
+                )
+        same = (
+            type(form) is type(own)
+            and int(getattr(form, "memory_size", 0)) == self._memory_size
+            and bool(getattr(form, "uses_previous_input", False)) == self._uses_prev
+            and bool(getattr(form, "time_varying", False)) == self._timed
+            and hasattr(form, "rows_and_correction") == self._with_correction
+            and np.array_equal(getattr(form, "G", None), getattr(own, "G", None))
+            and np.array_equal(getattr(form, "h", None), getattr(own, "h", None))
+        )
+        if not same:
+            raise ValueError(
+                "TcbfFilter.world: the formulation differs from this filter's in its type, "
+                "memory, input set or moving rows (build a filter for it)"
+            )
+        return FilterWorld(form, self._fuse(form))
+
+    def set_world(self, context, world: FilterWorld) -> None:
+        """Filter with ``world`` (:meth:`world`) in ``context`` (this system's context)."""
+        if not isinstance(world, FilterWorld):
+            raise TypeError(
+                f"TcbfFilter.set_world: expected a FilterWorld (TcbfFilter.world(formulation)), "
+                f"got {type(world).__name__}"
+            )
+        context.get_mutable_abstract_parameter(self._world).set_value(Shared(world))
+
+    def world_of(self, context) -> FilterWorld:
+        """The :class:`FilterWorld` ``context`` filters with."""
+        return context.get_abstract_parameter(self._world).get_value().value
 
     def _slice_of(self, sl):
         def calc(context, output):
@@ -889,13 +972,19 @@ class TcbfFilter(LeafSystem):
             memory = context.get_discrete_state(self._t_group).value()[
                 self.telemetry_layout["memory"]
             ]
-        u, tel = self.step(
-            self._state.Eval(context),
-            self._u_nom.Eval(context),
-            a_nom,
-            u_prev,
-            memory,
-            context.get_time(),
-        )
+        world = context.get_abstract_parameter(self._world).get_value().value
+        args = (self._state.Eval(context), self._u_nom.Eval(context), a_nom, u_prev, memory,
+                context.get_time())  # fmt: skip
+        if world is self.default_world:
+            u, tel = self.step(*args)
+        else:  # another world of the same shape: its formulation for this tick only
+            self.formulation, self._fused = world.formulation, world.fused
+            try:
+                u, tel = self.step(*args)
+            finally:
+                self.formulation, self._fused = (
+                    self.default_world.formulation,
+                    self.default_world.fused,
+                )
         discrete_state.get_mutable_vector(self._u_group).SetFromVector(u)
         discrete_state.get_mutable_vector(self._t_group).SetFromVector(tel)

@@ -7,10 +7,10 @@ evaluates the witness *map* ``Π`` of eq. (4) and the simulation function at ``(
 from __future__ import annotations
 
 import numpy as np
-from pydrake.systems.framework import LeafSystem, ValueProducer
+from pydrake.systems.framework import AbstractParameterIndex, LeafSystem, ValueProducer
 
 from tcbf_drake.core.transfer import TransferEvaluation, TransferredBarrier
-from tcbf_drake.drake_compat import object_value
+from tcbf_drake.drake_compat import Shared, object_value, shared_value
 
 
 class WitnessMapBlock(LeafSystem):
@@ -39,17 +39,28 @@ class WitnessMapBlock(LeafSystem):
       every tick.
 
     The other outputs share one cached evaluation per state.
+
+    **The transfer is a parameter.** The context's abstract parameter ``transfer`` holds the
+    :class:`TransferredBarrier` (default: the constructor's); :meth:`set_transfer` puts another
+    one of the same sizes into a context (another world of the same shape: its obstacles
+    moved, :meth:`tcbf_drake.builder.NavigationDiagram.with_world`).
     """
 
     def __init__(self, transfer: TransferredBarrier):
         super().__init__()
         self.transfer = transfer
         n1, n2 = transfer.sigma1.num_states, transfer.sigma2.num_states
+        self._sizes = (n1, n2, transfer.num_constraints)
+        self._transfer = self.DeclareAbstractParameter(shared_value(transfer))
         self._state = self.DeclareVectorInputPort("state", n2)
+        inputs = {
+            self._state.ticket(),
+            self.abstract_parameter_ticket(AbstractParameterIndex(self._transfer)),
+        }
         self._cache = self.DeclareCacheEntry(
             "evaluation",
             ValueProducer(allocate=object_value, calc=self._calc_eval),
-            prerequisites_of_calc={self._state.ticket()},
+            prerequisites_of_calc=inputs,
         )
         self._ports = {}
         for name, size, fn in (
@@ -66,10 +77,10 @@ class WitnessMapBlock(LeafSystem):
             "V_b2",
             1 + transfer.num_constraints,
             self._calc_V_b2,
-            prerequisites_of_calc={self._state.ticket()},
+            prerequisites_of_calc=inputs,
         )
         self._ports["V_min_b2"] = self.DeclareVectorOutputPort(
-            "V_min_b2", 2, self._calc_V_min_b2, prerequisites_of_calc={self._state.ticket()}
+            "V_min_b2", 2, self._calc_V_min_b2, prerequisites_of_calc=inputs
         )
         self._ports["evaluation"] = self.DeclareAbstractOutputPort(
             "evaluation",
@@ -78,20 +89,38 @@ class WitnessMapBlock(LeafSystem):
             prerequisites_of_calc={self._cache.ticket()},
         )
 
+    def transfer_of(self, context) -> TransferredBarrier:
+        """The :class:`TransferredBarrier` ``context`` evaluates."""
+        return context.get_abstract_parameter(self._transfer).get_value().value
+
+    def set_transfer(self, context, transfer: TransferredBarrier) -> None:
+        """Evaluate ``transfer`` in ``context`` (this system's context).
+
+        Raises:
+            ValueError: its state sizes or number of obstacles differ from this block's.
+        """
+        sizes = (transfer.sigma1.num_states, transfer.sigma2.num_states, transfer.num_constraints)
+        if sizes != self._sizes:
+            raise ValueError(
+                f"WitnessMapBlock.set_transfer: (n1, n2, obstacles) = {sizes}, but this block "
+                f"was built for {self._sizes}"
+            )
+        context.get_mutable_abstract_parameter(self._transfer).set_value(Shared(transfer))
+
     def _calc_V_b2(self, context, output):
-        V_bar, b2 = self.transfer.V_and_b2(self._state.Eval(context))
+        V_bar, b2 = self.transfer_of(context).V_and_b2(self._state.Eval(context))
         out = output.get_mutable_value()
         out[0] = V_bar
         out[1:] = b2
 
     def _calc_V_min_b2(self, context, output):
-        V_bar, b2 = self.transfer.V_and_b2(self._state.Eval(context))
+        V_bar, b2 = self.transfer_of(context).V_and_b2(self._state.Eval(context))
         out = output.get_mutable_value()
         out[0] = V_bar
         out[1] = float(np.min(b2)) if len(b2) else np.inf
 
     def _calc_eval(self, context, value):
-        value.set_value(self.transfer.evaluate(self._state.Eval(context)))
+        value.set_value(self.transfer_of(context).evaluate(self._state.Eval(context)))
 
     def _evaluation(self, context) -> TransferEvaluation:
         return self._cache.Eval(context)
