@@ -517,7 +517,8 @@ class NavigationDiagram:
             scenario: a validated scenario.  plan: its nominal plan (default: planned here).
 
         Raises:
-            ValueError: ``scenario`` is not of this diagram's shape (build a diagram for it).
+            ValueError: ``scenario`` is not of this diagram's shape, or its formulation's
+                sizes or input set differ from the filter's (build a diagram for it).
         """
         shape = world_shape(scenario)
         if self.shape is None or shape != self.shape:
@@ -579,12 +580,15 @@ class NavigationWorld:
 
 
 def world_shape(scenario: Scenario) -> str:
-    """A digest of what a navigation diagram is built from, less what a world may change: the
-    vehicle's parameters, the controller gains, the filter's configuration and formulation
-    (its gains included: they size nothing, but a diagram's formulation is checked against
-    them), the disturbances, the bounds' ``keep_inside``, the model files, and per obstacle its
-    shape and whether it moves. Two scenarios with one digest fly in one diagram
-    (:meth:`NavigationDiagram.make_world`)."""
+    """A digest of what a navigation diagram's systems are built from: the vehicle and its
+    parameters, the SE(3) gains (the controller's), the filter's configuration
+    (:class:`~tcbf_drake.safety.filter.FilterConfig`: rate, solver, ...) and formulation name,
+    the disturbances, the bounds' ``keep_inside``, the model files, and per obstacle its shape
+    and whether it moves. What it leaves out is the world, rebuilt per flight into the
+    context: the obstacles' places and sizes, the bounds, start, goal, plan, seed, the transfer
+    gains and the formulation's gains (a slider's). Two scenarios with one digest fly in one
+    diagram (:meth:`NavigationDiagram.make_world`; the filter still checks that the new
+    formulation has its sizes and input set)."""
     kinds = [
         (o.shape, bool(o.path is not None or any(o.velocity)), o.file, o.scale)
         for o in scenario.obstacles
@@ -592,8 +596,9 @@ def world_shape(scenario: Scenario) -> str:
     data = (
         scenario.vehicle_params(),
         scenario.vehicle,
-        scenario.gains,
-        scenario.filter,
+        scenario.gains.se3(),
+        scenario.filter.config(),
+        scenario.filter.formulation,
         scenario.disturbances,
         scenario.bounds.keep_inside,
         scenario.models,

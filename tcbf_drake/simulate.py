@@ -185,9 +185,10 @@ def default_duration(scenario: Scenario, plan: NominalPlan) -> float:
 
 
 #: How many navigation diagrams :func:`fly` keeps for reuse, one per world shape (least
-#: recently flown dropped first; pydrake never frees a Python ``LeafSystem``, so a dropped
-#: diagram's memory stays).
-REUSE_CAPACITY = 16
+#: recently flown dropped first). Generous: pydrake never frees a Python ``LeafSystem``, so
+#: dropping a diagram frees nothing, and a campaign's worlds come in a few dozen shapes
+#: (nominal and filtered: two per obstacle count).
+REUSE_CAPACITY = 256
 _REUSED: OrderedDict = OrderedDict()
 
 #: The controllers :func:`fly` reuses across worlds: registered factories that read nothing
@@ -208,19 +209,23 @@ def _content(scenario) -> str | None:
 
 def _reuse_key(scenario, controller, use_filter, meshcat):
     """The key under which :func:`fly` reuses a diagram, or ``None`` (not reusable: a
-    meshcat, or a controller given as a factory or a system rather than a registered name):
+    controller given as a factory or a system rather than a registered name, or a fleet):
     the world shape (:func:`~tcbf_drake.builder.world_shape`) for the controllers of
-    :data:`WORLD_FREE_CONTROLLERS`, else the scenario's whole content."""
-    if meshcat is not None or not isinstance(controller, str) or scenario.is_fleet:
+    :data:`WORLD_FREE_CONTROLLERS`, else the scenario's whole content; and the meshcat drawn
+    in (a diagram's visualizer draws in one; the cache holds it, so its ``id`` stays its)."""
+    if not isinstance(controller, str) or scenario.is_fleet:
         return None
+    where = None if meshcat is None else id(meshcat)
     if controller in WORLD_FREE_CONTROLLERS:
         try:
             shape = world_shape(scenario)
         except (pickle.PicklingError, TypeError, AttributeError):
             return None
-        return ("shape", shape, controller, bool(use_filter))
+        return ("shape", shape, controller, bool(use_filter), where)
     content = _content(scenario)
-    return None if content is None else ("content", content, controller, bool(use_filter))
+    if content is None:
+        return None
+    return ("content", content, controller, bool(use_filter), where)
 
 
 def fly(
@@ -242,15 +247,16 @@ def fly(
     **Reuse.** pydrake never frees a Python ``LeafSystem``, so every diagram built stays in
     the process (≈ 3 MB a flight). With ``reuse`` (the default), a flight flies a diagram
     built before for a world of the same shape (:func:`~tcbf_drake.builder.world_shape`: the
-    same vehicle, controller, filter settings, disturbances and obstacle kinds; the
-    obstacles' places and sizes, the bounds, start, goal, plan and seed may differ): the
-    world goes into a fresh context (:meth:`~tcbf_drake.builder.NavigationDiagram.
-    with_world`), and the flight equals one of a diagram built for it (tested to the bit).
-    So a campaign, a notebook re-flying, or repeated flights keep the memory flat
-    (``python -m benchmarks.flight_memory``). Not reused: flights with ``meshcat``,
-    controllers given as factories or systems (and, across worlds, registered names outside
-    :data:`WORLD_FREE_CONTROLLERS`), fleets, and after :data:`REUSE_CAPACITY` other shapes.
-    The returned ``nav`` is the record of the world flown (its ``scenario``, ``plan``,
+    same vehicle, controller, filter configuration and formulation, disturbances, obstacle
+    kinds and meshcat; the obstacles' places and sizes, the bounds, start, goal, plan, seed
+    and the barrier and formulation gains may differ): the world goes into a fresh context
+    (:meth:`~tcbf_drake.builder.NavigationDiagram.with_world`), and the flight equals one of
+    a diagram built for it (tested to the bit). So a campaign, a notebook re-flying, the live
+    sliders, or repeated flights keep the memory flat (``python -m
+    benchmarks.flight_memory``). Not reused: controllers given as factories or systems (and,
+    across worlds, registered names outside :data:`WORLD_FREE_CONTROLLERS`), fleets, gains
+    that change the filter's input set, and after :data:`REUSE_CAPACITY` other shapes. The
+    returned ``nav`` is the record of the world flown (its ``scenario``, ``plan``,
     ``transfer``).
 
     Args:
@@ -269,14 +275,18 @@ def fly(
         )
     key = _reuse_key(scenario, controller, use_filter, meshcat) if reuse else None
     hit = None if key is None else _REUSED.get(key)
+    nav = None
     if hit is not None:
         _REUSED.move_to_end(key)
         base, built_from = hit  # the diagram and the digest of the scenario it was built from
         if (plan is None or plan is base.plan) and _content(scenario) == built_from:
             nav = base  # the diagram's own world (its plan too)
         else:
-            nav = base.with_world(base.make_world(scenario, plan))
-    else:
+            try:
+                nav = base.with_world(base.make_world(scenario, plan))
+            except ValueError:  # gains that change the filter's input set: build anew
+                nav = None
+    if nav is None:
         nav = MakeNavigationDiagram(
             scenario, controller=controller, use_filter=use_filter, meshcat=meshcat, plan=plan
         )

@@ -56,13 +56,27 @@ def test_an_equal_flight_reuses_the_diagram_and_is_the_same(make):
 def test_what_is_not_reused():
     sc = load_scenario("head_on")
     _, nav1 = fly(sc, duration=T)
-    sc.gains.k_b1 = 2.0  # changed in place: a new key
+    sc.filter.braking.k_brake = 3.0  # changed in place: another world of the shape
     _, nav2 = fly(sc, duration=T)
-    assert nav2 is not nav1
-    _, nav3 = fly(sc, duration=T, controller=lambda params, scenario: _lqr(params))
-    assert nav3 is not nav2
-    assert fly(sc, duration=T, use_filter=False).nav is not nav2
+    assert nav2 is not nav1 and nav2.diagram is nav1.diagram
+    assert nav2.filter.world_of(_context_of(nav2)).formulation.barrier.k == 3.0
+    sc.filter.rate = 250.0  # the filter's configuration: another shape, a new diagram
+    _, nav3 = fly(validate_scenario(sc), duration=T)
+    assert nav3.diagram is not nav1.diagram
+    sc.filter.braking.thrust_ceiling = 1.5  # another input set: built anew
+    _, nav4 = fly(validate_scenario(sc), duration=T)
+    assert nav4.diagram is not nav3.diagram and nav4.world is None
+    _, nav5 = fly(sc, duration=T, controller=lambda params, scenario: _lqr(params))
+    assert nav5.diagram is not nav4.diagram
+    assert fly(sc, duration=T, use_filter=False).nav.diagram is not nav4.diagram
     assert len(simulate._REUSED) <= simulate.REUSE_CAPACITY
+
+
+def _context_of(nav):
+    """A context of ``nav``'s diagram with its world put in (what simulate does)."""
+    ctx = nav.diagram.CreateDefaultContext()
+    nav.set_world(ctx)
+    return nav.filter.GetMyContextFromRoot(ctx)
 
 
 def _lqr(params):
@@ -158,3 +172,30 @@ def test_make_world_refuses_another_shape():
         nav.make_world(validate_scenario(sc))
     with pytest.raises(TypeError, match="NavigationWorld"):
         nav.with_world(other)
+
+
+def test_sixty_worlds_in_one_process_leave_no_system_behind(monkeypatch):
+    """60 flights of 60 different worlds of one shape (the sphere, start and goal moved at
+    random): one navigation diagram is built, and the number of live Drake systems does not
+    grow from the second flight on (pydrake frees no Python LeafSystem, so every diagram
+    built would stay: the RSS numbers are in benchmarks/results/flight_memory.md)."""
+    import gc
+
+    from pydrake.systems.framework import System
+
+    monkeypatch.setattr(simulate, "_REUSED", simulate.OrderedDict())
+    rng = np.random.default_rng(7)
+    live = []
+    for k in range(60):
+        sc = load_scenario("head_on")
+        sc.name = f"head_on_{k}"
+        dy = rng.uniform(-2.0, 2.0)
+        sc.obstacles[0].center = [rng.uniform(4.0, 6.0), 5.0 + dy, 2.0]
+        sc.start, sc.goal = [1.0, 5.0 + dy, 2.0], [9.0, 5.0 + dy + rng.uniform(-0.3, 0.3), 2.0]
+        flight = fly(validate_scenario(sc), duration=0.2)
+        assert flight.nav.scenario.name == sc.name
+        del flight
+        gc.collect()
+        live.append(sum(isinstance(o, System) for o in gc.get_objects()))
+    assert len(simulate._REUSED) == 1
+    assert live[-1] == live[0], f"live Drake systems grew {live[0]} -> {live[-1]}"
