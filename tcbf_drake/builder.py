@@ -495,15 +495,30 @@ class NavigationDiagram:
             raise KeyError(f"navigation diagram: no output port {name!r}; it has {have}")
         return self.diagram.GetOutputPort(name)
 
+    @property
+    def formulation(self):
+        """The formulation of the world this record flies (``None`` without a filter).
+        ``filter.formulation`` is the one the filter was built with: another world's, on a
+        record from :meth:`with_world` (what :func:`~tcbf_drake.simulate.fly` returns when it
+        reuses a diagram)."""
+        if self.world is not None and self.world.filter is not None:
+            return self.world.filter.formulation
+        return None if self.filter is None else self.filter.formulation
+
+    def reference(self, t: float) -> np.ndarray:
+        """The 17-vector reference of the world this record flies at ``t`` [s]
+        (``source.evaluate`` is the built world's)."""
+        if self.world is None:
+            return self.source.evaluate(t)
+        out = np.zeros(17)
+        self.world.reference.fill(t, out)
+        return out
+
     def initial_state(self) -> np.ndarray:
         """Hover at the start at the reference's initial yaw."""
         from tcbf_drake.quadrotor.state import QuadrotorState
 
-        if self.world is None:
-            r0 = self.source.evaluate(self.plan.trajectory.start_time())
-        else:
-            r0 = np.zeros(17)
-            self.world.reference.fill(self.plan.trajectory.start_time(), r0)
+        r0 = self.reference(self.plan.trajectory.start_time())
         return QuadrotorState.hover(self.plan.waypoints[0], yaw=r0[15])
 
     # -- worlds: one diagram, many flights (the world's data lives in the context) ----------

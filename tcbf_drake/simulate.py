@@ -275,11 +275,12 @@ def fly(
         )
     key = _reuse_key(scenario, controller, use_filter, meshcat) if reuse else None
     hit = None if key is None else _REUSED.get(key)
+    content = None if key is None else _content(scenario)  # (before anything reads it)
     nav = None
     if hit is not None:
         _REUSED.move_to_end(key)
         base, built_from = hit  # the diagram and the digest of the scenario it was built from
-        if (plan is None or plan is base.plan) and _content(scenario) == built_from:
+        if (plan is None or plan is base.plan) and content == built_from:
             nav = base  # the diagram's own world (its plan too)
         else:
             try:
@@ -291,7 +292,7 @@ def fly(
             scenario, controller=controller, use_filter=use_filter, meshcat=meshcat, plan=plan
         )
         if key is not None:  # (a scenario changed in place later is another world)
-            _REUSED[key] = (nav, _content(scenario))
+            _REUSED[key] = (nav, content)
             while len(_REUSED) > REUSE_CAPACITY:
                 _REUSED.popitem(last=False)
     if duration is None:

@@ -525,7 +525,7 @@ def thrust_vectors(scenario, nav, logs: dict):
         p = nav.params
         commanded = p.mass * (w + np.array([0.0, 0.0, p.gravity]))
     else:
-        kappa = float(getattr(nav.filter.formulation, "kappa", 1.0)) if nav.filter else 1.0
+        kappa = float(getattr(nav.formulation, "kappa", 1.0)) if nav.filter else 1.0
         commanded = (w[:, 0] / kappa)[:, None] * body_z[:n]
     return t[:n], commanded, realised
 

@@ -112,7 +112,7 @@ def test_many_obstacles_log_their_rows_every_tenth_of_a_second_and_the_minimum_e
     s = _forest(300)
     s.duration = 2.0
     result, nav = fly(s, controller="lqr")
-    assert nav.filter.formulation.barrier.grid is not None  # 307 rows: the broad phase is on
+    assert nav.formulation.barrier.grid is not None  # 307 rows: the broad phase is on
     logs = result.logs
     b2, t_b2 = logs.signals["b2"], logs.t("b2")
     assert b2.shape[0] == 307 and len(t_b2) == 21  # every 0.1 s, from t = 0

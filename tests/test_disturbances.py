@@ -133,7 +133,7 @@ def test_monitor_estimates_a_constant_force_and_flags_it(base, formulation, forc
     sc.filter.formulation = formulation
     sc.disturbances.external_force = [0.0, force, 0.0]
     result, nav = fly(validate_scenario(sc), duration=2.0)
-    assert nav.filter.formulation.name == formulation
+    assert nav.formulation.name == formulation
     d = result.logs["disturbance_estimate"]
     mass = nav.params.mass
     assert force / mass > sc.disturbances.monitor_floor  # flagged without a bound
@@ -146,7 +146,7 @@ def test_monitor_estimates_a_constant_force_and_flags_it(base, formulation, forc
     result, nav = fly(validate_scenario(sc), duration=2.0)
     assert result.metrics.certificate_violated_ticks == 0
     eps = sc.filter.epsilon if formulation == "acceleration" else sc.filter.braking.epsilon
-    assert nav.filter.formulation.epsilon == pytest.approx(eps + bound)
+    assert nav.formulation.epsilon == pytest.approx(eps + bound)
 
 
 def test_no_disturbances_build_the_diagram_of_before(base):

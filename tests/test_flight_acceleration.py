@@ -72,14 +72,14 @@ def test_filter_returns_u_nom_exactly_when_a_nom_is_feasible(name):
     Tinv = np.linalg.inv(T)
     L = filtered.logs
     X, t, u_nom, u_app = L["state"], L["state_t"], L["u_nom"], L["u_applied"]
-    form = nav.filter.formulation
+    form = nav.formulation
     G, h = form.G, form.h
     gains = scenario.gains
     rho = scenario.inflated_radii(nav.params)
     checked = intervened = moved = clipped = 0
     for k in range(1, X.shape[1]):
         x = X[:, k - 1]
-        r = nav.source.evaluate(t[k - 1])
+        r = nav.reference(t[k - 1])
         u_here = nav.controller.compute(x, r)
         np.testing.assert_allclose(u_here, u_nom[:, k], atol=1e-6)
         if np.any(u_here != u_nom[:, k]):
@@ -130,5 +130,5 @@ def test_paper_formulation_stays_available_and_unchanged():
     scenario = load_scenario("forest_e")
     scenario.filter.formulation = "paper"
     _, filtered, nav = fly_both(scenario)
-    assert nav.filter.formulation.name == "paper"
+    assert nav.formulation.name == "paper"
     assert filtered.metrics.slack_ticks > 0

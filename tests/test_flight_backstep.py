@@ -61,7 +61,7 @@ def test_every_shipped_scenario_is_covered():
 @pytest.mark.parametrize("name", [n for n in SCENARIOS if n not in BENCHMARK_ONLY])
 def test_backstep_is_safe_everywhere(name):
     scenario, result, nav = flown(name)
-    assert nav.filter.formulation.name == "backstep"
+    assert nav.formulation.name == "backstep"
     L = result.logs
     p = L["state"][0:3].T
     dist = np.linalg.norm(p[:, None, :] - scenario.centers[None], axis=2)
@@ -105,7 +105,7 @@ def test_logged_b3_and_pass_through(name):
     scenario, result, nav = flown(name)
     L = result.logs
     X, u_nom, u_app, status = L["state"], L["u_nom"], L["u_applied"], L["status"][0]
-    form = nav.filter.formulation
+    form = nav.formulation
     bar = form.barrier
     n = bar.num_rows  # the spheres' b3; then the floor's ψ1 and the envelope's h_θ, h_Ω
     passed = intervened = 0

@@ -60,7 +60,7 @@ def test_the_formulation_slider_switches_the_formulation(session):
     session.poll(now=30.0)
     assert session.poll(now=31.0) is True
     assert session.scenario.filter.formulation == "paper"
-    assert session.nav.filter.formulation.name == "paper"
+    assert session.nav.formulation.name == "paper"
     assert session.html is not None and "paper formulation" in session.html
 
 

@@ -43,7 +43,8 @@ def disturbed():
 
 
 @pytest.mark.parametrize("make", [lambda: load_scenario("head_on"), disturbed])
-def test_an_equal_flight_reuses_the_diagram_and_is_the_same(make):
+def test_an_equal_flight_reuses_the_diagram_and_is_the_same(make, monkeypatch):
+    monkeypatch.setattr(simulate, "_REUSED", simulate.OrderedDict())  # (other files' flights)
     fresh, nav0 = fly(make(), duration=T, reuse=False)
     first, nav1 = fly(make(), duration=T)
     again, nav2 = fly(make(), duration=T)  # a new but equal scenario object
@@ -129,6 +130,11 @@ def test_another_world_of_the_shape_flies_the_same_diagram_as_a_fresh_one(
     # the record's world is what was flown: its start, its transfer
     np.testing.assert_array_equal(second.logs["state"][0:3, 0], b.start)
     assert nav_b.transfer is not nav_a.transfer
+    # the record's formulation and reference are the world's, as the fresh diagram's are
+    assert nav_b.formulation is not nav_a.formulation
+    assert nav_b.formulation.num_rows == nav_f.filter.formulation.num_rows
+    for t in np.linspace(-0.5, nav_f.plan.trajectory.end_time() + 0.5, 41):
+        np.testing.assert_array_equal(nav_b.reference(t), nav_f.source.evaluate(t))
     # flying A again in the same diagram gives A's flight (the context, not the system, changed)
     again, nav_a2 = fly(a, duration=4.0, controller=controller)
     assert nav_a2.diagram is nav_a.diagram

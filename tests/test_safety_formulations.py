@@ -285,20 +285,20 @@ def test_formulation_with_external_polytope_is_rejected(params, transfer):
 
 def test_builder_wires_a_nom_and_picks_the_formulation(scenario):
     nav = MakeNavigationDiagram(scenario)
-    assert nav.filter.formulation.name == scenario.filter.formulation == "braking"  # the default
+    assert nav.formulation.name == scenario.filter.formulation == "braking"  # the default
     port = nav.filter.get_a_nom_input_port()
     ctx = nav.diagram.CreateDefaultContext()
     assert port.HasValue(nav.filter.GetMyContextFromRoot(ctx))
     sc = load_scenario("forest_demo")
     sc.filter.formulation = "acceleration"
     nav = MakeNavigationDiagram(sc)
-    assert nav.filter.formulation.name == "acceleration"
+    assert nav.formulation.name == "acceleration"
     ctx = nav.diagram.CreateDefaultContext()
     assert nav.filter.get_a_nom_input_port().HasValue(nav.filter.GetMyContextFromRoot(ctx))
     sc = load_scenario("forest_demo")
     sc.filter.formulation = "paper"
     nav = MakeNavigationDiagram(sc)
-    assert nav.filter.formulation.name == "paper"
+    assert nav.formulation.name == "paper"
     assert nav.filter.get_a_nom_input_port() is None
     # LQR has no a_nom output: the (braking) filter's a_nom stays unconnected
     nav = MakeNavigationDiagram(scenario, controller="lqr")
