@@ -40,7 +40,7 @@ import numpy as np
 from pydrake.systems.framework import DiagramBuilder, LeafSystem
 
 from tcbf_drake import kernels
-from tcbf_drake.builder import MakeNavigationDiagram, NavigationDiagram
+from tcbf_drake.builder import CONTROLLERS, MakeNavigationDiagram, NavigationDiagram
 from tcbf_drake.metrics import GOAL_TOLERANCE, FlightMetrics
 from tcbf_drake.scenario import Scenario
 from tcbf_drake.simconfig import FLIGHT_SIMULATOR_CONFIG, make_simulator
@@ -101,12 +101,14 @@ def MakeFleetDiagram(
         scenario: a validated scenario (a fleet, or a single vehicle: K = 1).
         controller: a registered name (``"se3"``, ``"lqr"``) or a factory
             ``(params, scenario) -> system`` called once per vehicle (a single system cannot
-            fly K vehicles).
+            fly K vehicles); a listed vehicle's own ``controller`` (a registered name) takes
+            its place for that vehicle.
         use_filter: each vehicle's filter (with the pair rows), or the nominal flights only.
         log_period: as :func:`~tcbf_drake.builder.MakeNavigationDiagram`.
 
     Raises:
         TypeError: ``controller`` is a system instance and the fleet has more than one vehicle.
+        ValueError: a vehicle's ``controller`` is not a registered name.
     """
     K = scenario.fleet_size
     if K > 1 and not (isinstance(controller, str) or isinstance(controller, type)):
@@ -115,12 +117,19 @@ def MakeFleetDiagram(
                 "MakeFleetDiagram: a fleet needs one controller per vehicle; pass a registered "
                 f"name or a factory (params, scenario) -> system, got {type(controller).__name__}"
             )
+    own = [v.controller for v in scenario.vehicles] if scenario.vehicles else []
+    for k, name in enumerate(own):
+        if name and name not in CONTROLLERS:
+            raise ValueError(
+                f"vehicles[{k}].controller: unknown controller {name!r}; valid names are "
+                f"{sorted(CONTROLLERS)}"
+            )
     builder = DiagramBuilder()
     vehicles = [
         MakeNavigationDiagram(
             scenario.vehicle_scenario(k) if scenario.is_fleet else scenario,
             builder=builder,
-            controller=controller,
+            controller=own[k] if k < len(own) and own[k] else controller,
             use_filter=use_filter,
             log_period=log_period,
             name=f"vehicle_{k}",
@@ -389,6 +398,8 @@ def fleet_document(scenario: Scenario, controller: str, runs: dict) -> dict:
     vehicle (strict JSON: non-finite values are ``null``)."""
     doc = {"scenario": scenario.name, "controller": controller, "vehicles": scenario.fleet_size,
            "formulation": scenario.filter.formulation}  # fmt: skip
+    if any(v.controller for v in scenario.vehicles):  # a mixed fleet: each vehicle's
+        doc["controllers"] = [v.controller or controller for v in scenario.vehicles]
     for label, result in runs.items():
         fleet = {
             k: (v if not isinstance(v, float) or math.isfinite(v) else None)

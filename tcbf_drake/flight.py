@@ -348,7 +348,7 @@ def _fly_fleet_and_write(args, scenario, out: Path, progress: Progress):
             runs[label] = simulate_fleet(fd, duration)
             if not runs[label].complete:
                 break
-    except PlanningError as e:
+    except (PlanningError, ValueError) as e:  # ValueError: a vehicle's unknown controller
         print(f"tcbf-drake fly: error: {cut(str(e), MESSAGE_LIMIT)}", file=sys.stderr)
         return 2, None
     except KeyboardInterrupt:

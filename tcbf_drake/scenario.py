@@ -345,10 +345,13 @@ class ModelSection:
 
 @dataclass
 class FleetVehicle:
-    """One vehicle of a listed fleet (``vehicles:``): its ``start`` and ``goal`` [m]."""
+    """One vehicle of a listed fleet (``vehicles:``): its ``start`` and ``goal`` [m], and
+    optionally its own nominal ``controller`` (a registered name, e.g. ``lqr``; empty: the
+    fleet's, ``tcbf-drake fly --controller``), so that one fleet mixes controllers."""
 
     start: list[float] = field(default_factory=list)
     goal: list[float] = field(default_factory=list)
+    controller: str = ""
 
 
 #: The fleet patterns :class:`FleetSection` generates.
@@ -789,6 +792,12 @@ def _validate_fleet_section(s: Scenario, lo, hi) -> None:
         for k, v in enumerate(s.vehicles):
             _vec3(v.start, f"vehicles[{k}].start")
             _vec3(v.goal, f"vehicles[{k}].goal")
+            c = v.controller
+            if not isinstance(c, str) or (c and not re.fullmatch(r"[A-Za-z0-9_.-]{1,64}", c)):
+                raise ScenarioError(
+                    f"vehicles[{k}].controller: must be a registered controller name (letters, "
+                    f"digits, '_', '.', '-'; up to 64) or empty, got {show(c)}"
+                )
     starts, goals = s.fleet_endpoints()
     for k in range(len(starts)):
         for label, p in (("start", starts[k]), ("goal", goals[k])):

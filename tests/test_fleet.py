@@ -268,3 +268,67 @@ def test_certify_refuses_a_fleet_in_one_line(capsys):
     assert main(["certify", "--scenario", "antipodal_8", "--formulation", "braking"]) == 2
     err = capsys.readouterr().err
     assert "is a fleet of 8 vehicles" in err and "Traceback" not in err
+
+
+def test_a_listed_vehicle_may_name_its_own_controller():
+    s = load_scenario("crossing_4")
+    s.vehicles[1].controller = "lqr"
+    fd = MakeFleetDiagram(validate_scenario(s))
+    names = [type(nav.controller).__name__ for nav in fd.vehicles]
+    assert names == ["SE3Controller", "LqrController", "SE3Controller", "SE3Controller"]
+    s.vehicles[2].controller = "no_such_controller"
+    with pytest.raises(ValueError, match=r"vehicles\[2\].controller: unknown controller"):
+        MakeFleetDiagram(validate_scenario(s))
+    s.vehicles[2].controller = "bad name!"
+    with pytest.raises(ScenarioError, match=r"vehicles\[2\].controller: must be a registered"):
+        validate_scenario(s)
+
+
+def test_tcbf_drake_fly_refuses_a_fleet_with_an_unknown_controller_in_one_line(tmp_path, capsys):
+    from tcbf_drake import cli
+
+    path = tmp_path / "mixed.yaml"
+    src = load_scenario("crossing_4")
+    lines = [
+        "name: mixed",
+        "bounds: {lower: [0, 0, 0], upper: [12, 12, 4]}",
+        "vehicles:",
+        *(
+            f"  - {{start: {v.start}, goal: {v.goal}"
+            + (", controller: nope" if k == 3 else "")
+            + "}"
+            for k, v in enumerate(src.vehicles)
+        ),
+        "obstacles: []",
+        "planner: {algorithm: straight}",
+        "duration: 1.0",
+    ]
+    path.write_text("\n".join(lines) + "\n")
+    code = cli.main(["fly", "--scenario", str(path), "--out", str(tmp_path / "out")])
+    err = capsys.readouterr().err
+    assert code == 2
+    assert "vehicles[3].controller: unknown controller 'nope'" in err
+    assert "Traceback" not in err
+
+
+@pytest.mark.slow
+def test_a_fleet_of_mixed_controllers_is_safe_and_arrives(monkeypatch):
+    """crossing_4 with the SE(3), the LQR and a cascaded PD that has no a_nom (written in the
+    test suite, registered here): the filters keep every vehicle apart and off the pillar,
+    whatever controller each one flies."""
+    from pd_controller import CascadedPd
+
+    from tcbf_drake.builder import CONTROLLERS
+
+    monkeypatch.setitem(CONTROLLERS, "pd_test", lambda params, scenario: CascadedPd(params))
+    s = load_scenario("crossing_4")
+    for v, name in zip(s.vehicles, ("se3", "lqr", "pd_test", "lqr"), strict=True):
+        v.controller = name
+    fd = MakeFleetDiagram(validate_scenario(s))
+    names = [type(nav.controller).__name__ for nav in fd.vehicles]
+    assert names == ["SE3Controller", "LqrController", "CascadedPd", "LqrController"]
+    m = simulate_fleet(fd, s.duration).metrics
+    assert m.safe and m.vehicle_collisions == 0 and m.obstacle_collisions == 0
+    assert m.min_pair_clearance_inflated >= -1e-3
+    assert m.qp_failures == 0 and m.slack_ticks == 0
+    assert m.goals_reached == 4
