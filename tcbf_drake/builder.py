@@ -479,6 +479,7 @@ class NavigationDiagram:
     scenario: Scenario | None = None
     world: NavigationWorld | None = None
     shape: str | None = None
+    seeded: tuple = ()
 
     @property
     def disturbance_input(self):
@@ -551,7 +552,8 @@ class NavigationDiagram:
         filter_world = None
         if self.filter is not None:
             filter_world = self.filter.world(make_formulation(scenario, params, transfer))
-        return NavigationWorld(scenario, plan, transfer, reference, filter_world)
+        seed = scenario.disturbances.seed
+        return NavigationWorld(scenario, plan, transfer, reference, filter_world, seed)
 
     def with_world(self, world: NavigationWorld) -> NavigationDiagram:
         """This diagram flying ``world``: the same systems (nothing is built), with the
@@ -577,31 +579,36 @@ class NavigationDiagram:
         )
         if self.filter is not None:
             self.filter.set_world(self.filter.GetMyMutableContextFromRoot(root_context), w.filter)
+        for system in self.seeded:  # the wind's gusts and the sensor noise of the world's seed
+            system.set_seed(system.GetMyMutableContextFromRoot(root_context), w.seed)
 
 
 @dataclass(frozen=True)
 class NavigationWorld:
     """What changes between flights of one navigation diagram (:meth:`NavigationDiagram.
     make_world`): the scenario, its plan, its transferred barrier, the reference the source
-    flies (:class:`~tcbf_drake.nominal.source.ReferencePlan`) and the filter's formulation
-    (:class:`~tcbf_drake.safety.filter.FilterWorld`, ``None`` without a filter). Each lives
-    in the flight's context (abstract parameters), not in the systems."""
+    flies (:class:`~tcbf_drake.nominal.source.ReferencePlan`), the filter's formulation
+    (:class:`~tcbf_drake.safety.filter.FilterWorld`, ``None`` without a filter) and the seed
+    of the wind's gusts and the sensor noise (``disturbances.seed``). Each lives in the
+    flight's context (abstract parameters), not in the systems."""
 
     scenario: Scenario
     plan: NominalPlan
     transfer: TransferredBarrier
     reference: ReferencePlan
     filter: FilterWorld | None
+    seed: int = 0
 
 
 def world_shape(scenario: Scenario) -> str:
     """A digest of what a navigation diagram's systems are built from: the vehicle and its
     parameters, the SE(3) gains (the controller's), the filter's configuration
     (:class:`~tcbf_drake.safety.filter.FilterConfig`: rate, solver, ...) and formulation name,
-    the disturbances, the bounds' ``keep_inside``, the model files, and per obstacle its shape
-    and whether it moves. What it leaves out is the world, rebuilt per flight into the
-    context: the obstacles' places and sizes, the bounds, start, goal, plan, seed, the transfer
-    gains and the formulation's gains (a slider's). Two scenarios with one digest fly in one
+    the disturbances but their seed, the bounds' ``keep_inside``, the model files, and per
+    obstacle its shape and whether it moves. What it leaves out is the world, rebuilt per
+    flight into the context: the obstacles' places and sizes, the bounds, start, goal, plan,
+    the planner's and the disturbances' seeds, the transfer gains and the formulation's gains
+    (a slider's). Two scenarios with one digest fly in one
     diagram (:meth:`NavigationDiagram.make_world`; the filter still checks that the new
     formulation has its sizes and input set)."""
     kinds = [
@@ -614,7 +621,7 @@ def world_shape(scenario: Scenario) -> str:
         scenario.gains.se3(),
         scenario.filter.config(),
         scenario.filter.formulation,
-        scenario.disturbances,
+        dataclasses.replace(scenario.disturbances, seed=0),  # (the seed is the world's)
         scenario.bounds.keep_inside,
         scenario.models,
         kinds,
@@ -718,6 +725,7 @@ def MakeNavigationDiagram(
     mixer = inner.AddNamedSystem("rotor_mixer", RotorMixer(params))
     monitor = inner.AddNamedSystem("witness_map", WitnessMapBlock(transfer))
     dist = scenario.disturbances
+    seeded = []  # the systems that draw random numbers (their seed is the world's)
     sensed = plant.get_state_output_port()  # what the controller and the filter see
     if dist.sensor_noise.active():
         n = dist.sensor_noise
@@ -725,6 +733,7 @@ def MakeNavigationDiagram(
             "sensor_noise",
             SensorNoise(n.position, n.velocity, n.attitude_deg, n.rates, period, seed=dist.seed),
         )
+        seeded.append(noise)
         inner.Connect(plant.get_state_output_port(), noise.get_input_port(0))
         sensed = noise.GetOutputPort("measured_state")
     inner.Connect(sensed, ctrl.get_state_input_port())
@@ -804,6 +813,7 @@ def MakeNavigationDiagram(
                 seed=dist.seed,
             ),
         )
+        seeded.append(wind)
         inner.Connect(plant.get_state_output_port(), wind.get_input_port(0))
         wrenches.append(wind.GetOutputPort("wrench"))
         logged.append(({"wind": slice(0, 3)}, wind.GetOutputPort("wind")))
@@ -897,4 +907,5 @@ def MakeNavigationDiagram(
         root,
         scenario,
         shape=None if scenario.is_fleet else world_shape(scenario),
+        seeded=tuple(seeded),
     )

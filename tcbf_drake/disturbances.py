@@ -41,6 +41,7 @@ from pydrake.common.eigen_geometry import AngleAxis
 from pydrake.math import RotationMatrix
 from pydrake.systems.framework import BasicVector, LeafSystem
 
+from tcbf_drake.drake_compat import Shared, shared_value
 from tcbf_drake.quadrotor import state as qs
 
 
@@ -84,11 +85,10 @@ class WindDrag(LeafSystem):
         self._phi = math.exp(-beta * period)  # exact one-step transition of the OU process
         self._q = self.sigma * math.sqrt(1.0 - self._phi**2)
         self._rng = np.random.default_rng(seed)
-        self._seed = int(seed)
         self._x = self.DeclareVectorInputPort("state", qs.NUM_STATES)
-        g0 = self.sigma * np.random.default_rng(seed + 1).standard_normal(3)  # stationary start
-        self._g0 = g0
-        self._gust = self.DeclareDiscreteState(g0)
+        # the seed is a parameter (another flight of a reused diagram may draw other gusts)
+        self._seed = self.DeclareAbstractParameter(shared_value(int(seed)))
+        self._gust = self.DeclareDiscreteState(self._start(int(seed)))
         self.DeclarePeriodicDiscreteUpdateEvent(period, 0.0, self._update)
         # every simulation restarts the seeded sequence (a diagram flown twice, e.g. reused
         # by simulate.fly, flies the same gusts)
@@ -96,9 +96,18 @@ class WindDrag(LeafSystem):
         self.DeclareVectorOutputPort("wrench", 6, self._wrench)
         self.DeclareVectorOutputPort("wind", 3, self._wind)
 
+    def _start(self, seed: int) -> np.ndarray:
+        """The gust at t = 0 of ``seed``: a draw of the stationary distribution."""
+        return self.sigma * np.random.default_rng(seed + 1).standard_normal(3)
+
+    def set_seed(self, context, seed: int) -> None:
+        """Draw the gusts of ``seed`` in ``context`` (this system's context)."""
+        context.get_mutable_abstract_parameter(self._seed).set_value(Shared(int(seed)))
+
     def _restart(self, context, discrete_state):
-        self._rng = np.random.default_rng(self._seed)
-        discrete_state.get_mutable_vector(self._gust).SetFromVector(self._g0)
+        seed = context.get_abstract_parameter(self._seed).get_value().value
+        self._rng = np.random.default_rng(seed)
+        discrete_state.get_mutable_vector(self._gust).SetFromVector(self._start(seed))
 
     def _update(self, context, discrete_state):
         g = context.get_discrete_state(self._gust).CopyToVector()
@@ -173,7 +182,7 @@ class SensorNoise(LeafSystem):
     def __init__(self, position, velocity, attitude_deg, rates, period, seed=0):
         super().__init__()
         self.sigmas = (float(position), float(velocity), math.radians(attitude_deg), float(rates))
-        self._seed = int(seed)
+        self._seed = self.DeclareAbstractParameter(shared_value(int(seed)))
         self._rng = np.random.default_rng(seed)
         self._x = self.DeclareVectorInputPort("state", qs.NUM_STATES)
         self._meas = self.DeclareDiscreteState(qs.NUM_STATES)
@@ -181,9 +190,15 @@ class SensorNoise(LeafSystem):
         self.DeclareInitializationDiscreteUpdateEvent(self._restart)
         self.DeclareStateOutputPort("measured_state", self._meas)
 
+    def set_seed(self, context, seed: int) -> None:
+        """Draw the noise of ``seed`` in ``context`` (this system's context)."""
+        context.get_mutable_abstract_parameter(self._seed).set_value(Shared(int(seed)))
+
     def _restart(self, context, discrete_state):
         """Every simulation restarts the seeded sequence, then draws the first measurement."""
-        self._rng = np.random.default_rng(self._seed)
+        self._rng = np.random.default_rng(
+            context.get_abstract_parameter(self._seed).get_value().value
+        )
         self._update(context, discrete_state)
 
     def _update(self, context, discrete_state):

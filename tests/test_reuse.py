@@ -205,3 +205,21 @@ def test_sixty_worlds_in_one_process_leave_no_system_behind(monkeypatch):
         live.append(sum(isinstance(o, System) for o in gc.get_objects()))
     assert len(simulate._REUSED) == 1
     assert live[-1] == live[0], f"live Drake systems grew {live[0]} -> {live[-1]}"
+
+
+def test_the_disturbances_seed_is_world_data(monkeypatch):
+    """Seeded wind gusts and sensor noise: a world with another seed (and its sphere moved)
+    flies the diagram built for the first, and equals a fresh diagram's flight to the bit;
+    another seed draws other gusts."""
+    monkeypatch.setattr(simulate, "_REUSED", simulate.OrderedDict())
+    a = disturbed()
+    b = disturbed()
+    b.disturbances.seed = 5
+    b.obstacles[0].center = [5.0, 5.3, 2.0]
+    validate_scenario(b)
+    first, nav_a = fly(a, duration=3.0)
+    second, nav_b = fly(b, duration=3.0)
+    fresh, _ = fly(b, duration=3.0, reuse=False)
+    assert nav_b.diagram is nav_a.diagram and nav_b.world.seed == 5
+    same_flight(fresh, second)
+    assert not np.array_equal(first.logs["wind"], second.logs["wind"])
