@@ -1,12 +1,14 @@
 """Fleets (:mod:`tcbf_drake.fleet`): antipodal swaps on a circle, every straight nominal
 through the centre, with and without 10 spheres in the middle, flown with the default filter.
 
-``python -m benchmarks.fleet [--counts 4,8,16,32] [--spheres 0,10] [--controller se3]
-[--out benchmarks/results]`` writes ``fleet.json`` and ``fleet.md``: per world, the fleet's
-collisions (between vehicles and with obstacles), the goals reached, the completion time, the
-smallest distance between two vehicles, QP failures and slack ticks, and the throughput in
-vehicle-ticks per CPU-second (CPU time of the simulation, ``time.process_time``). The worlds
-are flown one after another in this process (each builds its own diagram).
+``python -m benchmarks.fleet [--counts 4,8,16,32] [--spheres 0,10] [--controller se3|lqr|pd]
+[--out benchmarks/results]`` writes ``fleet.json`` and ``fleet.md`` (``fleet_lqr.*``,
+``fleet_pd.*`` for the others; ``pd``: the test suite's cascaded PD, no ``a_nom``): per
+world, the fleet's collisions (between vehicles and with obstacles), the goals reached, the
+completion time, the smallest distance between two vehicles, QP failures and slack ticks,
+and the throughput in vehicle-ticks per CPU-second (CPU time of the simulation,
+``time.process_time``). The worlds are flown one after another in this process (each builds
+its own diagram).
 
 The circle's radius grows with K so that neighbours start 1 m apart or more (at least 4 m);
 the spheres (radius 0.3 m, seeded) lie within half the radius of the centre, at least 1 m from
@@ -18,6 +20,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import sys
 import time
 from pathlib import Path
 
@@ -26,6 +29,12 @@ import numpy as np
 from benchmarks.common import machine
 from tcbf_drake.fleet import fly_fleet
 from tcbf_drake.scenario import FleetSection, Obstacle, Scenario, validate_scenario
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
+from pd_controller import CascadedPd  # noqa: E402  (the test suite's controller, no a_nom)
+
+#: ``--controller`` names that are not registered: the test suite's cascaded PD
+CONTROLLERS = {"pd": lambda params, scenario: CascadedPd(params)}
 
 #: [m] the least distance between neighbours on the start circle
 NEIGHBOUR_SPACING = 1.0
@@ -58,7 +67,7 @@ def bench(counts, spheres, controller) -> dict:
         for K in counts:
             s = antipodal_world(K, n_sph)
             t0 = time.perf_counter()
-            flight = fly_fleet(s, controller=controller)
+            flight = fly_fleet(s, controller=CONTROLLERS.get(controller, controller))
             m = flight.metrics.as_dict()
             m["radius_m"] = s.fleet.radius
             m["duration_s"] = s.duration

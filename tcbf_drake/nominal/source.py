@@ -96,7 +96,9 @@ class ReferencePlan:
         self.t0, self.t1 = trajectory.start_time(), trajectory.end_time()
         derivs = [trajectory] + [trajectory.derivative(n) for n in range(1, 5)]
         self._flat = _stacked(derivs)  # p, ṗ, p̈, p⃛, p⁗ (15)
-        self._yaw = _stacked([yaw, yaw.derivative(1)])  # ψ, ψ̇ (2)
+        # the yaw spline has a segment per 5 ms: stacking it with its rate would cost more to
+        # build (≈ 30 µs a segment) than the second call per tick costs in a flight
+        self._yaw_rate = yaw.derivative(1)
 
     def fill(self, t: float, out: np.ndarray) -> None:
         """Write the 17-vector reference at ``t`` into ``out``: inside ``[t0, t1]`` the flat
@@ -104,15 +106,14 @@ class ReferencePlan:
         zero (Drake's ``zero_derivatives_beyond_limits``)."""
         tc = min(max(t, self.t0), self.t1)
         flat = self._flat.value(tc)
-        yaw = self._yaw.value(tc)
         if self.t0 <= t <= self.t1:
             out[0:15] = flat[:, 0]
-            out[ref.YAW_RATE] = yaw[1, 0]
+            out[ref.YAW_RATE] = self._yaw_rate.value(tc)[0, 0]
         else:
             out[0:3] = flat[0:3, 0]
             out[3:15] = 0.0
             out[ref.YAW_RATE] = 0.0
-        out[ref.YAW] = yaw[0, 0]
+        out[ref.YAW] = self.yaw.value(tc)[0, 0]
 
 
 class MinimumSnapSource(LeafSystem):
@@ -133,8 +134,8 @@ class MinimumSnapSource(LeafSystem):
     :class:`ReferencePlan` (default: the constructor's trajectory); :meth:`set_plan` puts
     another one into a context, so one source (and one navigation diagram) flies any
     trajectory without being built again (:meth:`tcbf_drake.builder.NavigationDiagram.
-    with_world`). Per tick one Python callback evaluates two stacked ``PiecewisePolynomial``
-    (the five position derivatives in one, the yaw and its rate in the other): bit for bit what
+    with_world`). Per tick one Python callback evaluates the five position derivatives as one
+    stacked ``PiecewisePolynomial`` and the yaw spline and its rate: bit for bit what
     Drake's ``TrajectorySource`` of the trajectory and its derivatives gives, and
     :meth:`evaluate`, the same signal written out per derivative (tested).
 
