@@ -39,6 +39,7 @@ def test_start_flies_once_and_offers_the_sliders(session):
 def test_a_settled_slider_refiles_with_its_value(session):
     before = session.runs["filtered"]
     nominal = session.runs["nominal"]
+    diagram = session.nav.diagram
     name = slider("k_b1").name
     session.meshcat.SetSliderValue(name, 0.3)
     assert session.poll(now=10.0) is False  # just moved
@@ -52,6 +53,9 @@ def test_a_settled_slider_refiles_with_its_value(session):
     # a smaller k_b1 lets the vehicle come closer before the filter acts (a different flight)
     assert after.metrics.min_b2 != before.metrics.min_b2
     assert "flight 2" in session.lines[-1] and "k_b1=0.3" in session.lines[-1]
+    # the gain is world data: the same diagram flew it, its transfer has the new gain
+    assert session.nav.diagram is diagram and session.nav.transfer is not None
+    assert session.nav.world is not None
     assert session.poll(now=20.0) is False  # unchanged since the flight
 
 
