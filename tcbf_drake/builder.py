@@ -40,7 +40,7 @@ from pydrake.trajectories import PiecewisePolynomial
 from tcbf_drake.core.backstep import BackstepBarrier, BackstepGains
 from tcbf_drake.core.braking import BrakingBarrier, ReciprocalPairs, bounds_half_spaces
 from tcbf_drake.core.instances import paper_instance
-from tcbf_drake.core.reduced_order import SphereAccelerationRows
+from tcbf_drake.core.reduced_order import ShapeAccelerationRows, SphereAccelerationRows
 from tcbf_drake.core.transfer import TransferredBarrier
 from tcbf_drake.disturbances import (
     DisturbanceMonitor,
@@ -257,8 +257,9 @@ def _make_paper(scenario: Scenario, params: QuadrotorParams, transfer: Transferr
 
 
 def _make_acceleration(scenario: Scenario, params: QuadrotorParams, transfer: TransferredBarrier):
-    """``acceleration``: the reduced-order rows on ``a``, the floor as a sphere."""
-    _spheres_only(scenario, "acceleration")
+    """``acceleration``: the reduced-order rows on ``a``, the floor as a sphere, and the other
+    shapes' rows from their signed distance (:class:`~tcbf_drake.core.reduced_order.
+    ShapeAccelerationRows`), inflated by the body radius and ``filter.margin``."""
     sec = scenario.filter
     transfer = make_transfer(scenario, params, floor=True)
     rows = SphereAccelerationRows(
@@ -267,6 +268,8 @@ def _make_acceleration(scenario: Scenario, params: QuadrotorParams, transfer: Tr
         transfer.witness,
         sec.epsilon + scenario.disturbances.bound,  # the declared disturbance tightens too
     )
+    if scenario.shape_indices:
+        rows = ShapeAccelerationRows(rows, scenario.shape_set(params.body_radius + sec.margin))
     thrust_set = ThrustVectorSet(floor_fraction=sec.rotor_floor, max_tilt_deg=sec.max_tilt_deg)
     return AccelerationFormulation(
         rows, params, thrust_set, k_R=scenario.gains.k_R, circulation=sec.circulation

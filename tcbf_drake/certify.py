@@ -391,6 +391,13 @@ def acceleration_rows(
     from tcbf_drake.builder import make_formulation, make_transfer
 
     _check_input_set(input_set)
+    if scenario.shape_indices:  # its shape rows fly, but only the spheres' level sets sample
+        i = scenario.shape_indices[0]
+        raise ValueError(
+            f"certify samples the acceleration formulation on the spheres' level sets only; "
+            f"obstacles[{i}] is a {scenario.obstacles[i].shape}: certify --formulation braking "
+            "samples every shape's"
+        )
     changes = {"formulation": "acceleration"}
     if rotor_floor is not None:
         changes["rotor_floor"] = float(rotor_floor)

@@ -751,12 +751,12 @@ def validate_scenario(s: Scenario) -> Scenario:
                 )
     if s.is_fleet:
         _validate_fleet_endpoints(s, params)
-    if s.shape_indices and s.filter.formulation != "braking":
+    if s.shape_indices and s.filter.formulation not in ("braking", "acceleration"):
         i = s.shape_indices[0]
         raise ScenarioError(
             f"obstacles[{i}]: a {'moving ' if s.obstacles[i].shape == 'sphere' else ''}"
-            f"{s.obstacles[i].shape} is flown by the braking formulation only (the rows of "
-            f"{s.filter.formulation!r} are written for static spheres); use "
+            f"{s.obstacles[i].shape} is flown by the braking and acceleration formulations "
+            f"only (the rows of {s.filter.formulation!r} are written for static spheres); use "
             "filter: {formulation: braking} (the default)"
         )
     return s
@@ -960,7 +960,8 @@ def _validate_braking(s: Scenario, params) -> None:
                      ("k_Omega", 1e4), ("t_in", 10.0), ("t_out", 10.0), ("intent_horizon", 1.0),
                      ("rate_envelope", 1e3), ("k_envelope", 1e4), ("circulation", 1e3),
                      ("speed_smoothing", 10.0), ("reaction_time", 1.0),
-                     ("pair_slide_speed", 100.0), ("fleet_speed_limit", 1e3)):
+                     ("pair_slide_speed", 100.0), ("pair_release_speed", 100.0),
+                     ("fleet_speed_limit", 1e3)):
         # fmt: on
         _finite_in(getattr(g, name), f"filter.braking.{name}", 0.0, hi, lo_open=False)
     if not 0.0 < g.thrust_floor < 1.0:

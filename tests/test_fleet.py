@@ -332,3 +332,27 @@ def test_a_fleet_of_mixed_controllers_is_safe_and_arrives(monkeypatch):
     assert m.min_pair_clearance_inflated >= -1e-3
     assert m.qp_failures == 0 and m.slack_ticks == 0
     assert m.goals_reached == 4
+
+
+def test_the_roundabout_widens_a_ring_up_to_the_release_speed():
+    """The release term drives the speed along the horizontal mean normal (away from the
+    neighbours) up to ``release``: ``k_b1 (release − v·n̄_h) n̄_h`` on top of the roundabout,
+    nothing once the vehicle moves away that fast, nothing with ``release = 0``."""
+    from tcbf_drake.safety.formulations import circulation_push
+
+    normals = np.array([[0.8, 0.6, 0.0], [0.6, 0.8, 0.0], [0.7, 0.7, 0.14]])
+    normals /= np.linalg.norm(normals, axis=1)[:, None]
+    corrections = np.array([1.0, 2.0, 0.5])
+    nbar = (corrections[:, None] * normals).sum(0)
+    nbar /= np.linalg.norm(nbar)
+    nh = np.array([nbar[0], nbar[1], 0.0]) / np.hypot(nbar[0], nbar[1])
+    a_nom = np.array([-3.0, -2.0, 0.0])
+    for v, k_b1 in ((np.zeros(3), 1.0), (0.2 * nh, 2.0)):
+        base = circulation_push(a_nom, v, k_b1, 1.0, normals, corrections, 0.5)
+        wide = circulation_push(a_nom, v, k_b1, 1.0, normals, corrections, 0.5, release=0.6)
+        np.testing.assert_allclose(wide - base, k_b1 * (0.6 - v @ nh) * nh, atol=1e-12)
+    v = 0.7 * nh  # already moving away faster than the release speed
+    np.testing.assert_array_equal(
+        circulation_push(a_nom, v, 1.0, 1.0, normals, corrections, 0.5, release=0.6),
+        circulation_push(a_nom, v, 1.0, 1.0, normals, corrections, 0.5),
+    )

@@ -148,3 +148,77 @@ class SphereAccelerationRows(AbstractInputRows):
         if self.epsilon:
             b = b + (2.0 * self.epsilon) * np.sqrt(dd)
         return 2.0 * d, b, b1
+
+
+class ShapeAccelerationRows:
+    """The acceleration formulation's rows for spheres *and* the other shapes of
+    :mod:`tcbf_drake.core.shapes` (boxes, cylinders, capsules, ellipsoids, half-spaces, mesh
+    hulls; static or moving): the sphere rows of :class:`SphereAccelerationRows`, then one row
+    per shape from its signed distance.
+
+    **The shape rows.** For a shape with signed distance ``s(p, t)`` to its inflated surface,
+    outward normal ``n``, the velocity ``v_o`` of a moving one (``w = v − v_o``, the approach
+    speed ``u = −n·w``) and the curvature term ``κ = wᵀ H w ≥ 0`` (``H = ∇²s``, (S1) of
+    :mod:`tcbf_drake.core.shapes`), the second-order exponential CBF on ``s`` (the sphere rows'
+    ``b1`` is the same construction on ``‖d‖² − ρ²``):
+
+        ψ1 = ṡ + k_b1 s = −u + k_b1 s,      ψ̇1 = n·a + κ − k_b1 u  (v̇ = a, v̇_o = 0),
+
+    and the condition ``ψ̇1 ≥ −k_b2 ψ1``, tightened by ``ε`` for an acceleration realised with an
+    error ``‖e_a‖ ≤ ε`` (``∇_a ψ̇1 = n``, a unit vector):
+
+        A = nᵀ,     b = −κ + (k_b1 + k_b2) u − k_b1 k_b2 s + ε.
+
+    ``b1`` reports ``ψ1`` [m/s] for these rows (the sphere rows' is in m²/s); each keeps its
+    own zero level set: ``ψ1 ≥ 0`` and ``s(0) ≥ 0`` give ``s ≥ 0`` (Sec. 4.2's argument for
+    the sphere, with ``s`` in place of ``‖d‖² − ρ²``). The ellipsoid's ``κ`` is its lower
+    bound 0 (:mod:`tcbf_drake.core.shapes`): its row asks for at least the exact one's
+    acceleration away. Where ``s`` is not smooth (a box's edges
+    and corners, a hull's vertices) the nearest feature's distance is used, a lower bound of
+    the distance to the whole shape near the feature (as for the braking rows,
+    :mod:`tcbf_drake.core.braking`). A moving shape's rows depend on the time: ``rows(x2, t)``.
+    Like the sphere rows, these are valid for ``a ∈ R³`` only: the bounded thrust vector is
+    the ``braking`` formulation's job.
+
+    Args:
+        spheres: the :class:`SphereAccelerationRows` (its ``k_b1``, ``k_b2``, ``ε`` are used).
+        shapes: a :class:`~tcbf_drake.core.shapes.ShapeSet`, its inflation included.
+    """
+
+    def __init__(self, spheres: SphereAccelerationRows, shapes):
+        if not isinstance(spheres, SphereAccelerationRows):
+            raise TypeError(
+                f"ShapeAccelerationRows: expected SphereAccelerationRows, got "
+                f"{type(spheres).__name__}"
+            )
+        self.spheres, self.shapes = spheres, shapes
+        self.sigma1, self.barrier, self.witness = spheres.sigma1, spheres.barrier, spheres.witness
+        self.epsilon = spheres.epsilon
+        self._k1, self._k2 = spheres._k1, spheres._k2
+
+    @property
+    def num_constraints(self) -> int:
+        return self.spheres.num_constraints + len(self.shapes)
+
+    @property
+    def num_inputs(self) -> int:
+        return 3
+
+    @property
+    def num_x2(self) -> int:
+        return self.spheres.num_x2
+
+    @property
+    def time_varying(self) -> bool:
+        """Whether a shape moves (the rows then read the time)."""
+        return bool(self.shapes.moving)
+
+    def rows(self, x2, t=0.0):
+        """``(A, b, b1)``: the sphere rows, then the shapes' at time ``t`` [s] (class
+        docstring)."""
+        A0, b0, c0 = self.spheres.rows(x2)
+        x2 = np.asarray(x2, dtype=float)
+        s, n, u, kap = self.shapes.geometry(x2[0:3], x2[3:6], 0.0 if t is None else t)
+        k1, k2 = self._k1, self._k2
+        b = -kap + (k1 + k2) * u - (k1 * k2) * s + self.epsilon
+        return np.vstack([A0, n]), np.concatenate([b0, b]), np.concatenate([c0, k1 * s - u])

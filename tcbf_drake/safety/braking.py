@@ -194,6 +194,11 @@ class BrakingGains:
         pair_slide_speed: [m/s] the roundabout speed of a fleet's deadlock breaking on the
             pair rows (``slide`` of :func:`~tcbf_drake.safety.formulations.circulation_push`;
             0: the obstacles' push).
+        pair_release_speed: [m/s] the speed away from the neighbours that roundabout asks
+            for while its rows are violated, so that a ring of vehicles widens and can turn
+            (``release`` of :func:`~tcbf_drake.safety.formulations.circulation_push`; 0: none).
+            Measured (16 vehicles swapping across a circle): 0 and 0.3 m/s left them in a
+            ring at rest, none arrived; with 0.6 every one arrived (docs/fleets.md).
         fleet_speed_limit: [m/s] the speed a fleet's vehicle keeps below (a CBF row,
             :func:`~tcbf_drake.core.braking.speed_limit_rows`; 0: none; a single vehicle has
             none). Measured (16 vehicles swapping across a circle, with the first, row-by-row
@@ -227,6 +232,7 @@ class BrakingGains:
     disturbance_cap: float = 19.62
     broad_phase_rows: int = 64
     pair_slide_speed: float = 0.5
+    pair_release_speed: float = 0.6
     fleet_speed_limit: float = 2.5
 
     def validate(self) -> None:
@@ -257,6 +263,7 @@ class BrakingGains:
             "disturbance_cap",
             "reaction_time",
             "pair_slide_speed",
+            "pair_release_speed",
             "fleet_speed_limit",
         ):
             value = getattr(self, name)
@@ -456,8 +463,8 @@ class BrakingFormulation:
         n = self.barrier.num_rows  # the obstacles' push, then the pairs' roundabout
         m = n + self.pairs.count  # (not on the speed limit's row, the last)
         a = push_on_violated_rows(a_nom, x2[3:6], A[:n], b[:n], 1.0, kappa)
-        slide = self.gains.pair_slide_speed
-        pair = push_on_violated_rows(a_nom, x2[3:6], A[n:m], b[n:m], 1.0, kappa, slide)
+        slide, release = self.gains.pair_slide_speed, self.gains.pair_release_speed
+        pair = push_on_violated_rows(a_nom, x2[3:6], A[n:m], b[n:m], 1.0, kappa, slide, release)
         return a + pair - a_nom
 
     def error_of(self, x2, u2, a, d_hat=None) -> float:

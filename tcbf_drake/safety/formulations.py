@@ -183,7 +183,7 @@ class ThrustVectorSet:
         return G, h - gravity * G[:, 2], pts[hull.vertices] - gravity * e3
 
 
-def circulation_push(a_nom, v, k_b1, kappa, normals, corrections, slide=0.0):
+def circulation_push(a_nom, v, k_b1, kappa, normals, corrections, slide=0.0, release=0.0):
     """The deadlock-breaking push (:class:`AccelerationFormulation`): for each obstacle row
     with outward unit normal ``n_i`` and correction ``c_i > 0`` [m/s²] that ``a_nom`` needs,
     ``κ c_i max(0, 1 − ‖τ_i‖/(κ c_i)) (e3 × n_i)`` with the tangential drive
@@ -199,7 +199,16 @@ def circulation_push(a_nom, v, k_b1, kappa, normals, corrections, slide=0.0):
     ring around it; without taking the inward drive out, the QP's projection of a target
     still pulling 8 m/s² inward left them at rest too; summed row by row, the cancellation
     counted the opposing drive once per row (a 7 m/s² target, a 58° tilt and a vehicle flown
-    into a sphere)."""
+    into a sphere).
+
+    With ``release`` [m/s] > 0 (with ``slide``) the push also drives the speed away from the
+    neighbours, along the horizontal part ``n̄_h`` of the mean normal, up to ``release``:
+    ``+ k_b1 max(0, release − v·n̄_h) n̄_h``. A ring of vehicles at the pair separation cannot
+    turn: each one's row with the neighbour ahead forbids any approach, whatever that
+    neighbour does (it knows its velocity, not its acceleration); the ring must widen first.
+    Measured (16 vehicles swapping across a circle): without it they stopped in a ring 0.69 m
+    apart and none arrived; with 0.3 m/s the ring widened to 0.70 m and still stood; with
+    0.6 m/s every vehicle arrived."""
     push = np.zeros(3)
     if not kappa:
         return push
@@ -216,6 +225,13 @@ def circulation_push(a_nom, v, k_b1, kappa, normals, corrections, slide=0.0):
         if nn > 0.0:  # the drive into the neighbours, taken out of the target
             nbar /= nn
             push -= min(0.0, float(nbar @ drive)) * nbar
+            nh = math.hypot(nbar[0], nbar[1])
+            if release > 0.0 and nh > 0.0:  # widen the ring: away from them, up to release
+                h0, h1 = nbar[0] / nh, nbar[1] / nh
+                k = release - (float(v[0]) * h0 + float(v[1]) * h1)
+                if k > 0.0:
+                    push[0] += k_b1 * k * h0
+                    push[1] += k_b1 * k * h1
         tn = math.hypot(t0, t1)
         if tn > 0.0:
             t0, t1 = t0 / tn, t1 / tn
@@ -233,8 +249,9 @@ def circulation_push(a_nom, v, k_b1, kappa, normals, corrections, slide=0.0):
     return push
 
 
-def push_on_violated_rows(a_nom, v, A, b, k_b1, kappa, slide=0.0):
-    """``a_nom`` plus :func:`circulation_push` (with ``slide``) over the rows ``A a ≥ b`` that
+def push_on_violated_rows(a_nom, v, A, b, k_b1, kappa, slide=0.0, release=0.0):
+    """``a_nom`` plus :func:`circulation_push` (with ``slide``, ``release``) over the rows
+    ``A a ≥ b`` that
     ``a_nom`` violates, with their unit normals ``A_i/‖A_i‖`` and corrections
     ``(b_i − A_i a_nom)/‖A_i‖`` (rows with ``A_i = 0`` are skipped)."""
     bad = np.flatnonzero(A @ a_nom < b)
@@ -245,7 +262,7 @@ def push_on_violated_rows(a_nom, v, A, b, k_b1, kappa, slide=0.0):
         return a_nom
     normals = A[bad] / norms[:, None]
     corrections = (b[bad] - A[bad] @ a_nom) / norms
-    return a_nom + circulation_push(a_nom, v, k_b1, kappa, normals, corrections, slide)
+    return a_nom + circulation_push(a_nom, v, k_b1, kappa, normals, corrections, slide, release)
 
 
 def _e_R(cols, w, cp, sp):
@@ -405,8 +422,16 @@ class AccelerationFormulation:
     def epsilon(self) -> float:
         return self.rows_of.epsilon
 
-    def rows(self, x2):
-        return self.rows_of.rows(x2)
+    @property
+    def time_varying(self) -> bool:
+        """Whether the rows depend on time (a moving shape): the filter then passes ``t``."""
+        return bool(getattr(self.rows_of, "time_varying", False))
+
+    def rows(self, x2, t=None):
+        """``(A, b, b1)`` of the rows at ``x2`` (and the time ``t`` [s] of moving shapes)."""
+        if t is None:
+            return self.rows_of.rows(x2)
+        return self.rows_of.rows(x2, t)
 
     def kernel_tick_data(self):
         """``("acceleration", data)``: what :func:`tcbf_drake.kernels.acceleration_tick` needs
