@@ -12,7 +12,6 @@ from tcbf_drake.core.shapes import BOX, CAPSULE, CYLINDER, ELLIPSOID, HALFSPACE,
 from tcbf_drake.scenario import load_scenario, validate_scenario
 from tcbf_drake.simulate import fly
 
-
 ELLIPSOID_ROW = 4  # in _shapes' order
 
 
