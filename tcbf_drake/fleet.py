@@ -351,16 +351,7 @@ def fleet_replay(meshcat, scenario: Scenario, fd: FleetDiagram, runs: dict, titl
     params = fd.vehicles[0].params
     starts, goals = scenario.fleet_endpoints()
     viz.frame_camera(meshcat, scenario, np.vstack([starts, goals]))
-    rho = scenario.inflated_radii(params)
-    for i, (c, r) in enumerate(zip(scenario.centers, scenario.radii, strict=True)):
-        meshcat.SetObject(f"{viz.LEGEND['obstacles']}/{i}", Sphere(float(r)), viz.RED)
-        meshcat.SetTransform(f"{viz.LEGEND['obstacles']}/{i}", RigidTransform(c))
-        meshcat.SetObject(f"{viz.LEGEND['shells']}/{i}", Sphere(float(rho[i])), viz.SHELL)
-        meshcat.SetTransform(f"{viz.LEGEND['shells']}/{i}", RigidTransform(c))
-    viz.draw_shapes(meshcat, scenario, params.body_radius + scenario.filter.margin)
-    lo, hi = np.asarray(scenario.bounds.lower, float), np.asarray(scenario.bounds.upper, float)
-    for k, (a, b) in enumerate(viz._box_edges(lo, hi)):
-        viz._tube(meshcat, f"{viz.LEGEND['bounds']}/{k}", [a, b], 0.006, viz.GREY)
+    viz.draw_world(meshcat, scenario, params)
     for k in range(len(starts)):
         meshcat.SetObject(f"{viz.ROOT}/fleet/starts/{k}", Box(0.15, 0.15, 0.15), viz.START)
         meshcat.SetTransform(f"{viz.ROOT}/fleet/starts/{k}", RigidTransform(starts[k]))
@@ -379,7 +370,7 @@ def fleet_replay(meshcat, scenario: Scenario, fd: FleetDiagram, runs: dict, titl
             path = f"{viz.ROOT}/fleet/{label}/{k}"
             viz.animate_vehicle(meshcat, animation, path, run.logs, rgba, params)
             if label == "filtered":
-                viz._animate_pin(meshcat, animation, f"{path}_pin", run.logs, height, rgba)
+                viz.animate_pin(meshcat, animation, f"{path}_pin", run.logs, height, rgba)
     meshcat.SetAnimation(animation)
     entries = [
         ("filtered vehicle at its goal", [Rgba(*FLEET_COLOURS["arrived"], 1.0)]),

@@ -94,7 +94,7 @@ LEGEND = {
     "filtered_pin": f"{ROOT}/filtered vehicle's pin (purple)",
     "nominal_pin": f"{ROOT}/nominal vehicle's pin (orange)",
 }
-#: [m] radius of a pin's head and stem (:func:`_animate_pin`).
+#: [m] radius of a pin's head and stem (:func:`animate_pin`).
 PIN_HEAD, PIN_STEM = 0.12, 0.015
 PURPLE = Rgba(0.55, 0.0, 0.85, 1.0)
 #: The ``MeshcatVisualizer`` prefix of the vehicle flown with meshcat (its scene-tree folder).
@@ -307,28 +307,11 @@ def draw_scene(
         frame_camera(meshcat, scenario, nav.plan.waypoints)
     else:
         meshcat.SetCameraPose(np.asarray(camera[0], float), np.asarray(camera[1], float))
-    rho = scenario.inflated_radii(params)
-    keep_spheres, keep_shapes = drawn_obstacles(scenario, nav)
-    for i, (c, r) in enumerate(zip(scenario.centers, scenario.radii, strict=True)):
-        if i not in keep_spheres:
-            continue
-        path = f"{LEGEND['obstacles']}/{i}"
-        meshcat.SetObject(path, Sphere(float(r)), RED)
-        meshcat.SetTransform(path, RigidTransform(c))
-        path = f"{LEGEND['shells']}/{i}"
-        meshcat.SetObject(path, Sphere(float(rho[i])), SHELL)
-        meshcat.SetTransform(path, RigidTransform(c))
-        # both are translucent and share a centre: draw each shell after its obstacle, or the
-        # shell's depth hides the obstacle (three.js sorts equal depths arbitrarily)
-        meshcat.SetProperty(f"{path}/<object>", "renderOrder", 1.0)
-    draw_shapes(meshcat, scenario, params.body_radius + scenario.filter.margin, keep_shapes)
+    draw_world(meshcat, scenario, params, *drawn_obstacles(scenario, nav))
     meshcat.SetObject(LEGEND["start"], Box(0.2, 0.2, 0.2), START)
     meshcat.SetTransform(LEGEND["start"], RigidTransform(np.asarray(scenario.start, float)))
     meshcat.SetObject(LEGEND["goal"], Sphere(0.15), GOAL)
     meshcat.SetTransform(LEGEND["goal"], RigidTransform(np.asarray(scenario.goal, float)))
-    lo, hi = np.asarray(scenario.bounds.lower, float), np.asarray(scenario.bounds.upper, float)
-    for k, (a, b) in enumerate(_box_edges(lo, hi)):
-        _tube(meshcat, f"{LEGEND['bounds']}/{k}", [a, b], 0.006, GREY)
     _tube(meshcat, f"{LEGEND['rrt']}/segments", nav.plan.waypoints, style.tube_radius, GREEN)
     for k, w in enumerate(nav.plan.waypoints):
         meshcat.SetObject(f"{LEGEND['rrt']}/waypoints/{k}", Sphere(3 * style.tube_radius), GREEN)
@@ -340,6 +323,31 @@ def draw_scene(
         for item in _flight_marks(scenario, nav, runs, style):
             meshcat.SetObject(item.path, item.shape, item.rgba)
             meshcat.SetTransform(item.path, RigidTransform(item.position))
+
+
+def draw_world(meshcat: Meshcat, scenario, params, keep_spheres=None, keep_shapes=None) -> None:
+    """The world of ``scenario`` under :data:`LEGEND`'s paths: the spheres (red) and their
+    inflated shells ``ρ_i = r_i + body radius + margin`` (translucent cyan), the other shapes
+    and their shells (:func:`draw_shapes`), and the bounds box (grey edges). ``keep_spheres``,
+    ``keep_shapes``: the indices to draw (:func:`drawn_obstacles`; ``None``: all). What
+    :func:`draw_scene` and a fleet's replay (:func:`tcbf_drake.fleet.fleet_replay`) share."""
+    rho = scenario.inflated_radii(params)
+    for i, (c, r) in enumerate(zip(scenario.centers, scenario.radii, strict=True)):
+        if keep_spheres is not None and i not in keep_spheres:
+            continue
+        path = f"{LEGEND['obstacles']}/{i}"
+        meshcat.SetObject(path, Sphere(float(r)), RED)
+        meshcat.SetTransform(path, RigidTransform(c))
+        path = f"{LEGEND['shells']}/{i}"
+        meshcat.SetObject(path, Sphere(float(rho[i])), SHELL)
+        meshcat.SetTransform(path, RigidTransform(c))
+        # both are translucent and share a centre: draw each shell after its obstacle, or the
+        # shell's depth hides the obstacle (three.js sorts equal depths arbitrarily)
+        meshcat.SetProperty(f"{path}/<object>", "renderOrder", 1.0)
+    draw_shapes(meshcat, scenario, params.body_radius + scenario.filter.margin, keep_shapes)
+    lo, hi = np.asarray(scenario.bounds.lower, float), np.asarray(scenario.bounds.upper, float)
+    for k, (a, b) in enumerate(_box_edges(lo, hi)):
+        _tube(meshcat, f"{LEGEND['bounds']}/{k}", [a, b], 0.006, GREY)
 
 
 def _shape_paths(scenario):
@@ -574,7 +582,7 @@ def animate_flights(meshcat: Meshcat, animation, scenario, nav, runs: dict, styl
     for label, rgba in (("filtered", PURPLE), ("nominal", ORANGE)):
         if label in runs:
             logs = runs[label].logs
-            drawn[f"{label}_pin"] = _animate_pin(
+            drawn[f"{label}_pin"] = animate_pin(
                 meshcat, animation, LEGEND[f"{label}_pin"], logs, height, rgba
             )
     if "filtered" in runs:
@@ -623,7 +631,7 @@ def pin_height(scenario) -> float:
     return float(min(box, max(0.5, top + 0.3 - scenario.start[2])))
 
 
-def _animate_pin(meshcat, animation, path, logs, height, rgba) -> int:
+def animate_pin(meshcat, animation, path, logs, height, rgba) -> int:
     """A vertical stem of ``height`` [m] from the vehicle up, with a ball on top, following
     the logged positions of a flight (translation only). Returns the number of frames set."""
     meshcat.SetObject(f"{path}/stem", Cylinder(PIN_STEM, height), rgba)
