@@ -61,11 +61,12 @@ def antipodal_world(K: int, spheres: int = 0, seed: int = 0) -> Scenario:
     return validate_scenario(s)
 
 
-def bench(counts, spheres, controller) -> dict:
+def bench(counts, spheres, controller, release=0.0) -> dict:
     rows = {}
     for n_sph in spheres:
         for K in counts:
             s = antipodal_world(K, n_sph)
+            s.filter.braking.pair_release_speed = float(release)
             t0 = time.perf_counter()
             flight = fly_fleet(s, controller=CONTROLLERS.get(controller, controller))
             m = flight.metrics.as_dict()
@@ -113,7 +114,8 @@ def markdown(res: dict) -> str:
     mach = res["machine"]
     lines += [
         "",
-        f"Controller: {res['controller']}. Machine: {mach.get('processor')}, "
+        f"Controller: {res['controller']}; filter.braking.pair_release_speed "
+        f"{res.get('release', 0.0):g} m/s. Machine: {mach.get('processor')}, "
         f"{mach.get('cpu_count')} cores; drake {mach.get('drake')}.",
     ]
     return "\n".join(lines) + "\n"
@@ -124,15 +126,24 @@ def main(argv=None):
     ap.add_argument("--counts", default="4,8,16,32")
     ap.add_argument("--spheres", default="0,10")
     ap.add_argument("--controller", default="se3")
+    ap.add_argument(
+        "--release",
+        type=float,
+        default=0.0,
+        help="filter.braking.pair_release_speed [m/s] (0, the default: off); > 0 writes "
+        "fleet[_CONTROLLER]_release.*",
+    )
     ap.add_argument("--out", default="benchmarks/results")
     args = ap.parse_args(argv)
     counts = [int(x) for x in args.counts.split(",") if x]
     spheres = [int(x) for x in args.spheres.split(",") if x]
     res = {"machine": machine(), "controller": args.controller}
-    res["worlds"] = bench(counts, spheres, args.controller)
+    res["release"] = args.release
+    res["worlds"] = bench(counts, spheres, args.controller, args.release)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     name = "fleet" if args.controller == "se3" else f"fleet_{args.controller}"
+    name += "_release" if args.release else ""
     (out / f"{name}.json").write_text(json.dumps(res, indent=1, default=float))
     md = markdown(res)
     (out / f"{name}.md").write_text(md)

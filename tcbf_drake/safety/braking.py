@@ -196,9 +196,12 @@ class BrakingGains:
             0: the obstacles' push).
         pair_release_speed: [m/s] the speed away from the neighbours that roundabout asks
             for while its rows are violated, so that a ring of vehicles widens and can turn
-            (``release`` of :func:`~tcbf_drake.safety.formulations.circulation_push`; 0: none).
-            Measured (16 vehicles swapping across a circle): 0 and 0.3 m/s left them in a
-            ring at rest, none arrived; with 0.6 every one arrived (docs/fleets.md).
+            (``release`` of :func:`~tcbf_drake.safety.formulations.circulation_push`; 0, the
+            default: none). Measured (antipodal swaps, SE(3) nominals, docs/fleets.md): with
+            16 vehicles 0 and 0.3 m/s left them in a ring at rest, none arrived, and with
+            0.6 every one arrived; but with 10 spheres in the middle 0.6 m/s made 3 of 4
+            vehicles touch a sphere (1 without it) and 1 of 8 (none without it). Safety first:
+            off unless set, for open swaps.
         fleet_speed_limit: [m/s] the speed a fleet's vehicle keeps below (a CBF row,
             :func:`~tcbf_drake.core.braking.speed_limit_rows`; 0: none; a single vehicle has
             none). Measured (16 vehicles swapping across a circle, with the first, row-by-row
@@ -232,7 +235,7 @@ class BrakingGains:
     disturbance_cap: float = 19.62
     broad_phase_rows: int = 64
     pair_slide_speed: float = 0.5
-    pair_release_speed: float = 0.6
+    pair_release_speed: float = 0.0
     fleet_speed_limit: float = 2.5
 
     def validate(self) -> None:

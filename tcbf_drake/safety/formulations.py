@@ -208,7 +208,8 @@ def circulation_push(a_nom, v, k_b1, kappa, normals, corrections, slide=0.0, rel
     neighbour does (it knows its velocity, not its acceleration); the ring must widen first.
     Measured (16 vehicles swapping across a circle): without it they stopped in a ring 0.69 m
     apart and none arrived; with 0.3 m/s the ring widened to 0.70 m and still stood; with
-    0.6 m/s every vehicle arrived."""
+    0.6 m/s every vehicle arrived (with spheres near the crossing it also flew more SE(3)
+    vehicles into them: ``BrakingGains.pair_release_speed``)."""
     push = np.zeros(3)
     if not kappa:
         return push
