@@ -250,10 +250,16 @@ def _spheres_only(scenario: Scenario, name: str) -> None:
 
 
 def _make_paper(scenario: Scenario, params: QuadrotorParams, transfer: TransferredBarrier):
-    """``paper``: the paper's QP on ``(f, M)`` over the rotor box, the floor as a sphere."""
-    _spheres_only(scenario, "paper")
+    """``paper``: the paper's QP on ``(f, M)`` over the rotor box, the floor as a sphere, and
+    the other shapes' rows from their signed distance (:meth:`~tcbf_drake.core.instances.
+    PaperTransferredBarrier.shape_qp_rows`), inflated by the body radius and
+    ``filter.margin``."""
     G, h, vertices = rotor_polytope(params, scenario.filter.rotor_floor)
-    return PaperFormulation(make_transfer(scenario, params, floor=True), G, h, vertices)
+    shapes = None
+    if scenario.shape_indices:
+        shapes = scenario.shape_set(params.body_radius + scenario.filter.margin)
+    transfer = make_transfer(scenario, params, floor=True)
+    return PaperFormulation(transfer, G, h, vertices, shapes=shapes)
 
 
 def _make_acceleration(scenario: Scenario, params: QuadrotorParams, transfer: TransferredBarrier):

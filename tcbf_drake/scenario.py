@@ -8,7 +8,7 @@ Schema (metres, world frame, z up)::
     goal: [9.0, 5.0, 2.0]
     obstacles:
       - {center: [5.0, 5.0, 2.0], radius: 1.0}     # a sphere, its physical radius
-      # other convex shapes (braking formulation; Obstacle below):
+      # other convex shapes (braking, acceleration, paper; Obstacle below):
       - {shape: box, center: [3, 2, 1.5], size: [0.4, 3.0, 3.0], rpy_deg: [0, 0, 30]}
       - {shape: cylinder, center: [6, 4, 1.5], radius: 0.3, length: 3.0}   # axis: local z
       - {shape: halfspace, point: [0, 0, 3.5], normal: [0, 0, -1]}         # a ceiling
@@ -106,7 +106,8 @@ class Obstacle:
     of the shape's frame. ``name``: optional, quoted in messages (a model file's geometry:
     ``models[k]/<model>::<geometry>``).
     Motion (any shape): a constant ``velocity`` [m/s], or a ``path``. Shapes other than a
-    static sphere are flown by the ``braking`` formulation (the default) only."""
+    static sphere are flown by the ``braking`` (the default), ``acceleration`` and ``paper``
+    formulations; ``backstep`` refuses them."""
 
     center: list[float] = field(default_factory=list)
     radius: float = 0.0
@@ -751,13 +752,13 @@ def validate_scenario(s: Scenario) -> Scenario:
                 )
     if s.is_fleet:
         _validate_fleet_endpoints(s, params)
-    if s.shape_indices and s.filter.formulation not in ("braking", "acceleration"):
+    if s.shape_indices and s.filter.formulation not in ("braking", "acceleration", "paper"):
         i = s.shape_indices[0]
         raise ScenarioError(
             f"obstacles[{i}]: a {'moving ' if s.obstacles[i].shape == 'sphere' else ''}"
-            f"{s.obstacles[i].shape} is flown by the braking and acceleration formulations "
-            f"only (the rows of {s.filter.formulation!r} are written for static spheres); use "
-            "filter: {formulation: braking} (the default)"
+            f"{s.obstacles[i].shape} is flown by the braking, acceleration and paper "
+            f"formulations only (the rows of {s.filter.formulation!r} are written for static "
+            "spheres); use filter: {formulation: braking} (the default)"
         )
     return s
 

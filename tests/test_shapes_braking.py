@@ -164,16 +164,19 @@ def test_bad_obstacles_are_typed_errors_that_name_the_field(tmp_path, entry, mes
         scenario_with(tmp_path, entry)
 
 
-def test_shapes_need_the_braking_or_acceleration_formulation(tmp_path):
-    with pytest.raises(ScenarioError, match="braking and acceleration formulations only"):
+def test_shapes_need_the_braking_acceleration_or_paper_formulation(tmp_path):
+    with pytest.raises(ScenarioError, match="braking, acceleration and paper formulations only"):
         scenario_with(tmp_path, "  - {shape: box, center: [5, 5, 1], size: [1, 1, 1]}",
                       "filter: {formulation: backstep}\n")  # fmt: skip
     ok = scenario_with(tmp_path, "  - {shape: box, center: [5, 5, 1], size: [1, 1, 1]}",
                        "filter: {formulation: acceleration}\n")  # fmt: skip
     assert ok.filter.formulation == "acceleration"
+    ok = scenario_with(tmp_path, "  - {shape: box, center: [5, 5, 1], size: [1, 1, 1]}",
+                       "filter: {formulation: paper}\n")  # fmt: skip
+    assert ok.filter.formulation == "paper"
     with pytest.raises(ScenarioError, match="a moving sphere is flown by the braking"):
         scenario_with(tmp_path, "  - {center: [5, 5, 1], radius: 0.3, velocity: [1, 0, 0]}",
-                      "filter: {formulation: paper}\n")  # fmt: skip
+                      "filter: {formulation: backstep}\n")  # fmt: skip
 
 
 def test_segment_check_is_conservative_and_tight():
@@ -298,7 +301,7 @@ def test_a_replay_of_many_obstacles_draws_those_nearest_the_path_and_every_movin
     assert drawn_obstacles(few, plan_only(few)) == (set(), {0, 1, 2})
 
 
-@pytest.mark.parametrize("formulation", ["paper", "backstep"])
+@pytest.mark.parametrize("formulation", ["backstep"])
 def test_a_sphere_only_formulation_set_from_python_refuses_shapes(formulation):
     """Set after loading (no validation), the sphere-only formulations refuse at build time
     instead of flying past the shapes."""

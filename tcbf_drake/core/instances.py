@@ -184,6 +184,40 @@ class PaperTransferredBarrier(TransferredBarrier):
         return A, b, b2
 
 
+    def shape_qp_rows(self, x2, shapes, t: float = 0.0):
+        """``(A, b, b2)`` of eq. (19) for the other shapes of
+        :mod:`tcbf_drake.core.shapes` (boxes, cylinders, capsules, ellipsoids, half-spaces,
+        mesh hulls; static or moving) at time ``t`` [s], one row per shape of ``shapes`` (a
+        :class:`~tcbf_drake.core.shapes.ShapeSet`, its inflation included).
+
+        Σ1's barrier of a shape is Sec. 4.2's exponential CBF with the signed distance ``s(p,
+        t)`` to the inflated surface in place of ``‖p − c‖² − ρ²``: ``b1 = ṡ + k_b1 s = −u +
+        k_b1 s`` [m/s], with the outward normal ``n``, the shape's velocity ``v_o``, the
+        approach speed ``u = −n·(v − v_o)`` and the curvature term ``κ = wᵀ(∇²s)w ≥ 0``
+        (``w = v − v_o``). As for the spheres, ``Π(x2) = (p, v)`` gives ``V̄ = 0`` and ``b2 =
+        b1(p, v) − φ(0)`` (eq. 8), and along Σ2 (``ṗ = v``, ``v̇ = (f/m) R e3 − g e3``,
+        ``v̇_o = 0``) ``ḃ2 = (n·R e3/m) f − g n_z + κ − k_b1 u``, so the row
+        ``ḃ2 ≥ −α_e(b2) + r(0)`` is
+
+        ``A = (n·R e3/m, 0, 0, 0)``,  ``b = −α_e(b2) + r(0) + g n_z − κ + k_b1 u``.
+
+        The ellipsoid's ``κ`` is its lower bound 0 and, where ``s`` is not smooth (a box's
+        edges and corners, a hull's vertices), the nearest feature's distance is used
+        (:class:`~tcbf_drake.core.reduced_order.ShapeAccelerationRows`, which writes the same
+        barrier on ``a``): each row asks for at least the exact one's push away. Checked
+        against a finite-difference derivative along Σ2 (tests/test_shapes_paper.py)."""
+        x2 = np.asarray(x2, dtype=float)
+        if x2.shape != (qs.NUM_STATES,):
+            raise ValueError(f"x2: expected a vector of length 18, got shape {x2.shape}")
+        s, n, u, kap = shapes.geometry(x2[0:3], x2[3:6], t)
+        b2 = self._k1 * s - u - self._phi0
+        A = np.zeros((len(s), 4))
+        A[:, 0] = (n @ x2[qs.BODY_Z]) / self._m
+        alpha = self._k2 * b2 if self._linear_alpha else self.alpha_e(b2)
+        b = (self._r0 - alpha) + self._g * n[:, 2] - kap + self._k1 * u
+        return A, b, b2
+
+
 def unicycle_system(lookahead: float = 0.2) -> ControlAffineSystem:
     """Unicycle ``ẋ = v cos θ, ẏ = v sin θ, θ̇ = ω``; ``x2 = (x, y, θ)``, ``u2 = (v, ω)``.
 

@@ -87,34 +87,60 @@ class PaperFormulation:
         transfer: the transferred barrier (supplies ``fast_qp_rows`` or ``qp_rows``).
         G, h: optional input polytope ``G u2 ≤ h`` (e.g. :func:`~tcbf_drake.safety.filter.
             rotor_polytope`).  vertices: its vertices, for exact row pruning.
+        shapes: optional :class:`~tcbf_drake.core.shapes.ShapeSet` (inflation included) of
+            the obstacles that are not static spheres; their rows follow the transfer's
+            (:meth:`~tcbf_drake.core.instances.PaperTransferredBarrier.shape_qp_rows`, the
+            paper's instance only). With a moving shape the rows read the time
+            (:attr:`time_varying`).
     """
 
     name = "paper"
     nominal_input_size = 0
 
-    def __init__(self, transfer: TransferredBarrier, G=None, h=None, vertices=None):
+    def __init__(self, transfer: TransferredBarrier, G=None, h=None, vertices=None, shapes=None):
+        from tcbf_drake.core.instances import PaperTransferredBarrier
+
+        if shapes is not None and len(shapes) and not isinstance(transfer, PaperTransferredBarrier):
+            raise TypeError(
+                "PaperFormulation: shapes need the paper's instance (PaperTransferredBarrier, "
+                f"its closed-form rows), got a {type(transfer).__name__}"
+            )
         self.transfer = transfer
+        self.shapes = shapes if shapes is not None and len(shapes) else None
         self.num_x2 = transfer.sigma2.num_states
         self.num_u2 = self.num_decision = transfer.sigma2.num_inputs
-        self.num_rows = transfer.num_constraints
+        self.num_rows = transfer.num_constraints + (len(self.shapes) if self.shapes else 0)
         self.G, self.h, self.vertices = G, h, vertices
 
-    def rows(self, x2):
-        """``(A, b, b2)``: the transfer's vectorized rows when it has them, else ``qp_rows``."""
+    @property
+    def time_varying(self) -> bool:
+        """Whether the rows depend on time (a moving shape): the filter then passes ``t``."""
+        return bool(self.shapes is not None and self.shapes.moving)
+
+    def rows(self, x2, t=None):
+        """``(A, b, b2)``: the transfer's vectorized rows when it has them, else ``qp_rows``;
+        then the shapes' rows at the time ``t`` [s]."""
         fast = getattr(self.transfer, "fast_qp_rows", None)
         if fast is not None:
-            return fast(x2)
-        A, b, ev = self.transfer.qp_rows(x2)
-        return A, b, np.asarray(ev.b2, dtype=float)
+            A, b, b2 = fast(x2)
+        else:
+            A, b, ev = self.transfer.qp_rows(x2)
+            b2 = np.asarray(ev.b2, dtype=float)
+        if self.shapes is None:
+            return A, b, b2
+        As, bs, cs = self.transfer.shape_qp_rows(x2, self.shapes, 0.0 if t is None else t)
+        return np.vstack([A, As]), np.concatenate([b, bs]), np.concatenate([b2, cs])
 
     def kernel_tick_data(self):
         """``("paper", (centers, ρ², k_b1, k_b2, r(0), φ(0), m, g))`` for
-        :func:`tcbf_drake.kernels.paper_tick` (the paper's instance with a linear ``α_e``), or
-        ``None`` (then the filter runs its general path)."""
+        :func:`tcbf_drake.kernels.paper_tick` (the paper's instance with a linear ``α_e`` and
+        spheres only), or ``None`` (then the filter runs its general path)."""
         from tcbf_drake.core.instances import PaperTransferredBarrier
 
         t = self.transfer
-        if not (isinstance(t, PaperTransferredBarrier) and t._linear_alpha):
+        if self.shapes is not None or not (
+            isinstance(t, PaperTransferredBarrier) and t._linear_alpha
+        ):
             return None
         return "paper", (
             np.ascontiguousarray(t._c, dtype=float),

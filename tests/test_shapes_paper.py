@@ -1,0 +1,109 @@
+"""The paper's formulation with shapes (tcbf_drake.core.instances.PaperTransferredBarrier.
+shape_qp_rows): each shape row against a finite-difference derivative of its transferred
+barrier along Σ2 and the shape's motion, the sphere rows unchanged in front, the builder's
+wiring, and flights through the shipped shape worlds."""
+
+import numpy as np
+import pytest
+
+from tcbf_drake.builder import make_formulation, make_transfer
+from tcbf_drake.core.shapes import BOX, CAPSULE, CYLINDER, ELLIPSOID, HALFSPACE, SPHERE, ShapeSet
+from tcbf_drake.safety.formulations import PaperFormulation
+from tcbf_drake.scenario import load_scenario, validate_scenario
+from tcbf_drake.simulate import fly
+
+ELLIPSOID_ROW = 4  # in _shapes' order
+
+
+def _shapes(rng, moving=True):
+    kinds = [SPHERE, BOX, CYLINDER, CAPSULE, ELLIPSOID, HALFSPACE]
+    R = [np.linalg.qr(rng.normal(size=(3, 3)))[0] for _ in kinds]
+    R = [r * np.sign(np.linalg.det(r)) for r in R]
+    dims = [[0.4, 0, 0], [0.3, 0.5, 0.8], [0.3, 0.6, 0], [0.2, 0.7, 0], [0.3, 0.5, 0.4],
+            [0, 0, 0]]  # fmt: skip
+    vel = rng.normal(size=(len(kinds), 3)) if moving else None
+    return ShapeSet(kinds, rng.uniform(3, 7, (len(kinds), 3)), R, dims, inflation=0.35,
+                    velocities=vel)  # fmt: skip
+
+
+def _random_rotation(rng):
+    q = rng.normal(size=4)
+    q /= np.linalg.norm(q)
+    from pydrake.common.eigen_geometry import Quaternion
+
+    return Quaternion(q).rotation()
+
+
+@pytest.mark.parametrize("moving", [False, True])
+def test_the_shape_rows_are_the_cbf_condition_of_b2_along_sigma2(moving):
+    """For each shape row, ``A u2 − b = ḃ2 + k_b2 b2 − r(0)`` with ``ḃ2`` the central
+    difference of the reported ``b2`` along the quadrotor's translational motion under
+    ``u2`` (``ṗ = v``, ``v̇ = (f/m) R e3 − g e3``) and the shapes' (smooth points only)."""
+    rng = np.random.default_rng(5)
+    sc = load_scenario("head_on")
+    sc.gains.k_b1, sc.gains.k_b2 = 1.2, 2.5
+    params = sc.vehicle_params()
+    transfer = make_transfer(sc, params, floor=True)
+    form = PaperFormulation(transfer, shapes=_shapes(rng, moving))
+    n0 = transfer.num_constraints
+    m, g, k2 = params.mass, params.gravity, 2.5
+    h, checked = 1e-5, 0
+    for _ in range(300):
+        x2 = np.zeros(18)
+        x2[0:3], x2[3:6] = rng.uniform(0, 10, 3), rng.normal(size=3)
+        Rm = _random_rotation(rng)
+        x2[6:15] = Rm.reshape(9)
+        x2[15:18] = rng.normal(size=3)
+        u2 = np.array([rng.uniform(0, 2 * m * g), *rng.normal(size=3)])
+        a = (u2[0] / m) * Rm[:, 2] - np.array([0.0, 0.0, g])
+        t = float(rng.uniform(0, 3))
+
+        def b2(tau, x2=x2, a=a, t=t):
+            y = x2.copy()
+            y[0:3] = x2[0:3] + x2[3:6] * tau + 0.5 * a * tau**2
+            y[3:6] = x2[3:6] + a * tau
+            return form.rows(y, t + tau)[2][n0:]
+
+        fd = (b2(h) - b2(-h)) / (2 * h)
+        smooth = np.abs((b2(h) - b2(0)) / h - (b2(0) - b2(-h)) / h) < 1e-3
+        A, b, c = form.rows(x2, t)
+        got = A[n0:] @ u2 - b[n0:]
+        ref = fd + k2 * c[n0:]
+        exact = smooth & (np.arange(len(got)) != ELLIPSOID_ROW)
+        assert np.allclose(got[exact], ref[exact], atol=2e-4, rtol=1e-4)
+        # the ellipsoid's curvature term is its lower bound 0: a row that asks for more
+        assert got[ELLIPSOID_ROW] <= ref[ELLIPSOID_ROW] + 2e-4 * (1 + abs(ref[ELLIPSOID_ROW]))
+        checked += int(smooth.sum())
+        # the moments never enter (V̄ = 0 on the witness graph), the sphere rows come first
+        assert not np.any(A[n0:, 1:])
+        A0, b0, c0 = transfer.fast_qp_rows(x2)
+        np.testing.assert_array_equal(A[:n0], A0)
+        np.testing.assert_array_equal(b[:n0], b0)
+        np.testing.assert_array_equal(c[:n0], c0)
+    assert checked > 1000
+    assert form.time_varying is moving
+    assert form.num_rows == n0 + 6
+
+
+def test_shapes_need_the_papers_instance():
+    from tcbf_drake.core.instances import unicycle_instance
+
+    rng = np.random.default_rng(0)
+    transfer = unicycle_instance([[1.0, 1.0]], [0.5])
+    with pytest.raises(TypeError, match="shapes need the paper's instance"):
+        PaperFormulation(transfer, shapes=_shapes(rng))
+
+
+def test_the_builder_gives_the_paper_formulation_the_shape_rows():
+    sc = load_scenario("moving_door")
+    sc.filter.formulation = "paper"
+    sc = validate_scenario(sc)
+    params = sc.vehicle_params()
+    form = make_formulation(sc, params, make_transfer(sc, params))
+    assert isinstance(form, PaperFormulation) and form.shapes is not None
+    assert form.num_rows == len(sc.centers) + 1 + len(sc.shape_indices)  # spheres, floor, shapes
+    assert form.time_varying and form.kernel_tick_data() is None  # the general path
+    spheres = load_scenario("head_on")
+    spheres.filter.formulation = "paper"
+    form = make_formulation(spheres, params, make_transfer(spheres, params))
+    assert form.shapes is None and form.kernel_tick_data()[0] == "paper"
