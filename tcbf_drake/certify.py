@@ -362,6 +362,18 @@ def _check_input_set(input_set):
         raise ValueError(f"unknown input set {input_set!r}; valid names are {list(INPUT_SETS)}")
 
 
+def _spheres_sampled_only(scenario: Scenario, name: str) -> None:
+    """Raise ``ValueError`` for a scenario with shapes: the ``name`` formulation's shape rows
+    fly, but its sampler draws the spheres' level sets only (never certify half a world)."""
+    if scenario.shape_indices:
+        i = scenario.shape_indices[0]
+        raise ValueError(
+            f"certify samples the {name} formulation on the spheres' level sets only; "
+            f"obstacles[{i}] is a {scenario.obstacles[i].shape}: certify --formulation braking "
+            "samples every shape's"
+        )
+
+
 def paper_rows(scenario: Scenario, params: QuadrotorParams, input_set: str, *, rotor_floor=None):
     """``(rows, G, h)`` of the paper's tCBF-QP on ``u2 = (f, M)`` (eq. (19)); ``rotor`` is the
     rotor box with ``floor_fraction = rotor_floor`` (default 0.0, the plain ``[0, ω²_max]``)."""
@@ -369,6 +381,7 @@ def paper_rows(scenario: Scenario, params: QuadrotorParams, input_set: str, *, r
     from tcbf_drake.quadrotor.plant import rotor_polytope
 
     _check_input_set(input_set)
+    _spheres_sampled_only(scenario, "paper")
     transfer = make_transfer(scenario, params)
 
     def rows(x2):
@@ -391,13 +404,7 @@ def acceleration_rows(
     from tcbf_drake.builder import make_formulation, make_transfer
 
     _check_input_set(input_set)
-    if scenario.shape_indices:  # its shape rows fly, but only the spheres' level sets sample
-        i = scenario.shape_indices[0]
-        raise ValueError(
-            f"certify samples the acceleration formulation on the spheres' level sets only; "
-            f"obstacles[{i}] is a {scenario.obstacles[i].shape}: certify --formulation braking "
-            "samples every shape's"
-        )
+    _spheres_sampled_only(scenario, "acceleration")
     changes = {"formulation": "acceleration"}
     if rotor_floor is not None:
         changes["rotor_floor"] = float(rotor_floor)

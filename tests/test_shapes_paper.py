@@ -107,3 +107,44 @@ def test_the_builder_gives_the_paper_formulation_the_shape_rows():
     spheres.filter.formulation = "paper"
     form = make_formulation(spheres, params, make_transfer(spheres, params))
     assert form.shapes is None and form.kernel_tick_data()[0] == "paper"
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize(
+    "name",
+    [
+        "shapes_capsules",
+        "moving_head_on",
+        pytest.param(
+            "shapes_poles",
+            marks=pytest.mark.xfail(
+                strict=True,
+                reason="thrust alone cannot push sideways from an upright pole: the paper's "
+                "rows never hold the moments (docs/formulations.md), so the slack stage "
+                "holds the violation and the vehicle touches a pole",
+            ),
+        ),
+    ],
+)
+def test_the_paper_formulation_flies_shape_worlds(name):
+    """The SE(3) controller through a slalom of capsules and past a vehicle-sized sphere
+    flying head-on: no collision with the true shapes, no QP failure; a vertical pole is the
+    paper formulation's known sideways limitation (strict ``xfail``: a fix shows up)."""
+    sc = load_scenario(name)
+    sc.filter.formulation = "paper"
+    m = fly(validate_scenario(sc)).metrics
+    print(name, m.min_clearance_true, m.min_clearance_inflated, m.reached_goal, m.slack_ticks)
+    assert m.qp_failures == 0
+    assert not m.collided and m.min_clearance_true > 0
+
+
+def test_certify_says_it_samples_only_the_spheres_of_the_paper_formulation(capsys):
+    """Its shape rows fly, but certify's sampler draws the spheres' level sets: a scenario with
+    shapes is refused in one line, never certified on half its obstacles."""
+    from tcbf_drake import cli
+
+    code = cli.main(["certify", "--scenario", "shapes_poles", "--formulation", "paper",
+                     "--samples", "100"])  # fmt: skip
+    err = capsys.readouterr().err
+    assert code == 2 and "paper formulation" in err and "obstacles[0] is a cylinder" in err
+    assert "Traceback" not in err
