@@ -183,7 +183,6 @@ class PaperTransferredBarrier(TransferredBarrier):
         b = (self._r0 - 2.0 * (v @ v)) - alpha - (2.0 * self._k1) * dv + (2.0 * self._g) * d[:, 2]
         return A, b, b2
 
-
     def shape_qp_rows(self, x2, shapes, t: float = 0.0):
         """``(A, b, b2)`` of eq. (19) for the other shapes of
         :mod:`tcbf_drake.core.shapes` (boxes, cylinders, capsules, ellipsoids, half-spaces,
