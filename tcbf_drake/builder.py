@@ -56,6 +56,7 @@ from tcbf_drake.nominal.planner import plan_rrt_star
 from tcbf_drake.nominal.reference import check_controller_contract
 from tcbf_drake.nominal.se3 import SE3Controller
 from tcbf_drake.nominal.source import MinimumSnapSource, ReferencePlan, yaw_profile
+from tcbf_drake.obstacle_geometry import MAX_REGISTERED, ObstacleGeometry
 from tcbf_drake.quadrotor.params import QuadrotorParams, mixer_matrix
 from tcbf_drake.quadrotor.plant import QuadrotorGeometry, QuadrotorPlant, RotorMixer, rotor_polytope
 from tcbf_drake.safety.braking import BrakingFormulation, braking_thrust_set
@@ -484,6 +485,7 @@ class NavigationDiagram:
     telemetry: Telemetry | None = None
     visualizer: MeshcatVisualizer | None = None
     scene_graph: SceneGraph | None = None
+    obstacle_geometry: ObstacleGeometry | None = None
     root: Diagram | None = None
     scenario: Scenario | None = None
     world: NavigationWorld | None = None
@@ -590,6 +592,13 @@ class NavigationDiagram:
             self.filter.set_world(self.filter.GetMyMutableContextFromRoot(root_context), w.filter)
         for system in self.seeded:  # the wind's gusts and the sensor noise of the world's seed
             system.set_seed(system.GetMyMutableContextFromRoot(root_context), w.seed)
+        if self.obstacle_geometry is not None:  # Drake's geometry answers for the world flown
+            self.obstacle_geometry.set_obstacles(
+                self.obstacle_geometry.GetMyMutableContextFromRoot(root_context),
+                self.scene_graph,
+                self.scene_graph.GetMyMutableContextFromRoot(root_context),
+                w.scenario.obstacle_set(),
+            )
 
 
 @dataclass(frozen=True)
@@ -685,6 +694,7 @@ def MakeNavigationDiagram(
     plan: NominalPlan | None = None,
     log_period: float | None = None,
     name: str = "navigation",
+    geometry: bool = False,
 ) -> NavigationDiagram:
     """Build the navigation diagram of Sec. 4 for ``scenario``.
 
@@ -704,6 +714,12 @@ def MakeNavigationDiagram(
             (:mod:`tcbf_drake.nominal.reference`; checked here, naming the port).
         use_filter: insert the ``TcbfFilter``; otherwise a ``ZeroOrderHold`` at the same rate.
         meshcat: a ``pydrake.geometry.Meshcat`` to visualize in (adds ``SceneGraph``).
+        geometry: add the ``SceneGraph`` without a ``meshcat`` too. With a ``SceneGraph`` the
+            vehicle's model and the world's obstacles (:mod:`tcbf_drake.obstacle_geometry`;
+            at most :data:`~tcbf_drake.obstacle_geometry.MAX_REGISTERED`, no half-spaces) are
+            registered in it, and the diagram exports its ``QueryObject`` as the output
+            ``geometry_query`` (Drake's signed-distance queries on the world flown; a
+            ``MeshcatVisualizer`` with ``Role.kProximity`` draws it).
         plan: reuse a nominal plan (so nominal and filtered flights share one trajectory).
         log_period: logging period [s] (default: the control period).
         name: the diagram's name (each vehicle of a fleet has its own, :mod:`tcbf_drake.fleet`).
@@ -878,10 +894,14 @@ def MakeNavigationDiagram(
         for port in ("status", "min_b2", "intervention", "slack"):
             inner.ExportOutput(filt.GetOutputPort(port), f"filter_{port}")
 
-    visualizer = scene_graph = None
-    if meshcat is not None:
+    visualizer = scene_graph = obstacles = None
+    if meshcat is not None or geometry:
         scene_graph = inner.AddNamedSystem("scene_graph", SceneGraph())
         QuadrotorGeometry.AddToBuilder(inner, plant, scene_graph)
+        if not scenario.is_fleet and len(scenario.obstacles) <= MAX_REGISTERED:
+            obstacles = ObstacleGeometry.AddToBuilder(inner, scene_graph, scenario.obstacle_set())
+        inner.ExportOutput(scene_graph.get_query_output_port(), "geometry_query")
+    if meshcat is not None:
         visualizer = MeshcatVisualizer.AddToBuilder(
             inner,
             scene_graph,
@@ -913,6 +933,7 @@ def MakeNavigationDiagram(
         telemetry,
         visualizer,
         scene_graph,
+        obstacles,
         root,
         scenario,
         shape=None if scenario.is_fleet else world_shape(scenario),

@@ -466,10 +466,19 @@ class Scenario:
         """The obstacles that are not static spheres as a
         :class:`~tcbf_drake.core.shapes.ShapeSet` inflated by ``inflation`` [m] (with
         ``static_only``, the static ones only: the planner's)."""
+        return self._packed(self.shape_indices, inflation, static_only)
+
+    def obstacle_set(self):
+        """Every obstacle, static spheres included, in the file's order, at its true size, as
+        one :class:`~tcbf_drake.core.shapes.ShapeSet` (what the navigation diagram registers
+        in its ``SceneGraph``: :mod:`tcbf_drake.obstacle_geometry`)."""
+        return self._packed(range(len(self.obstacles)), 0.0, False)
+
+    def _packed(self, indices, inflation: float, static_only: bool):
         from tcbf_drake.core.shapes import ShapeSet, shape_from_spec
 
         kinds, centers, rots, dims, vels, paths, labels, hulls = [], [], [], [], [], [], [], []
-        for i in self.shape_indices:
+        for i in indices:
             o = self.obstacles[i]
             moving = any(o.velocity) or o.path is not None
             if static_only and moving:
@@ -477,7 +486,7 @@ class Scenario:
             kind, c, Rm, d, hull = shape_from_spec(o, f"obstacles[{i}]")
             kinds.append(kind), centers.append(c), rots.append(Rm), dims.append(d)
             hulls.append(hull)
-            vels.append(o.velocity)
+            vels.append(o.velocity or [0.0, 0.0, 0.0])
             paths.append(None if o.path is None else (o.path.times, o.path.positions))
             labels.append(f"obstacles[{i}]")
         if not kinds:

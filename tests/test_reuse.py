@@ -198,11 +198,13 @@ def test_sixty_worlds_in_one_process_leave_no_system_behind(monkeypatch):
         dy = rng.uniform(-2.0, 2.0)
         sc.obstacles[0].center = [rng.uniform(4.0, 6.0), 5.0 + dy, 2.0]
         sc.start, sc.goal = [1.0, 5.0 + dy, 2.0], [9.0, 5.0 + dy + rng.uniform(-0.3, 0.3), 2.0]
+        sc.planner.algorithm = "straight"  # the plan is world data either way; RRT* is slow
         flight = fly(validate_scenario(sc), duration=0.2)
         assert flight.nav.scenario.name == sc.name
         del flight
-        gc.collect()
-        live.append(sum(isinstance(o, System) for o in gc.get_objects()))
+        if k in (0, 59):  # a heap walk costs more than a flight
+            gc.collect()
+            live.append(sum(isinstance(o, System) for o in gc.get_objects()))
     assert len(simulate._REUSED) == 1
     assert live[-1] == live[0], f"live Drake systems grew {live[0]} -> {live[-1]}"
 
