@@ -762,6 +762,176 @@ def braking_rows(scenario: Scenario, params: QuadrotorParams, input_set: str, *,
                           notes=notes)  # fmt: skip
 
 
+#: The share of a fleet certification's samples drawn on the pair's level set (the rest on
+#: the world's, :func:`braking_rows`).
+PAIR_SHARE = 0.5
+
+
+def two_vehicle_scenario(scenario: Scenario) -> Scenario:
+    """Vehicle 0 of ``scenario``'s fleet with one partner (vehicle 1): the pair
+    :func:`braking_fleet_rows` certifies (every pair of a fleet has the same rows)."""
+    from tcbf_drake.scenario import FleetVehicle
+
+    starts, goals = scenario.fleet_endpoints()
+    pair = [FleetVehicle(start=starts[k].tolist(), goal=goals[k].tolist()) for k in (0, 1)]
+    return dataclasses.replace(scenario, fleet=None, vehicles=pair).vehicle_scenario(0)
+
+
+def braking_fleet_rows(
+    scenario: Scenario, params: QuadrotorParams, input_set: str, *, rotor_floor=None
+):
+    """:class:`CertifyProblem` of one vehicle of a fleet (the braking formulation, the only one
+    a fleet flies): every row its filter has, the world's (B3), one pair row (R2 of
+    :class:`~tcbf_drake.core.braking.ReciprocalPairs`) against a partner and the fleet's speed
+    limit, on its acceleration over its thrust-vector set.
+
+    The state is the filter's: the vehicle's 18 states, then both vehicles' ``(p, v)`` (30).
+    :data:`PAIR_SHARE` of the samples lie on the pair's zero level set ``b_ij = 0``: the
+    partner at a uniform point of the box with a velocity in the speed box, a direction ``n``,
+    and the vehicle at ``p_j + (ρ + D_p(u)) n`` with the pair's stopping distance ``D_p`` of
+    the relative approach speed ``u = −n·(v − v_j)``; the rest on the world's level sets as in
+    :func:`braking_rows`, with the partner drawn in the pair's safe set. With ``safe_only``
+    both vehicles are outside the world's inflated obstacles and below the speed limit. Both
+    vehicles' rows hold together when each one's do (R2: the two halves add up to the pair's
+    condition), and the sampling is symmetric in the two, so one vehicle's rows certify the
+    pair. What is *not* certified: that the partner flies this filter."""
+    from tcbf_drake.builder import make_braking
+
+    alone = dataclasses.replace(scenario, fleet=None, vehicles=[])  # the world's rows only
+    single = braking_rows(alone, params, input_set, rotor_floor=rotor_floor)
+    sc = two_vehicle_scenario(scenario)
+    if rotor_floor is not None:
+        sc = dataclasses.replace(sc, filter=dataclasses.replace(sc.filter))
+        sc.filter.braking = dataclasses.replace(sc.filter.braking, thrust_floor=float(rotor_floor))
+    form = make_braking(sc, params)
+    bar, pairs = form.barrier, form.pairs
+    pair_row = bar.num_rows
+    lo = np.asarray(scenario.bounds.lower, dtype=float)
+    hi = np.asarray(scenario.bounds.upper, dtype=float)
+
+    def rows(x):
+        A, b, _ = form.rows(np.asarray(x, dtype=float))
+        return A, b
+
+    def extended(X, Pj, Vj):
+        return np.concatenate([X, X[:, 0:6], Pj, Vj], axis=1)
+
+    def draw_partner(rng, count, speed_max):
+        Pj = rng.uniform(lo, hi, size=(count, 3))
+        Vj = _unit_vectors(rng, count) * (speed_max * rng.random(count) ** (1.0 / 3.0))[:, None]
+        return Pj, Vj
+
+    def place_on_pair(X, Pj, Vj, n):
+        u = -np.einsum("ij,ij->i", n, X[:, 3:6] - Vj)
+        D = pairs._smooth(u)[0]
+        X = X.copy()
+        X[:, 0:3] = Pj + (pairs.separation + D)[:, None] * n
+        return X
+
+    def safe(x, row):
+        """The partner outside the world's obstacles, and every row of the vehicle but
+        ``row`` in its safe set."""
+        b1 = form.rows(x)[2].copy()
+        b1[row] = 0.0
+        return bool((b1 >= -1e-9).all() and (bar.value(x[24:27], x[27:30]) >= -1e-9).all())
+
+    def sample(count, rng, box):
+        safe_only = box.get("safe_only", True)
+        spd = box["speed_max"]
+        n_pair = int(round(PAIR_SHARE * count))
+        parts, have = [], 0
+        for _ in range(_MAX_ROUNDS):  # the world's level sets, the partner in the safe set
+            want = count - n_pair - have
+            if want <= 0:
+                break
+            X, ang, obst = single.sample(max(want, 8), rng, box)
+            Pj, Vj = draw_partner(rng, len(X), spd)
+            Y = extended(X, Pj, Vj)
+            keep = [not safe_only or safe(y, o) for y, o in zip(Y, obst, strict=True)]
+            parts.append((Y[keep], ang[keep], obst[keep]))
+            have += int(np.sum(keep))
+        have = 0
+        for _ in range(_MAX_ROUNDS):  # the pair's level set
+            if have >= n_pair:
+                break
+            batch = max(2 * (n_pair - have), 16)
+            X, _ = _draw(rng, np.zeros((1, 3)), np.ones(1), 1.0, [], batch, spd,
+                         box["tilt_max_deg"], box["rate_max"], 0.0, 0.0, 0.0)  # fmt: skip
+            Pj, Vj = draw_partner(rng, batch, spd)
+            n = _unit_vectors(rng, batch)
+            Y = extended(place_on_pair(X, Pj, Vj, n), Pj, Vj)
+            inside = np.all((Y[:, 0:3] >= lo) & (Y[:, 0:3] <= hi), axis=1)
+            keep = inside & np.array([not safe_only or safe(y, pair_row) for y in Y])
+            ang = body_z_angle_deg(n[keep], Y[keep][:, qs.BODY_Z])
+            parts.append((Y[keep], ang, np.full(int(keep.sum()), pair_row)))
+            have += int(keep.sum())
+        X = np.concatenate([q[0] for q in parts])
+        if len(X) < count:
+            raise ValueError(f"fleet sampling: fewer than {count} samples in the safe set")
+        ang = np.concatenate([q[1] for q in parts])
+        obst = np.concatenate([q[2] for q in parts])
+        order = rng.permutation(len(X))[:count]
+        return X[order], ang[order], obst[order]
+
+    class Perturb:
+        """9-parameter falsifier move: ``z = (δn or δp, δv, δv_j)``; a pair state stays on
+        ``b_ij = 0`` (the vehicle re-placed about the partner), a world state on its level
+        set (:func:`braking_rows`' move, the partner kept)."""
+
+        dim = 9
+
+        def __init__(self, box):
+            self.speed_max = float(box["speed_max"])
+            self.safe_only = box.get("safe_only", True)
+            self.single = single.perturb(box)
+
+        def _clip(self, v):
+            sp = np.linalg.norm(v)
+            return v * (self.speed_max / sp) if sp > self.speed_max else v
+
+        def __call__(self, x0, z):
+            x0, z = np.asarray(x0, dtype=float), np.asarray(z, dtype=float)
+            b1 = form.rows(x0)[2]
+            row = int(np.argmin(np.abs(b1)))
+            x = x0.copy()
+            x[27:30] = self._clip(x0[27:30] + z[6:9])
+            if row == pair_row:
+                n = x0[0:3] - x0[24:27]
+                n = n / np.linalg.norm(n) + z[0:3]
+                n = (n / np.linalg.norm(n))[None]
+                x[3:6] = self._clip(x0[3:6] + z[3:6])
+                x[0:3] = place_on_pair(x[None, :18], x[None, 24:27], x[None, 27:30], n)[0, 0:3]
+                if not np.all((x[0:3] >= lo) & (x[0:3] <= hi)):
+                    return None
+            else:
+                own = self.single(x0[:18], z[:6])
+                if own is None:
+                    return None
+                x[:18] = own
+            x[18:24] = x[0:6]
+            if self.safe_only and not safe(x, row):
+                return None
+            return x
+
+    def describe(x, row):
+        x = np.asarray(x, dtype=float)
+        if row != pair_row:
+            return single.describe(x, row)
+        s, n, u, kappa = pairs.geometry(x[0:3], x[3:6], x[24:27], x[27:30])
+        return {"pair_signed_distance": float(s[0]), "pair_approach_speed": float(u[0]),
+                "b1_pair": float(pairs.value(x[0:3], x[3:6], x[24:27], x[27:30])[0]),
+                "partner_p": x[24:27].tolist(), "partner_v": x[27:30].tolist()}  # fmt: skip
+
+    notes = dict(single.notes)
+    notes["pair"] = {"row": pair_row, "separation": pairs.separation, "a_pair": pairs.a_pair,
+                     "share": PAIR_SHARE, "speed_limit": form.speed_limit}  # fmt: skip
+    G = h = None
+    if input_set == "rotor":
+        G, h = form.G, form.h
+    return CertifyProblem(rows, G, h, sample=sample, perturb=Perturb, describe=describe,
+                          notes=notes)  # fmt: skip
+
+
 #: The most sampled states of one ``certify`` run (10⁷ states take ~1 GB and minutes).
 MAX_SAMPLES = 10_000_000
 
@@ -864,9 +1034,16 @@ def certify(
         raise ValueError(f"samples must be an integer >= 1, got {samples!r}")
     t0 = time.perf_counter()
     params = scenario.vehicle_params()
-    problem = CERTIFY_FORMULATIONS[formulation](
-        scenario, params, input_set, rotor_floor=rotor_floor
-    )
+    factory = CERTIFY_FORMULATIONS[formulation]
+    if scenario.is_fleet:  # a fleet flies the braking formulation, with a pair row per partner
+        if formulation != "braking":
+            raise ValueError(
+                f"scenario {scenario.name!r} is a fleet of {scenario.fleet_size} vehicles: "
+                f"its filters fly the braking formulation, not {formulation!r} "
+                "(certify --formulation braking certifies a vehicle with a partner)"
+            )
+        factory = braking_fleet_rows
+    problem = factory(scenario, params, input_set, rotor_floor=rotor_floor)
     if not isinstance(problem, CertifyProblem):
         problem = CertifyProblem(*problem)
     rows, G, h = problem.rows, problem.G, problem.h
@@ -970,6 +1147,13 @@ def format_report(doc: dict) -> str:
         f"  rows jointly infeasible at {doc['joint_fraction'] * pct:.2f}% of states "
         f"({doc['joint_violations']})",
     ]
+    if "pair" in doc:  # a fleet: one vehicle with a partner (braking_fleet_rows)
+        q = doc["pair"]
+        lines.insert(2, (
+            f"  fleet: one vehicle with a partner, pair row {q['row']} (separation "
+            f"{q['separation']:g} m, pair budget {q['a_pair']:g} m/s², speed limit "
+            f"{q['speed_limit']:g} m/s); {q['share']:.0%} of the samples on the pair's b = 0"
+        ))  # fmt: skip
     w = doc["worst"]
     if w is not None:
         lines += [
@@ -1102,12 +1286,6 @@ def run_certify_command(args) -> int:
         scenario = load_scenario(
             default_scenario_path() if args.scenario is None else args.scenario
         )
-        if scenario.is_fleet:
-            raise ScenarioError(
-                f"--scenario: {scenario.name!r} is a fleet of {scenario.fleet_size} vehicles; "
-                "certify samples one vehicle's obstacle rows, not a pair's (docs/fleets.md): "
-                "give a single-vehicle scenario"
-            )
         if not 1 <= args.samples <= MAX_SAMPLES:
             raise ValueError(
                 f"--samples: samples must be an integer >= 1 and at most {MAX_SAMPLES}, got "

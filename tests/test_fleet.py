@@ -262,12 +262,65 @@ def test_tcbf_drake_fly_flies_a_fleet_scenario(tmp_path, capsys):
     assert main(["fly", "--scenario", "crossing_4", "--serve", "--out", str(tmp_path / "s")]) == 2
 
 
-def test_certify_refuses_a_fleet_in_one_line(capsys):
+def test_certify_of_a_fleet_with_another_formulation_is_one_line(capsys):
     from tcbf_drake.cli import main
 
-    assert main(["certify", "--scenario", "antipodal_8", "--formulation", "braking"]) == 2
+    assert main(["certify", "--scenario", "antipodal_8", "--formulation", "paper"]) == 2
     err = capsys.readouterr().err
-    assert "is a fleet of 8 vehicles" in err and "Traceback" not in err
+    assert "is a fleet of 8 vehicles" in err and "braking" in err and "Traceback" not in err
+
+
+def test_certify_covers_a_pair_of_vehicles():
+    """``certify`` on a fleet samples one vehicle's 30-state filter input, half of it on the
+    pair's zero level set: no row fails, and every pair sample is on ``b_ij = 0`` with the
+    fleet block holding the vehicle's own (p, v)."""
+    from tcbf_drake import certify as C
+
+    s = load_scenario("crossing_4")
+    report, doc = C.certify(s, "braking", samples=400, falsify_starts=2, falsify_evals=100)
+    assert not report.violated and doc["violations"] == 0
+    pair = doc["pair"]
+    problem = C.braking_fleet_rows(s, s.vehicle_params(), "rotor")
+    X, _, rows = problem.sample(
+        400,
+        np.random.default_rng(1),
+        {"speed_max": 3.0, "tilt_max_deg": 60.0, "rate_max": 2.0, "safe_only": True},
+    )
+    on_pair = rows == pair["row"]
+    assert 150 <= on_pair.sum() <= 250
+    from tcbf_drake.core.braking import ReciprocalPairs
+
+    rp = ReciprocalPairs(1, pair["separation"], a_brake=pair["a_pair"] / 2,
+                         k=s.filter.braking.k_brake, sigma=s.filter.braking.speed_smoothing,
+                         reaction=s.filter.braking.reaction_time)  # fmt: skip
+    for x in X[on_pair]:
+        assert abs(rp.value(x[0:3], x[3:6], x[24:27], x[27:30])[0]) < 1e-9
+    np.testing.assert_array_equal(X[:, 18:24], X[:, 0:6])
+
+
+def test_certify_tells_the_reciprocal_split_from_a_vehicle_taking_the_whole_condition(
+    monkeypatch,
+):
+    """The check can fail: with a thrust-vector set just wider than the braking ball (tilt
+    27°: inscribed radius 4.18 m/s² against a_b + ε = 4), the half rows (R2) certify, and a
+    pair row that asks one vehicle for the pair's whole condition does not (closing fast)."""
+    from tcbf_drake import certify as C
+    from tcbf_drake.core.braking import ReciprocalPairs
+
+    s = load_scenario("crossing_4")
+    s.filter.max_tilt_deg = 27.0
+    _, doc = C.certify(s, "braking", samples=1000, falsify_starts=0)
+    assert doc["violations"] == 0 and 4.0 < doc["inscribed_radius"] < 4.3
+    half = ReciprocalPairs.rows
+
+    def whole(self, p, v, P, V):
+        A, b, b1 = half(self, p, v, P, V)
+        G = self._smooth(self.geometry(p, v, P, V)[2])[1]
+        return A, 2.0 * (b - G * self.epsilon) + G * self.epsilon, b1
+
+    monkeypatch.setattr(ReciprocalPairs, "rows", whole)
+    report, doc = C.certify(s, "braking", samples=1000, falsify_starts=0)
+    assert report.violated and doc["violations"] > 0
 
 
 def test_a_listed_vehicle_may_name_its_own_controller():
