@@ -409,3 +409,59 @@ def test_the_roundabout_widens_a_ring_up_to_the_release_speed():
         circulation_push(a_nom, v, 1.0, 1.0, normals, corrections, 0.5, release=0.6),
         circulation_push(a_nom, v, 1.0, 1.0, normals, corrections, 0.5),
     )
+
+
+@pytest.mark.skipif(not __import__("tcbf_drake").kernels.ENABLED, reason="kernels disabled")
+@pytest.mark.parametrize("index", [0, 2])
+def test_the_compiled_tick_of_a_fleet_vehicle_equals_the_reference_tick(index):
+    """A fleet vehicle's filter runs the compiled braking tick with its pair rows, the speed
+    limit and the roundabout (braking_tick.pair_rows, pair_push): against the general Python
+    path (``fast_paths=False``) on random ticks among three partners closing in, the same
+    input and telemetry to 1e-6; the kernel takes most of them."""
+    import math
+
+    from tcbf_drake.builder import make_braking
+    from tcbf_drake.safety.filter import FilterConfig, TcbfFilter
+
+    rng = np.random.default_rng(11 + index)
+    s = validate_scenario(load_scenario("crossing_4"))
+    s.filter.braking.pair_release_speed = 0.6  # the release branch of the push too
+    sc = s.vehicle_scenario(index)
+    params = sc.vehicle_params()
+    form = make_braking(sc, params)
+    assert form.fleet_index == index and form.pairs.count == 3
+    fused = TcbfFilter(form)
+    ref = TcbfFilter(form, config=FilterConfig(fast_paths=False))
+    assert fused._fused is not None and ref._fused is None
+    m, g = params.mass, params.gravity
+    taken = pushed = 0
+    for _ in range(300):
+        x = np.zeros(18 + 6 * 4)
+        x[0:3] = rng.uniform([3.0, 3.0, 1.0], [7.0, 7.0, 2.0])
+        x[3:6] = rng.normal(0, 1.2, 3)
+        ax = rng.normal(0, 0.3, 3)
+        th = np.linalg.norm(ax)
+        K = np.array([[0, -ax[2], ax[1]], [ax[2], 0, -ax[0]], [-ax[1], ax[0], 0]]) / th
+        x[6:15] = (np.eye(3) + math.sin(th) * K + (1 - math.cos(th)) * K @ K).reshape(9)
+        x[15:18] = rng.normal(0, 1.0, 3)
+        for j in range(4):  # the partners within a metre or two, this vehicle in its slot
+            o = 18 + 6 * j
+            if j == index:
+                x[o : o + 6] = x[0:6]
+            else:
+                x[o : o + 3] = x[0:3] + rng.normal(0, 1.0, 3)
+                x[o + 3 : o + 6] = rng.normal(0, 1.2, 3)
+        u_nom = np.concatenate([[m * g * rng.uniform(0.7, 1.5)], rng.normal(0, 0.05, 3)])
+        a = rng.normal(0, 2, 3) if rng.random() < 0.5 else None
+        mem = np.concatenate([[rng.choice([0.0, 0.5, 1.0])], rng.normal(0, 1, 6),
+                              x[3:6] - 0.002 * rng.normal(0, 3, 3), x[[8, 11, 14]],
+                              [m * g], np.zeros(3)])  # fmt: skip
+        u1, t1 = fused.step(x, u_nom, a, None, mem)
+        u2, t2 = ref.step(x, u_nom, a, None, mem)
+        np.testing.assert_allclose(u1, u2, atol=1e-6, rtol=1e-6)
+        np.testing.assert_allclose(t1, t2, atol=1e-6, rtol=1e-6)
+        taken += fused._run_fused(x, u_nom, a, mem) is not None
+        A, b, _ = form.rows(x)
+        target = a if a is not None else form.nominal(x, u_nom)
+        pushed += bool(np.any(A[-4:-1] @ target < b[-4:-1]))  # a pair row the nominal breaks
+    assert taken > 200 and pushed > 50

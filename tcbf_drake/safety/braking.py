@@ -103,7 +103,7 @@ import numpy as np
 from tcbf_drake.core.braking import BrakingBarrier, speed_limit_rows
 from tcbf_drake.quadrotor.params import mixer_matrix
 from tcbf_drake.safety import braking_tick, ldp  # noqa: F401 (registers its warm-up)
-from tcbf_drake.safety.braking_tick import NO_GRID
+from tcbf_drake.safety.braking_tick import NO_GRID, NO_PAIRS
 from tcbf_drake.safety.formulations import (
     ThrustVectorSet,
     _e_R,
@@ -533,10 +533,17 @@ class BrakingFormulation:
 
     def kernel_tick_data(self):
         """``("braking", data)`` for :func:`tcbf_drake.safety.braking_tick.braking_tick` (the
-        filter's compiled whole tick); ``None`` with pair rows (the general path)."""
-        if self.pairs is not None:
-            return None
+        filter's compiled whole tick, a fleet's pair rows and speed limit included); ``None``
+        for a fleet's vehicle with the broad phase on (the general path)."""
         bar, gn = self.barrier, self.gains
+        pairs = NO_PAIRS
+        if self.pairs is not None:
+            if bar.reach_accel > 0.0:
+                return None
+            q = self.pairs
+            pairs = (self.fleet_index, q.separation, q.a_pair, q.k, q.epsilon, q.sigma,
+                     q.reaction, self.speed_limit, float(gn.pair_slide_speed),
+                     float(gn.pair_release_speed))  # fmt: skip
         return "braking", {
             "rows": (
                 np.ascontiguousarray(bar.centers, dtype=float),
@@ -552,6 +559,7 @@ class BrakingFormulation:
                 bar.epsilon,
                 bar.sigma,
                 bar.reaction,
+                *pairs,
             ),
             "target": (float(gn.circulation), float(gn.realisable_weight), self._max_step),
             "own": (

@@ -249,10 +249,109 @@ def _envelope(x2, J, Jinv, cos_env, rate_env, k, C, d):
 
 
 @_jit
+def pair_rows(x2, fidx, sep, a_p, k, eps, sigma, tr, limit, a_b, k_b, eps_b, start, A, b, b1):
+    """Rows (R2) of :class:`~tcbf_drake.core.braking.ReciprocalPairs` against every other
+    vehicle of the fleet block ``x2[18:]`` (``(p, v)`` of each vehicle, this one at
+    ``fidx``) into ``A[start:], b[start:], b1[start:]``, then, with ``limit`` > 0, the row of
+    :func:`~tcbf_drake.core.braking.speed_limit_rows` (``a_b, k_b, eps_b``: the barrier's);
+    returns the number of pair rows written."""
+    K = (x2.shape[0] - 18) // 6
+    vx, vy, vz = x2[3], x2[4], x2[5]
+    slot = start
+    for j in range(K):
+        if j == fidx:
+            continue
+        o = 18 + 6 * j
+        d0, d1, d2 = x2[0] - x2[o], x2[1] - x2[o + 1], x2[2] - x2[o + 2]
+        r0, r1, r2 = vx - x2[o + 3], vy - x2[o + 4], vz - x2[o + 5]
+        nd = math.sqrt(d0 * d0 + d1 * d1 + d2 * d2)
+        if nd > 0.0:
+            safe = nd
+            n0, n1, n2 = d0 / nd, d1 / nd, d2 / nd
+        else:  # coincident: any normal (the pair has collided)
+            safe = 1.0
+            n0, n1, n2 = 1.0, 0.0, 0.0
+        vn = n0 * r0 + n1 * r1 + n2 * r2
+        kap = max(0.0, (r0 * r0 + r1 * r1 + r2 * r2) - vn * vn) / safe
+        u = -vn
+        r = math.sqrt(u * u + sigma * sigma)
+        Q = 0.5 * (u + r)
+        D = tr * Q + Q * Q / (2.0 * a_p)
+        G = (Q + a_p * tr) * Q / r
+        c1 = (nd - sep) - D
+        A[slot, 0], A[slot, 1], A[slot, 2] = G * n0, G * n1, G * n2
+        b[slot] = 0.5 * (-a_p * (k * c1 - u) - G * kap) + G * eps
+        b1[slot] = c1
+        slot += 1
+    written = slot - start
+    if limit > 0.0:
+        vv = vx * vx + vy * vy + vz * vz
+        bv = (limit * limit - vv) / (2.0 * a_b)
+        A[slot, 0], A[slot, 1], A[slot, 2] = -vx, -vy, -vz
+        b[slot] = -a_b * k_b * bv + eps_b * math.sqrt(vv)
+        b1[slot] = bv
+    return written
+
+
+@_jit
+def pair_push(a_nom, v, A, b, k_b1, kappa, slide, release, out):
+    """``out = a_nom +`` :func:`~tcbf_drake.safety.formulations.circulation_push` with
+    ``slide`` and ``release`` (the roundabout on a fleet's pair rows) over the rows ``a_nom``
+    violates (:func:`~tcbf_drake.safety.formulations.push_on_violated_rows`)."""
+    out[0], out[1], out[2] = a_nom[0], a_nom[1], a_nom[2]
+    if kappa == 0.0:
+        return out
+    dr0, dr1 = a_nom[0] + k_b1 * v[0], a_nom[1] + k_b1 * v[1]
+    dr2 = a_nom[2] + k_b1 * v[2]
+    m0 = m1 = m2 = 0.0
+    t0 = t1 = 0.0
+    bad = False
+    for i in range(A.shape[0]):
+        s = A[i, 0] * a_nom[0] + A[i, 1] * a_nom[1] + A[i, 2] * a_nom[2]
+        if not s < b[i]:
+            continue
+        nrm = math.sqrt(A[i, 0] * A[i, 0] + A[i, 1] * A[i, 1] + A[i, 2] * A[i, 2])
+        if not nrm > 0.0:
+            continue
+        bad = True
+        n0, n1, n2 = A[i, 0] / nrm, A[i, 1] / nrm, A[i, 2] / nrm
+        c = (b[i] - s) / nrm
+        cn = math.hypot(n0, n1)
+        m0, m1, m2 = m0 + c * n0, m1 + c * n1, m2 + c * n2
+        if cn > 0.0:
+            t0, t1 = t0 - c * n1 / cn, t1 + c * n0 / cn
+    if not bad:
+        return out
+    p0 = p1 = p2 = 0.0
+    nn = math.sqrt(m0 * m0 + m1 * m1 + m2 * m2)
+    if nn > 0.0:  # the drive into the neighbours, taken out of the target
+        m0, m1, m2 = m0 / nn, m1 / nn, m2 / nn
+        into = min(0.0, m0 * dr0 + m1 * dr1 + m2 * dr2)
+        p0, p1, p2 = p0 - into * m0, p1 - into * m1, p2 - into * m2
+        nh = math.hypot(m0, m1)
+        if release > 0.0 and nh > 0.0:  # widen the ring: away from them, up to release
+            h0, h1 = m0 / nh, m1 / nh
+            kk = release - (v[0] * h0 + v[1] * h1)
+            if kk > 0.0:
+                p0 += k_b1 * kk * h0
+                p1 += k_b1 * kk * h1
+    tn = math.hypot(t0, t1)
+    if tn > 0.0:
+        t0, t1 = t0 / tn, t1 / tn
+        kk = k_b1 * slide - (dr0 * t0 + dr1 * t1)
+        if kk > 0.0:
+            p0 += kk * t0
+            p1 += kk * t1
+    out[0], out[1], out[2] = a_nom[0] + p0, a_nom[1] + p1, a_nom[2] + p2
+    return out
+
+
+@_jit
 def braking_tick(
     x2, u_nom, a_in, has_a, mem, t, c, rho, pn, po, sf, si, pt, pp, pf, gf, gi, a_r, vo_max, a_b,
     k,
-    eps, sigma, tr, G, h, center, reach, kappa,
+    eps, sigma, tr, fidx, sep, a_p, p_k, p_eps, p_sigma, p_tr, v_lim, slide, release, G, h,
+    center, reach, kappa,
     beta, max_step, m, g, J, Jinv, kR, kW, cap, ff, dt, f_lo, f_hi, rise, fall, tau, cos_tilt,
     cos_env, rate_env, k_env, Minv, w2_lo, w2_hi, obs, d_cap, f_max, kf, row_cos, tol, V, prune,
     full,
@@ -263,6 +362,10 @@ def braking_tick(
     intervention, u_nom (4), b2 (N), qp_solution (3), realisation_error, memory (17)) and
     returns :data:`TICK_DONE`, or returns :data:`TICK_GENERAL`."""
     N_all = A.shape[0]
+    # a fleet's vehicle (fidx >= 0): the world's rows, then one per other vehicle (R2), then
+    # the speed limit (v_lim > 0); the broad phase is off for it (kernel_tick_data)
+    n_pair = 0 if fidx < 0 else (x2.shape[0] - 18) // 6 - 1
+    n_obs = N_all - n_pair - (1 if fidx >= 0 and v_lim > 0.0 else 0)
     u_sum = u_nom[0] + u_nom[1] + u_nom[2] + u_nom[3]
     if not math.isfinite(u_sum):
         return TICK_GENERAL
@@ -319,6 +422,9 @@ def braking_tick(
                     b1[i] = bstar  # the reported lower bound (as the Python rows do)
     else:
         braking_rows(x2, t, c, rho, pn, po, sf, si, pt, pp, pf, a_b, k, eps, sigma, tr, A, b, b1)
+        if fidx >= 0:
+            pair_rows(x2, fidx, sep, a_p, p_k, p_eps, p_sigma, p_tr, v_lim, a_b, k, eps, n_obs,
+                      A, b, b1)  # fmt: skip
     full_A, full_b, full_b1 = A, b, b1
     A, b, b1 = full_A[:n_rows], full_b[:n_rows], full_b1[:n_rows]
     telc = tel_work[: 30 + n_rows] if compact else tel[: 30 + N_all]
@@ -345,7 +451,14 @@ def braking_tick(
         w[:] = wn
         tgt[:] = wn
     else:  # adjust_nominal: push, the pull toward a_now, the rate limit
-        if kappa != 0.0:
+        if kappa != 0.0 and fidx >= 0:  # the obstacles' push, then the pairs' roundabout
+            acceleration_push(wn, x2[3:6], A[:n_obs], b[:n_obs], 1.0, kappa, tgt)
+            tp = np.empty(3)
+            pair_push(wn, x2[3:6], A[n_obs : n_obs + n_pair], b[n_obs : n_obs + n_pair], 1.0,
+                      kappa, slide, release, tp)  # fmt: skip
+            for j in range(3):
+                tgt[j] = (tgt[j] + tp[j]) - wn[j]
+        elif kappa != 0.0:
             acceleration_push(wn, x2[3:6], A, b, 1.0, kappa, tgt)
         else:
             tgt[:] = wn
@@ -457,6 +570,10 @@ def braking_tick(
     return TICK_DONE
 
 
+#: The pair arguments of :func:`braking_tick` for a vehicle without a fleet (``fidx = −1``):
+#: ``(fidx, separation, a_p, k, ε, σ, τ_r, speed limit, slide, release)``.
+NO_PAIRS = (-1, 1.0, 1.0, 1.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0)
+
 #: The grid argument of :func:`braking_tick` with the broad phase off (``a_r = 0``).
 NO_GRID = ObstacleGrid(np.zeros((0, 3)), np.zeros(0), np.zeros(0)).kernel_data()
 
@@ -475,7 +592,8 @@ def warm_up() -> None:
     G, h = np.ones((2, 3)), np.ones(2)
     braking_tick(
         x, np.ones(4), np.zeros(3), True, np.zeros(17), 0.0, c, rho, pn, po,
-        *ShapeSet.empty().kernel_data(), *NO_GRID, 0.0, 0.0, 3.0, 2.0, 1.0, 0.2, 0.1, G,
+        *ShapeSet.empty().kernel_data(), *NO_GRID, 0.0, 0.0, 3.0, 2.0, 1.0, 0.2, 0.1,
+        *NO_PAIRS, G,
         h, np.zeros(3), np.ones(3), 0.5, 1.0, 0.1, 0.5, 9.81, J, J, 300.0, 35.0, 5.0, 0.04, 0.002,
         1.0, 40.0, 0.2, 0.01, 0.1, 0.7, 0.5, 15.0, 20.0, np.eye(4), 0.1, 2.0, 0.02, 19.6,
         50.0, np.ones(4), 0.34, 1e-6, np.ones((3, 3)), True, True, np.zeros((2, 3)), np.zeros(2),
