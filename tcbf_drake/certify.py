@@ -613,6 +613,23 @@ def backstep_rows(scenario: Scenario, params: QuadrotorParams, input_set: str, *
     )
 
 
+def _braking_form(scenario: Scenario, params: QuadrotorParams, rotor_floor=None):
+    """``(form, rows)``: the braking formulation of ``scenario`` as the filter builds it (its
+    thrust floor ``rotor_floor`` if given) and ``rows(x) -> (A, b)``."""
+    from tcbf_drake.builder import make_braking
+
+    sc = dataclasses.replace(scenario, filter=dataclasses.replace(scenario.filter))
+    if rotor_floor is not None:
+        sc.filter.braking = dataclasses.replace(sc.filter.braking, thrust_floor=float(rotor_floor))
+    form = make_braking(sc, params)
+
+    def rows(x):
+        A, b, _ = form.rows(np.asarray(x, dtype=float))
+        return A, b
+
+    return form, rows
+
+
 def braking_rows(scenario: Scenario, params: QuadrotorParams, input_set: str, *, rotor_floor=None):
     """:class:`CertifyProblem` of the braking formulation
     (:class:`~tcbf_drake.safety.braking.BrakingFormulation` as the filter builds it): its rows
@@ -624,22 +641,13 @@ def braking_rows(scenario: Scenario, params: QuadrotorParams, input_set: str, *,
     Attitude and rates are sampled as for the other formulations (the rows do not read them:
     what they assume of the attitude loop is ``‖e_a‖ ≤ ε``, measured in flight, README).
     ``rotor_floor`` overrides the set's floor (as a fraction of ``g``)."""
-    from tcbf_drake.builder import make_braking
-
     _check_input_set(input_set)
-    sc = dataclasses.replace(scenario, filter=dataclasses.replace(scenario.filter))
-    if rotor_floor is not None:
-        sc.filter.braking = dataclasses.replace(sc.filter.braking, thrust_floor=float(rotor_floor))
-    form = make_braking(sc, params)
+    form, rows = _braking_form(scenario, params, rotor_floor)
     bar = form.barrier
     N, P, K = bar.num_spheres, len(bar.offsets), len(bar.shapes)
     shapes = bar.shapes
     lo = np.asarray(scenario.bounds.lower, dtype=float)
     hi = np.asarray(scenario.bounds.upper, dtype=float)
-
-    def rows(x):
-        A, b, _ = form.rows(np.asarray(x, dtype=float))
-        return A, b
 
     def place(i, n, v):
         """Positions on ``b1_i = 0`` of sphere ``i`` along the directions ``n`` (S, 3)."""
@@ -795,23 +803,13 @@ def braking_fleet_rows(
     vehicles' rows hold together when each one's do (R2: the two halves add up to the pair's
     condition), and the sampling is symmetric in the two, so one vehicle's rows certify the
     pair. What is *not* certified: that the partner flies this filter."""
-    from tcbf_drake.builder import make_braking
-
     alone = dataclasses.replace(scenario, fleet=None, vehicles=[])  # the world's rows only
     single = braking_rows(alone, params, input_set, rotor_floor=rotor_floor)
-    sc = two_vehicle_scenario(scenario)
-    if rotor_floor is not None:
-        sc = dataclasses.replace(sc, filter=dataclasses.replace(sc.filter))
-        sc.filter.braking = dataclasses.replace(sc.filter.braking, thrust_floor=float(rotor_floor))
-    form = make_braking(sc, params)
+    form, rows = _braking_form(two_vehicle_scenario(scenario), params, rotor_floor)
     bar, pairs = form.barrier, form.pairs
     pair_row = bar.num_rows
     lo = np.asarray(scenario.bounds.lower, dtype=float)
     hi = np.asarray(scenario.bounds.upper, dtype=float)
-
-    def rows(x):
-        A, b, _ = form.rows(np.asarray(x, dtype=float))
-        return A, b
 
     def extended(X, Pj, Vj):
         return np.concatenate([X, X[:, 0:6], Pj, Vj], axis=1)

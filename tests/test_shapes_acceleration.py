@@ -5,25 +5,14 @@ through the shipped shape worlds with the SE(3) controller."""
 
 import numpy as np
 import pytest
+from shape_sets import ELLIPSOID_ROW, one_of_each
 
 from tcbf_drake.builder import make_formulation, make_transfer
 from tcbf_drake.core.reduced_order import ShapeAccelerationRows, SphereAccelerationRows
-from tcbf_drake.core.shapes import BOX, CAPSULE, CYLINDER, ELLIPSOID, HALFSPACE, SPHERE, ShapeSet
 from tcbf_drake.scenario import load_scenario, validate_scenario
 from tcbf_drake.simulate import fly
 
-ELLIPSOID_ROW = 4  # in _shapes' order
-
-
-def _shapes(rng, moving=True):
-    kinds = [SPHERE, BOX, CYLINDER, CAPSULE, ELLIPSOID, HALFSPACE]
-    R = [np.linalg.qr(rng.normal(size=(3, 3)))[0] for _ in kinds]
-    R = [r * np.sign(np.linalg.det(r)) for r in R]
-    dims = [[0.4, 0, 0], [0.3, 0.5, 0.8], [0.3, 0.6, 0], [0.2, 0.7, 0], [0.3, 0.5, 0.4],
-            [0, 0, 0]]  # fmt: skip
-    vel = rng.normal(size=(len(kinds), 3)) if moving else None
-    return ShapeSet(kinds, rng.uniform(3, 7, (len(kinds), 3)), R, dims, inflation=0.35,
-                    velocities=vel)  # fmt: skip
+_shapes = one_of_each
 
 
 def _rows(shapes, k1=1.0, k2=2.0, eps=0.3):
