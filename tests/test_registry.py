@@ -8,6 +8,7 @@ import pytest
 from tcbf_drake import builder
 from tcbf_drake.quadrotor.plant import rotor_polytope
 from tcbf_drake.safety import registry
+from tcbf_drake.safety.protocol import Formulation, FormulationDefaults
 from tcbf_drake.safety.registry import (
     BUILTIN_FORMULATIONS,
     formulation_factory,
@@ -21,8 +22,9 @@ from tcbf_drake.simulate import fly
 Z_MIN = 1.0
 
 
-class HeightGuard:
-    """A toy formulation: one row on ``u2 = (f, M)`` that keeps ``z ≥ Z_MIN`` (the exponential
+class HeightGuard(FormulationDefaults):
+    """A toy formulation (the protocol's required members; its abilities are the defaults'):
+    one row on ``u2 = (f, M)`` that keeps ``z ≥ Z_MIN`` (the exponential
     CBF ``ψ1 = ż + k1 (z − Z_MIN)`` of relative degree 2: ``(R₃₃/m) f ≥ g − (k1 + k2) ż −
     k1 k2 (z − Z_MIN)``), over the rotor box; the QP's solution is applied as it is."""
 
@@ -114,3 +116,27 @@ def test_the_shipped_formulations_are_registered_by_the_builder():
         scenario.filter.formulation = name
         validate_scenario(scenario)
         assert builder.make_formulation(scenario, params, transfer).name == name
+
+
+def test_the_protocol_is_checked_when_the_filter_is_built():
+    """Every formulation has the protocol's members; one that lacks some is a TypeError that
+    names them, not an AttributeError in the middle of a flight."""
+    from tcbf_drake.safety.filter import TcbfFilter
+
+    params = load_scenario("head_on").vehicle_params()
+    guard = HeightGuard(params)
+    assert isinstance(guard, Formulation) and TcbfFilter(guard).formulation is guard
+
+    class Bare:  # the required members only, no defaults
+        name, num_x2, num_u2, num_decision, num_rows, nominal_input_size = "bare", 18, 4, 4, 1, 0
+        G = h = vertices = None
+        rows, nominal, realise, error_of = (HeightGuard.rows, HeightGuard.nominal,
+                                            HeightGuard.realise, HeightGuard.error_of)  # fmt: skip
+
+    with pytest.raises(TypeError, match=r"lacks \['transfer', 'time_varying'.*FormulationDefaults"):
+        TcbfFilter(Bare())
+    scenario = load_scenario("head_on")
+    for name in BUILTIN_FORMULATIONS:
+        scenario.filter.formulation = name
+        form = builder.make_formulation(scenario, params, builder.make_transfer(scenario, params))
+        assert isinstance(form, Formulation), name

@@ -110,6 +110,7 @@ from tcbf_drake.safety.formulations import (
     attitude_envelope_rows,
     push_on_violated_rows,
 )
+from tcbf_drake.safety.protocol import FormulationDefaults
 
 #: The thrust alone is made to meet a row at the tick only where the body axis is within
 #: ``acos(0.34) ≈ 70°`` of the row's normal (nearer the horizontal the thrust needed grows
@@ -281,7 +282,7 @@ class BrakingGains:
             )
 
 
-class BrakingFormulation:
+class BrakingFormulation(FormulationDefaults):
     """The ``braking`` formulation (module docstring) for the 18-state quadrotor.
 
     Args:

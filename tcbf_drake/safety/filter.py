@@ -70,6 +70,7 @@ from tcbf_drake.quadrotor.plant import ROTOR_FLOOR_FRACTION, rotor_polytope  # n
 from tcbf_drake.safety import ldp
 from tcbf_drake.safety.braking_tick import braking_tick
 from tcbf_drake.safety.formulations import PaperFormulation
+from tcbf_drake.safety.protocol import check_formulation
 
 STATUS_HARD, STATUS_SLACK, STATUS_FALLBACK = 0, 1, 2
 #: Rounds of tangent cuts for formulations with a ``rows_and_correction`` (see formulations).
@@ -295,9 +296,10 @@ class TcbfFilter(LeafSystem):
                     f"TcbfFilter: the {form.name!r} formulation carries its own input set; "
                     "pass G, h and vertices only with a TransferredBarrier"
                 )
+            check_formulation(form)
             G, h, vertices = form.G, form.h, form.vertices
         self.formulation = form
-        self.transfer = getattr(form, "transfer", None)
+        self.transfer = form.transfer
         self._input_box = None
         if input_box is not None:
             T, lo, hi = (np.asarray(v, dtype=float) for v in input_box)
@@ -338,9 +340,9 @@ class TcbfFilter(LeafSystem):
             self._box_reach = (((lo + hi) / 2).tolist(), ((hi - lo) / 2 + self._box[2]).tolist())
         self._solver, self._opts = _solver_and_options(self.config.solver)
         self._active_set = self.config.solver == "active_set"
-        self._with_correction = hasattr(form, "rows_and_correction")
+        self._with_correction = form.rows_and_correction is not None
         # formulations whose rows depend on time (moving obstacles) get it as ``rows(x2, t=t)``
-        self._timed = bool(getattr(form, "time_varying", False))
+        self._timed = bool(form.time_varying)
         # rows of the QP: the N barrier rows, and up to N tangent cuts per round
         self._row_capacity = N * (1 + MAX_CUT_ROUNDS) if self._with_correction else N
         self._hard = _Qp(m, self._row_capacity, self.G, self.h)
@@ -365,7 +367,7 @@ class TcbfFilter(LeafSystem):
         }
         # formulations that keep a memory between ticks (the braking formulation's engagement
         # weight): it is the last telemetry entry, read back at the next tick
-        self._memory_size = int(getattr(form, "memory_size", 0))
+        self._memory_size = int(form.memory_size)
         if self._memory_size:
             sizes["memory"] = self._memory_size
         self.telemetry_layout = {}
@@ -374,7 +376,7 @@ class TcbfFilter(LeafSystem):
             self.telemetry_layout[name] = slice(start, start + size)
             start += size
         self._telemetry_size = start
-        self._uses_prev = bool(getattr(form, "uses_previous_input", False))
+        self._uses_prev = bool(form.uses_previous_input)
         u0 = np.asarray(form.initial_input, float) if self._uses_prev else np.zeros(m2)
         self._u_group = self.DeclareDiscreteState(u0)  # the dynamic extension's initial state
         t0 = np.zeros(start)
@@ -408,7 +410,7 @@ class TcbfFilter(LeafSystem):
     def _fuse(self, form):
         """The compiled whole tick's arguments for ``form`` (``(kind, args)``), or ``None``
         (the general path)."""
-        data = getattr(form, "kernel_tick_data", lambda: None)()
+        data = form.kernel_tick_data()
         if not self._fusable or data is None:
             return None
         m = self.m
@@ -440,10 +442,11 @@ class TcbfFilter(LeafSystem):
                 (state, input, decision, rows, memory), its input set or whether its rows
                 move.
         """
+        check_formulation(form)
         own = self.formulation
         for name in ("name", "num_x2", "num_u2", "num_decision", "num_rows",
                      "nominal_input_size"):  # fmt: skip
-            a, b = getattr(form, name, None), getattr(own, name, None)
+            a, b = getattr(form, name), getattr(own, name)
             if a != b:
                 raise ValueError(
                     f"TcbfFilter.world: the formulation's {name} is {a!r}, but this filter was "
@@ -451,12 +454,12 @@ class TcbfFilter(LeafSystem):
                 )
         same = (
             type(form) is type(own)
-            and int(getattr(form, "memory_size", 0)) == self._memory_size
-            and bool(getattr(form, "uses_previous_input", False)) == self._uses_prev
-            and bool(getattr(form, "time_varying", False)) == self._timed
-            and hasattr(form, "rows_and_correction") == self._with_correction
-            and np.array_equal(getattr(form, "G", None), getattr(own, "G", None))
-            and np.array_equal(getattr(form, "h", None), getattr(own, "h", None))
+            and int(form.memory_size) == self._memory_size
+            and bool(form.uses_previous_input) == self._uses_prev
+            and bool(form.time_varying) == self._timed
+            and (form.rows_and_correction is not None) == self._with_correction
+            and np.array_equal(form.G, own.G)
+            and np.array_equal(form.h, own.h)
         )
         if not same:
             raise ValueError(
@@ -764,7 +767,7 @@ class TcbfFilter(LeafSystem):
             if absurd:  # no QP solver resolves a target 1e6× outside the set: aim at its box
                 w_nom = np.clip(w_nom, lo, hi)
                 w_target = w_nom
-                neutral = getattr(form, "neutral_nominal", None)
+                neutral = form.neutral_nominal
                 u_base = neutral(x2, w_nom) if neutral is not None else u_nom_finite
         Aw = None  # A @ w_nom, kept for the margins when w_nom passes
         if finite:
@@ -779,7 +782,7 @@ class TcbfFilter(LeafSystem):
             if feasible:  # feasible: the QP's minimizer (u_nom itself, unless it was absurd)
                 w, accepted, passed = w_nom.copy(), True, not absurd
             else:
-                adjust = getattr(form, "adjust_nominal", None)
+                adjust = form.adjust_nominal
                 if adjust is not None:  # realise() still starts from the unadjusted w_nom
                     try:
                         if self._memory_size:  # owned realisation: it may look at u_nom

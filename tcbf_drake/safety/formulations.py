@@ -26,29 +26,26 @@ name              decision ``w``                  rows
                                                   (:mod:`tcbf_drake.safety.braking`)
 ================  ==============================  ==========================================
 
-The protocol (duck-typed; see :class:`PaperFormulation` for the reference implementation):
+The protocol is :class:`tcbf_drake.safety.protocol.Formulation` (every member the filter
+reads, with the optional abilities' defaults in
+:class:`~tcbf_drake.safety.protocol.FormulationDefaults`, which every formulation here
+inherits). In short:
 
-* ``name`` (str), ``num_decision`` (size of ``w``), ``num_rows`` (N), ``num_x2``, ``num_u2``;
-* ``G``, ``h`` (input set ``G w ≤ h``, or ``None``) and ``vertices`` (its vertices, for the
-  filter's exact row pruning, or ``None``);
-* ``nominal_input_size``: size of an optional nominal-decision input port (0: none);
 * ``rows(x2) -> (A, b, barrier)``: barrier values are what the filter reports as ``b2``;
-* ``nominal(x2, u_nom, w_nom_or_None) -> w_nom``; optionally
-  ``adjust_nominal(x2, w_nom, A, b, a_nom) -> w_nom`` (called only when ``w_nom`` violates a
-  row; ``a_nom`` is the nominal-decision input, or ``None``);
+* ``nominal(x2, u_nom, w_nom_or_None) -> w_nom``; ``adjust_nominal(x2, w_nom, A, b, a_nom)
+  -> w_nom`` (called only when ``w_nom`` violates a row);
 * ``realise(x2, u_nom, w_nom, w) -> (u2, realisation_error)`` and
   ``error_of(x2, u2, w) -> realisation_error`` (for ``u2 = u_nom`` passed through);
-* optionally ``uses_previous_input = True`` with ``initial_input`` (``num_u2``): the rows depend
-  on the input applied at the previous tick (a dynamic extension); the filter then calls
-  ``rows(x2, u_prev)`` with the ``u2`` it applied last (``initial_input`` before the first
-  tick) and keeps it in its discrete state;
-* optionally ``memory_size = k`` with ``initial_memory`` (k) and
+* ``uses_previous_input = True`` with ``initial_input`` (``num_u2``): the rows depend on the
+  input applied at the previous tick (a dynamic extension); the filter then calls
+  ``rows(x2, u_prev)`` with the ``u2`` it applied last and keeps it in its discrete state;
+* ``memory_size = k`` with ``initial_memory`` (k) and
   ``finish(x2, u_nom, w_nom, w, rows_met, memory, A, b, target) -> (u2, error, memory,
   passed)``: a formulation that owns its realisation and keeps a memory between ticks (the
   braking formulation's engagement weight); the filter keeps the memory as the last telemetry
   entry, passes it to ``adjust_nominal(..., u_nom=, memory=)`` and ``finish``, and returns
   ``u_nom`` bit for bit only when ``finish`` says ``passed``;
-* optionally ``rows_and_correction(x2, u_prev) -> (A, b, barrier, correction)``, with
+* ``rows_and_correction(x2, u_prev) -> (A, b, barrier, correction)``, with
   ``correction(w) -> (g, ∇g)`` a concave condition ``g(w) ≥ 0`` per row that the first-order
   rows relax: the filter then adds tangent cuts ``g(w_k) + ∇g(w_k)(w − w_k) ≥ 0`` at its
   solution until ``g ≥ −residual_tol`` (Kelley's cutting planes; each cut keeps the exact set).
@@ -65,6 +62,7 @@ from tcbf_drake import kernels
 from tcbf_drake.core.backstep import BackstepBarrier
 from tcbf_drake.core.reduced_order import AbstractInputRows, SphereAccelerationRows
 from tcbf_drake.core.transfer import TransferredBarrier
+from tcbf_drake.safety.protocol import FormulationDefaults
 from tcbf_drake.safety.registry import BUILTIN_FORMULATIONS
 
 #: Names of the shipped formulations (:data:`tcbf_drake.safety.registry.BUILTIN_FORMULATIONS`;
@@ -80,7 +78,7 @@ DEFAULT_THRUST_WEIGHT = 30.0
 DEFAULT_CIRCULATION = 0.5
 
 
-class PaperFormulation:
+class PaperFormulation(FormulationDefaults):
     """The paper's tCBF-QP (Algorithm 1, eq. 19): the QP solves for ``u2`` directly.
 
     Args:
@@ -355,7 +353,7 @@ def _thrust_vector_correction_python(x2, u_nom, a_nom, a, mass, gravity, Jk):
     )
 
 
-class AccelerationFormulation:
+class AccelerationFormulation(FormulationDefaults):
     """The acceleration (reduced-order-model) formulation for the quadrotor.
 
     The QP solves for the abstract input ``a`` [m/s²] with the rows of
@@ -548,7 +546,7 @@ def attitude_envelope_rows(x2, J, Jinv, cos_tilt, rate, k):
     return np.array([row_t, row_r]), np.array([d_t, d_r]), np.array([h, hr])
 
 
-class BackstepFormulation:
+class BackstepFormulation(FormulationDefaults):
     """The backstep formulation: the QP of Algorithm 1 on the concrete input with the rows of
     the backstepped barrier ``b3`` (:mod:`tcbf_drake.core.backstep`), in which ``M`` enters.
 
