@@ -141,9 +141,9 @@ def test_cuts_change_the_solution_where_the_first_order_row_overshoots(form, sce
         def __init__(self, inner):
             self._inner = inner
 
+        rows_and_correction = None  # the protocol's "no such ability"
+
         def __getattr__(self, name):
-            if name == "rows_and_correction":
-                raise AttributeError(name)
             return getattr(self._inner, name)
 
     with_cuts, plain = TcbfFilter(form), TcbfFilter(NoCorrection(form))

@@ -3,7 +3,7 @@ of a formulation, in one place.
 
 A formulation is an object with the members of :class:`Formulation`. The optional abilities
 have defaults in :class:`FormulationDefaults`; a formulation inherits them and defines the
-rest:
+rest::
 
     class Mine(FormulationDefaults):
         name, nominal_input_size = "mine", 0

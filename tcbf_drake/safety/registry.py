@@ -14,12 +14,11 @@ registered it, is validated, and :func:`~tcbf_drake.builder.MakeNavigationDiagra
 factory is called as ``factory(scenario, params, transfer)``: the :class:`~tcbf_drake.scenario.
 Scenario`, its :class:`~tcbf_drake.quadrotor.params.QuadrotorParams` and the paper's
 :class:`~tcbf_drake.core.transfer.TransferredBarrier` of the scenario's inflated spheres (the
-witness block and the metrics' ``b2`` use it whatever the formulation). It returns an object
-with the members :class:`~tcbf_drake.safety.filter.TcbfFilter` reads (``name``, ``num_x2``,
-``num_u2``, ``num_decision``, ``num_rows``, ``nominal_input_size``, ``G``, ``h``,
-``vertices``, ``rows``, ``nominal``, ``realise``, ``error_of``; the optional abilities are
-listed in :mod:`tcbf_drake.safety.formulations`). The test suite flies a toy formulation
-defined only there (``tests/test_registry.py``).
+witness block and the metrics' ``b2`` use it whatever the formulation). It returns a
+formulation: an object with the members of :class:`tcbf_drake.safety.protocol.Formulation`
+(the optional abilities' defaults in :class:`~tcbf_drake.safety.protocol.FormulationDefaults`),
+which :class:`~tcbf_drake.safety.filter.TcbfFilter` checks when it is built. The test suite
+flies a toy formulation defined only there (``tests/test_registry.py``).
 
 The four shipped names are known here from the start, so that a scenario naming one is
 validated before :mod:`tcbf_drake.builder` (which registers their factories) is imported.
