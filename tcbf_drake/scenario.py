@@ -102,7 +102,9 @@ class Obstacle:
     (``center``, ``radii``: semi-axes), ``halfspace`` (``point`` on its plane, unit ``normal``
     toward the free side), ``mesh`` (``file``: a Wavefront ``.obj``, a ``package://tcbf_drake/``
     URI or a path relative to the working folder, ``scale``; the obstacle is the convex hull of
-    its vertices, placed with its own origin at ``center``). ``rpy_deg``: roll, pitch, yaw [deg]
+    its vertices, placed with its own origin at ``center``), or a shape registered with
+    :func:`~tcbf_drake.core.shapes.register_obstacle_shape` (a convex polytope from the fields
+    it names). ``rpy_deg``: roll, pitch, yaw [deg]
     of the shape's frame. ``name``: optional, quoted in messages (a model file's geometry:
     ``models[k]/<model>::<geometry>``).
     Motion (any shape): a constant ``velocity`` [m/s], or a ``path``. Shapes other than a
@@ -134,8 +136,8 @@ class Obstacle:
         its point's height)."""
         if self.shape == "halfspace":
             return float(self.point[2])
-        if self.shape == "mesh":
-            from tcbf_drake.core.shapes import shape_from_spec
+        if self.shape not in ("sphere", "box", "cylinder", "capsule", "ellipsoid"):
+            from tcbf_drake.core.shapes import shape_from_spec  # a mesh or a registered shape
 
             _, c, _, d, _ = shape_from_spec(self, "obstacle")
             return float(c[2] + d[0])
@@ -896,14 +898,14 @@ def _expand_models(s: Scenario) -> None:
 def _validate_obstacle(ob, label: str) -> None:
     """One obstacle entry (:class:`Obstacle`): its shape, the fields it uses and only those,
     sizes in ``(0, MAX_COORDINATE_M]``, positions in range, a unit normal, the motion."""
-    from tcbf_drake.core.shapes import shape_from_spec
+    from tcbf_drake.core.shapes import registered_shapes, shape_from_spec
 
-    if not isinstance(ob.shape, str) or ob.shape not in SHAPE_FIELDS:
-        raise ScenarioError(
-            f"{label}.shape: expected one of {list(SHAPE_FIELDS)}, got {show(ob.shape)}"
-        )
+    fields = dict(SHAPE_FIELDS)
+    fields.update({name: shape.fields for name, shape in registered_shapes().items()})
+    if not isinstance(ob.shape, str) or ob.shape not in fields:
+        raise ScenarioError(f"{label}.shape: expected one of {list(fields)}, got {show(ob.shape)}")
     defaults = Obstacle()
-    used = SHAPE_FIELDS[ob.shape]
+    used = fields[ob.shape]
     for f in ("center", "radius", "size", "length", "radii", "rpy_deg", "point", "normal",
               "file", "scale"):  # fmt: skip
         if f not in used and getattr(ob, f) != getattr(defaults, f):

@@ -43,6 +43,9 @@ differences of ``sd`` along lines.
 from __future__ import annotations
 
 import math
+import re
+from collections.abc import Callable
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -461,6 +464,129 @@ def mesh_hull(file: str, scale: float = 1.0) -> ConvexHull:
     return hull
 
 
+#: The scenario fields a registered shape may read (``center`` always; motion is the entry's
+#: ``velocity`` or ``path`` whatever the shape).
+REGISTRABLE_FIELDS = ("center", "radius", "size", "length", "radii", "rpy_deg", "scale")
+
+_NAME = re.compile(r"[a-z][a-z0-9_]{0,39}")
+
+
+@dataclass(frozen=True)
+class RegisteredShape:
+    """An obstacle shape registered by :func:`register_obstacle_shape`.
+
+    Attributes:
+        name: the scenario's ``shape:`` value.
+        vertices: ``vertices(entry) -> (V, 3)``: the polytope's vertices [m] in the shape's own
+            frame, from the scenario entry (an :class:`~tcbf_drake.scenario.Obstacle`); a
+            ``ValueError`` it raises becomes the scenario's exit-2 message.
+        fields: the entry's fields it reads (with ``center``; ``rpy_deg`` turns the frame).
+    """
+
+    name: str
+    vertices: Callable
+    fields: tuple[str, ...]
+
+
+#: name -> :class:`RegisteredShape`, in registration order.
+_REGISTERED: dict[str, RegisteredShape] = {}
+
+
+def register_obstacle_shape(
+    name: str, vertices: Callable, fields=("center", "size", "rpy_deg"), *, replace: bool = False
+) -> RegisteredShape:
+    """Register an obstacle shape: a convex polytope whose vertices ``vertices(entry)`` computes
+    from a scenario entry's ``fields``, so that ``{shape: name, ...}`` in a scenario is
+    validated, flown by every formulation that flies shapes, measured, planned around, drawn
+    and registered in ``SceneGraph`` like the shipped ones.
+
+    The shape is the convex hull of the vertices (:class:`ConvexHull`), placed with its frame's
+    origin at the entry's ``center`` (or its ``path``), turned by ``rpy_deg`` when ``fields``
+    names it, and moving with the entry's ``velocity`` or ``path``. Its signed distance,
+    normal and curvature term are the polytope's (the ``mesh`` kind's compiled
+    ``_convex_local``, exact at faces, edges and corners: module docstring), so the rows of
+    every formulation, the metrics' clearances, the planner's checks, certify's level sets and
+    Drake's ``Convex`` geometry come from the one registration. A shape that is not a convex
+    polytope (a torus, a curved shell) is not expressible here: its signed distance would need
+    its own compiled branch in :func:`_local`; approximate it by a polytope that contains it.
+
+    Args:
+        name: lower-case letters, digits and ``_``, starting with a letter, at most 40
+            characters; not a shipped shape.
+        vertices: ``vertices(entry) -> array (V, 3)``, V ≥ 4 points not in one plane.
+        fields: the entry's fields the shape reads, from :data:`REGISTRABLE_FIELDS`
+            (``center`` is added); an entry that sets any other field is refused.
+        replace: replace a shape already registered under ``name``.
+
+    Raises:
+        ValueError: a malformed or shipped name, an unknown field, a name already registered
+            (without ``replace``).
+        TypeError: ``vertices`` is not callable.
+    """
+    if not isinstance(name, str) or not _NAME.fullmatch(name):
+        raise ValueError(
+            "register_obstacle_shape: the name must be lower-case letters, digits and '_', "
+            f"starting with a letter, at most 40 characters; got {name!r}"
+        )
+    if name in SHAPE_NAMES:
+        raise ValueError(f"register_obstacle_shape: {name!r} is a shipped shape")
+    if not callable(vertices):
+        raise TypeError(
+            "register_obstacle_shape: vertices must be callable (entry) -> (V, 3) vertices, "
+            f"got {type(vertices).__name__}"
+        )
+    fields = tuple(dict.fromkeys(("center", *fields)))
+    bad = [f for f in fields if f not in REGISTRABLE_FIELDS]
+    if bad:
+        raise ValueError(
+            f"register_obstacle_shape: unknown fields {bad}; expected some of "
+            f"{list(REGISTRABLE_FIELDS)}"
+        )
+    if name in _REGISTERED and not replace:
+        raise ValueError(
+            f"register_obstacle_shape: {name!r} is already registered; pass replace=True to "
+            "replace it"
+        )
+    shape = RegisteredShape(name, vertices, fields)
+    _REGISTERED[name] = shape
+    return shape
+
+
+def unregister_obstacle_shape(name: str) -> None:
+    """Remove the shape registered under ``name`` (``KeyError`` if there is none)."""
+    if name not in _REGISTERED:
+        raise KeyError(f"unregister_obstacle_shape: no shape {name!r} is registered")
+    del _REGISTERED[name]
+
+
+def registered_shapes() -> dict[str, RegisteredShape]:
+    """The registered shapes by name (a copy)."""
+    return dict(_REGISTERED)
+
+
+def _registered_hull(shape: RegisteredShape, spec, label: str) -> ConvexHull:
+    """The :class:`ConvexHull` of a registered shape's entry; ``ValueError`` naming ``label``."""
+    try:
+        V = np.asarray(shape.vertices(spec), dtype=float)
+    except ValueError as e:
+        raise ValueError(f"{label}: {e}") from None
+    if V.ndim != 2 or V.shape[1] != 3:
+        raise ValueError(
+            f"{label}: the {shape.name} shape's vertices must be an array (V, 3), got shape "
+            f"{V.shape}"
+        )
+    try:
+        hull = ConvexHull(V)
+    except ValueError as e:
+        raise ValueError(f"{label}: the {shape.name} shape's vertices: {e}") from None
+    if not hull.radius <= MAX_MESH_EXTENT_M:
+        raise ValueError(
+            f"{label}: a vertex of the {shape.name} lies {hull.radius:.3g} m from its origin, "
+            f"at most {MAX_MESH_EXTENT_M:g} m"
+        )
+    return hull
+
+
 class ShapeSet:
     """Convex obstacles with optional motion, packed for the compiled rows.
 
@@ -733,8 +859,18 @@ def shape_from_spec(spec, label: str = "obstacle"):
     value."""
     get = spec.get if isinstance(spec, dict) else lambda k, d=None: getattr(spec, k, d)
     name = get("shape", "sphere") or "sphere"
+    if name in _REGISTERED:
+        shape = _REGISTERED[name]
+        hull = _registered_hull(shape, spec, label)
+        rpy = (get("rpy_deg") or [0.0, 0.0, 0.0]) if "rpy_deg" in shape.fields else [0, 0, 0]
+        center, path = get("center"), get("path")
+        if (center is None or len(center) == 0) and path is not None:
+            center = path["positions"][0] if isinstance(path, dict) else path.positions[0]
+        dims = np.array([hull.radius, 0.0, 0.0])
+        return MESH, np.asarray(center, dtype=float), _rpy_matrix(rpy), dims, hull
     if name not in SHAPE_NAMES:
-        raise ValueError(f"{label}.shape: expected one of {list(SHAPE_NAMES)}, got {name!r}")
+        names = list(SHAPE_NAMES) + list(_REGISTERED)
+        raise ValueError(f"{label}.shape: expected one of {names}, got {name!r}")
     kind = SHAPE_NAMES.index(name)
 
     def positive(key, count=1):
