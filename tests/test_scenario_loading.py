@@ -448,10 +448,18 @@ def test_cli_out_that_is_a_file_or_unwritable_is_exit_2_before_flying(tmp_path, 
     locked = tmp_path / "locked"
     locked.mkdir()
     locked.chmod(0o500)
+    out = locked
     try:
-        if os.access(locked, os.W_OK):  # running as root: permissions do not stop writes
-            pytest.skip("this user can write to a read-only folder")
-        code = main(["fly", "--scenario", "head_on", "--out", str(locked / "o")])
+        if os.access(locked, os.W_OK):  # running as root: permissions do not stop writes, but
+            out = Path("/sys/tcbf_drake_out_test")  # a read-only file system does (sysfs)
+            try:
+                out.mkdir()
+            except OSError:
+                pass
+            else:
+                out.rmdir()
+                pytest.skip("this user can write to a read-only folder and to /sys")
+        code = main(["fly", "--scenario", "head_on", "--out", str(out / "o")])
         err = capsys.readouterr().err
         assert code == 2 and "cannot write to" in err
     finally:
