@@ -12,7 +12,8 @@ Why: a tick of the default flight is ~30 Python callbacks' worth of small-array 
 nanoseconds and what remains is the callback itself (``python -m benchmarks.flight_profile``).
 
 Kernels compile on first use (≈ 0.5 s each) and are cached on disk (Numba's cache, in
-``NUMBA_CACHE_DIR``; this module sets it to ``~/.cache/tcbf_drake/numba/<digest>`` when unset,
+``numba.config.CACHE_DIR``; this module sets it to ``~/.cache/tcbf_drake/numba/<digest>`` when
+``NUMBA_CACHE_DIR`` is unset, without writing into ``os.environ``,
 so that nothing is written next to the sources, and a folder per digest of the sources, so that
 an edit of a called kernel's module is never served from a stale cache).
 """
@@ -60,15 +61,22 @@ def _cache_dir() -> str:
     return tempfile.mkdtemp(prefix="tcbf_drake_numba_")
 
 
-if "NUMBA_CACHE_DIR" not in os.environ:
-    os.environ["NUMBA_CACHE_DIR"] = _cache_dir()
-
 ENABLED = os.environ.get("TCBF_DRAKE_JIT", "1") != "0"
+#: The folder of Numba's disk cache ("" without Numba).
+CACHE_DIR = ""
 try:
     if not ENABLED:
         raise ImportError
+    from numba import config as _numba_config
     from numba import njit
 
+    # Numba's own setting, not the process's environment (nothing is written into os.environ,
+    # so child processes and other libraries see the environment the user set): Numba reads
+    # config.CACHE_DIR when a function is decorated and keeps a value set here unless a
+    # NUMBA_* variable of the environment changes. NUMBA_CACHE_DIR set by the user wins.
+    if not _numba_config.CACHE_DIR:
+        _numba_config.CACHE_DIR = _cache_dir()
+    CACHE_DIR = _numba_config.CACHE_DIR
     _jit = njit(cache=True, nogil=True, error_model="numpy")
 except ImportError:  # no Numba, or disabled: the systems use the reference forms
     ENABLED = False
@@ -436,7 +444,7 @@ def _notice() -> None:
 
     print(
         "[tcbf-drake] compiling the filter's kernels (once per machine: Numba caches them in "
-        f"{os.environ.get('NUMBA_CACHE_DIR', 'its cache')}; about 20 s) ...",
+        f"{CACHE_DIR or 'its cache'}; about 20 s) ...",
         file=sys.stderr,
         flush=True,
     )

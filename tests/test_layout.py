@@ -134,3 +134,39 @@ def test_the_library_never_imports_a_command_line_face(face):
     g = graph()
     importers = {m for m, deps in g.items() if face in deps} - FACES - FACE_PACKAGES
     assert not importers, f"{sorted(importers)} import the face {face}"
+
+
+_PROBE = """
+import json, os, sys
+before = dict(os.environ)
+import tcbf_drake.builder, tcbf_drake.kernels as k
+import numba
+k.ldp_project  # a compiled kernel of the module, cached on first call
+print(json.dumps({"same_env": dict(os.environ) == before, "cache": k.CACHE_DIR,
+                  "numba": numba.config.CACHE_DIR}))
+"""
+
+
+@pytest.mark.parametrize("user_dir", [False, True])
+def test_importing_the_package_leaves_the_environment_alone(tmp_path, user_dir):
+    """No import-time side effects on the process: the kernels' disk cache is Numba's own
+    setting (``numba.config.CACHE_DIR``), not a variable written into ``os.environ``; a
+    ``NUMBA_CACHE_DIR`` the user set wins."""
+    import json
+    import os
+    import subprocess
+    import sys
+
+    env = {k: v for k, v in os.environ.items() if k != "NUMBA_CACHE_DIR"}
+    if user_dir:
+        env["NUMBA_CACHE_DIR"] = str(tmp_path / "mine")
+    r = subprocess.run([sys.executable, "-c", _PROBE], env=env, capture_output=True, text=True,
+                       timeout=300, cwd=tmp_path)  # fmt: skip
+    assert r.returncode == 0, r.stderr
+    out = json.loads(r.stdout.strip().splitlines()[-1])
+    assert out["same_env"]
+    assert out["cache"] == out["numba"]
+    if user_dir:
+        assert out["cache"] == str(tmp_path / "mine")
+    else:
+        assert "tcbf_drake" in out["cache"] and Path(out["cache"]).is_dir()
