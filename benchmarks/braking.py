@@ -41,7 +41,21 @@ from pd_controller import CascadedPd  # noqa: E402  (the test suite's controller
 from benchmarks.common import machine, world_with_obstacles  # noqa: E402
 
 CONTROLLERS = {"se3": "se3", "lqr": "lqr", "pd": lambda params, sc: CascadedPd(params)}
-FORMULATIONS = ("braking", "acceleration", "paper", "backstep")
+FORMULATIONS = ("braking", "acceleration", "paper", "backstep", "braking+backup")
+#: ``braking+backup``: the braking formulation with its backup check on
+#: (``filter.braking.backup_horizon``, :mod:`tcbf_drake.safety.backup`), opt-in.
+BACKUP_HORIZON = 3.0
+
+
+def _configure(sc, name):
+    """``sc`` set to fly the table's formulation ``name`` (``braking+backup``: braking with the
+    backup check)."""
+    sc.filter.formulation = "braking" if name == "braking+backup" else name
+    if name == "braking+backup":
+        sc.filter.braking.backup_horizon = BACKUP_HORIZON
+    return sc
+
+
 TARGETS = {"median_us": 40.0, "p99_us": 200.0}
 
 
@@ -69,13 +83,20 @@ def bench_tick(Ns, repeats, quick) -> dict:
         params = s.vehicle_params()
         transfer = make_transfer(s, params)
         filters, refs = {}, {}
-        for name in ("braking", "acceleration"):
-            sc = dataclasses.replace(s, filter=dataclasses.replace(base.filter, formulation=name))
+        for name in ("braking", "acceleration", "braking+backup"):
+            sc = dataclasses.replace(
+                s,
+                filter=dataclasses.replace(
+                    base.filter, braking=dataclasses.replace(base.filter.braking)
+                ),
+            )
+            _configure(sc, name)
             filters[name] = TcbfFilter(make_formulation(sc, params, transfer))
             refs[name] = TcbfFilter(
                 make_formulation(sc, params, transfer), config=FilterConfig(fast_paths=False)
             )
-        mem_of = {"braking": list(mems), "acceleration": [None] * len(mems)}
+        mem_of = {"braking": list(mems), "acceleration": [None] * len(mems),
+                  "braking+backup": list(mems)}  # fmt: skip
         for name, f in filters.items():  # warm-up (compilation, caches)
             for x, u, mm in zip(states, unoms, mem_of[name], strict=True):
                 f.step(x, u, None, None, mm)
@@ -113,8 +134,7 @@ def fly_one(job) -> dict:
     """One filtered flight of the table: ``(formulation, controller, scenario)`` -> its
     numbers (runs in a worker process; the controller by name, resolved here)."""
     form, ctrl, name = job
-    sc = load_scenario(name)
-    sc.filter.formulation = form
+    sc = _configure(load_scenario(name), form)
     t0 = time.process_time()
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
@@ -140,7 +160,7 @@ def fly_one(job) -> dict:
 
 def bench_table(quick, formulations=FORMULATIONS, workers=1) -> dict:
     def names_of(form):  # the sphere-only formulations fly the sphere-only worlds
-        names = shipped_names(spheres_only=form != "braking")
+        names = shipped_names(spheres_only=form not in ("braking", "braking+backup"))
         return names[:3] if quick else names
 
     jobs = [(form, ctrl, n) for form in formulations for ctrl in CONTROLLERS
@@ -185,9 +205,9 @@ def markdown(res) -> str:
         "|---|---|---|---|---|---|---|",
     ]
     for key, v in res["tick"].items():
-        tgt = "≤ 40 µs median, ≤ 200 µs p99" if v["formulation"] == "braking" else ""
+        tgt = "≤ 40 µs median, ≤ 200 µs p99" if v["formulation"] != "acceleration" else ""
         met = ""
-        if v["formulation"] == "braking":
+        if v["formulation"] != "acceleration":
             ok = v["median_us"] <= TARGETS["median_us"] and v["p99_us"] <= TARGETS["p99_us"]
             met = " (met)" if ok else " (**not met**)"
         lines.append(

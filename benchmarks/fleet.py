@@ -61,12 +61,14 @@ def antipodal_world(K: int, spheres: int = 0, seed: int = 0) -> Scenario:
     return validate_scenario(s)
 
 
-def bench(counts, spheres, controller, release=0.0) -> dict:
+def bench(counts, spheres, controller, release=0.0, backup=None) -> dict:
     rows = {}
     for n_sph in spheres:
         for K in counts:
             s = antipodal_world(K, n_sph)
             s.filter.braking.pair_release_speed = float(release)
+            if backup is not None:
+                s.filter.braking.backup_horizon = float(backup)
             t0 = time.perf_counter()
             flight = fly_fleet(s, controller=CONTROLLERS.get(controller, controller))
             m = flight.metrics.as_dict()
@@ -115,7 +117,13 @@ def markdown(res: dict) -> str:
     lines += [
         "",
         f"Controller: {res['controller']}; filter.braking.pair_release_speed "
-        f"{res.get('release', 0.0):g} m/s. Machine: {mach.get('processor')}, "
+        f"{res.get('release', 0.0):g} m/s"
+        + (
+            ""
+            if res.get("backup_horizon") is None
+            else f"; filter.braking.backup_horizon {res['backup_horizon']:g} s"
+        )
+        + f". Machine: {mach.get('processor')}, "
         f"{mach.get('cpu_count')} cores; drake {mach.get('drake')}.",
     ]
     return "\n".join(lines) + "\n"
@@ -133,17 +141,26 @@ def main(argv=None):
         help="filter.braking.pair_release_speed [m/s] (0, the default: off); > 0 writes "
         "fleet[_CONTROLLER]_release.*",
     )
+    ap.add_argument(
+        "--backup",
+        type=float,
+        default=None,
+        help="filter.braking.backup_horizon [s] (default: the scenario's); given, writes "
+        "fleet[_CONTROLLER]_backup_H.*",
+    )
     ap.add_argument("--out", default="benchmarks/results")
     args = ap.parse_args(argv)
     counts = [int(x) for x in args.counts.split(",") if x]
     spheres = [int(x) for x in args.spheres.split(",") if x]
     res = {"machine": machine(), "controller": args.controller}
     res["release"] = args.release
-    res["worlds"] = bench(counts, spheres, args.controller, args.release)
+    res["backup_horizon"] = args.backup
+    res["worlds"] = bench(counts, spheres, args.controller, args.release, args.backup)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     name = "fleet" if args.controller == "se3" else f"fleet_{args.controller}"
     name += "_release" if args.release else ""
+    name += "" if args.backup is None else f"_backup_{args.backup:g}"
     (out / f"{name}.json").write_text(json.dumps(res, indent=1, default=float))
     md = markdown(res)
     (out / f"{name}.md").write_text(md)

@@ -829,6 +829,13 @@ def _validate_fleet_endpoints(s: Scenario, params) -> None:
             f"filter.formulation: a fleet is flown by the braking formulation only (its pair "
             f"rows keep the vehicles apart), got {s.filter.formulation!r}"
         )
+    if s.fleet_size > 1 and s.filter.braking.backup_horizon:
+        raise ScenarioError(
+            "filter.braking.backup_horizon: the backup check covers a single vehicle among static "
+            "obstacles, not a fleet (the other vehicles move: braking to rest is no refuge from "
+            f"them; measured, it cost a pair collision); set it to 0, got "
+            f"{s.filter.braking.backup_horizon}"
+        )
     starts, goals = s.fleet_endpoints()
     for k in range(1, len(starts)):
         try:
@@ -973,7 +980,8 @@ def _validate_braking(s: Scenario, params) -> None:
                      ("rate_envelope", 1e3), ("k_envelope", 1e4), ("circulation", 1e3),
                      ("speed_smoothing", 10.0), ("reaction_time", 1.0),
                      ("pair_slide_speed", 100.0), ("pair_release_speed", 100.0),
-                     ("fleet_speed_limit", 1e3)):
+                     ("fleet_speed_limit", 1e3), ("backup_horizon", 30.0), ("backup_gain", 100.0),
+                     ("backup_brake", 100.0)):
         # fmt: on
         _finite_in(getattr(g, name), f"filter.braking.{name}", 0.0, hi, lo_open=False)
     if not 0.0 < g.thrust_floor < 1.0:

@@ -91,6 +91,14 @@ bounded input (:mod:`tcbf_drake.core.braking`), tightened by ``ε``; the realisa
 owned attitude loop is reported on ``realisation_error`` and is not bounded by a proof here (the
 attitude loop's transient after the nominal hands over an arbitrary attitude is the remaining
 assumption; README reports it in flight and the states where the tick cannot meet a row).
+**The backup check** (``backup_horizon`` > 0, opt-in; :mod:`tcbf_drake.safety.backup`) closes
+that gap on the model: the tick's final input, whatever produced it (the pass-through, the owned
+realisation, the envelope), is applied only if the whole vehicle simulated under it for one tick
+and then under a braking backup law comes to rest outside every inflated static obstacle;
+otherwise the backup law's input is applied (where it is itself verified) and the engagement
+weight set to 1. By induction every state
+of the flight is then recoverable (the backup from it keeps the inflated set), with the rotor
+box, the mixer's clip and the attitude dynamics in the check and no ``ε`` assumed.
 """
 
 from __future__ import annotations
@@ -210,6 +218,13 @@ class BrakingGains:
             references after the roundabout, sprinted out at 5 m/s, the owned attitude loop
             lagged by 10–13 m/s² and two vehicles' bodies touched (4 mm); with 2.5 m/s none
             did.
+        backup_horizon: [s] the backup check (:mod:`tcbf_drake.safety.backup`): every applied
+            input is verified by simulating the whole vehicle for one tick under it and then
+            under the backup law until rest, within this horizon; an input that is not verified
+            is replaced by the backup law's (where that is verified). 0 (the default): off; a
+            fleet refuses it (the other vehicles are not in the check).
+        backup_gain: ``k_v`` [1/s] of the backup law's braking command ``−sat(k_v v)``.
+        backup_brake: [m/s²] the saturation of that command (the backup's deceleration).
     """
 
     a_brake: float = 3.0
@@ -238,6 +253,9 @@ class BrakingGains:
     pair_slide_speed: float = 0.5
     pair_release_speed: float = 0.0
     fleet_speed_limit: float = 2.5
+    backup_horizon: float = 0.0
+    backup_gain: float = 6.0
+    backup_brake: float = 6.0
 
     def validate(self) -> None:
         for name in (
@@ -269,6 +287,9 @@ class BrakingGains:
             "pair_slide_speed",
             "pair_release_speed",
             "fleet_speed_limit",
+            "backup_horizon",
+            "backup_gain",
+            "backup_brake",
         ):
             value = getattr(self, name)
             if not (isinstance(value, int | float) and math.isfinite(value) and value >= 0):
@@ -381,6 +402,8 @@ class BrakingFormulation(FormulationDefaults):
         self._cos_env = math.cos(math.radians(gn.tilt_envelope_deg))
         self._cos_tilt = math.cos(math.radians(self.thrust_set.max_tilt_deg))
         self._now = 0.0  # the time of the rows (rows())
+        #: the last backup check's status (:mod:`tcbf_drake.safety.backup`; 0: verified or off)
+        self.backup_status = 0
 
     @property
     def epsilon(self) -> float:
@@ -590,6 +613,10 @@ class BrakingFormulation(FormulationDefaults):
                 float(self.params.max_thrust),
                 np.ascontiguousarray(self._mix[0]),
                 THRUST_ROW_COSINE,
+                float(gn.backup_horizon),
+                float(gn.backup_brake),
+                float(gn.backup_gain),
+                np.ascontiguousarray(self._mix),
             ),
         }
 
@@ -684,8 +711,12 @@ class BrakingFormulation(FormulationDefaults):
             engaged = float((d - C @ M_nom).max()) > 0.0
         tgt = a_nom if target is None else target
         if not engaged and lam <= 0.0:
-            mem = self._memory(0.0, a_nom, a, x2, u_nom, dh)
-            return u_nom.copy(), self.error_of(x2, u_nom, a, dc), mem, True
+            ub = self.backup_guard(x2, u_nom, dc)
+            if ub is None:
+                mem = self._memory(0.0, a_nom, a, x2, u_nom, dh)
+                return u_nom.copy(), self.error_of(x2, u_nom, a, dc), mem, True
+            mem = self._memory(1.0, tgt, a, x2, ub, dh)
+            return ub, self.error_of(x2, ub, a, dc), mem, False
         a_prev = np.asarray(memory[4:7], dtype=float) if lam > 0.0 else None
         lam = min(1.0, lam + self._rise) if engaged else max(0.0, lam - self._fall)
         f_hi = self.thrust_limit(dc)
@@ -702,8 +733,46 @@ class BrakingFormulation(FormulationDefaults):
                     u[0], u[1:4] = f, Mp
                     break
         a_ff = a if a_prev is None else self.smoothed_command(a, a_prev)
+        ub = self.backup_guard(x2, u, dc)
+        if ub is not None:
+            u, lam = ub, 1.0
         mem = self._memory(lam, tgt, a_ff, x2, u, dh)
         return u, self.error_of(x2, u, a, dc), mem, False
+
+    def backup_guard(self, x2, u, dc):
+        """``None`` when ``u`` is to be applied (verified by the backup check, the check off, or
+        a state the check cannot vouch for), else the backup law's input ``π_b(x2)`` to apply
+        instead (:mod:`tcbf_drake.safety.backup`: ``u`` refused and the backup verified)."""
+        gn = self.gains
+        if not gn.backup_horizon:
+            return None
+        from tcbf_drake.safety import backup
+
+        bar = self.barrier
+        x = np.ascontiguousarray(x2[:18], dtype=float)
+        dc = np.asarray(dc, dtype=float)
+        args = (self._now, self.period, float(gn.backup_horizon), dc, float(gn.backup_brake),
+                float(gn.backup_gain), self._m, self._g, self._J, self._Jinv, float(gn.k_R),
+                float(gn.k_Omega), self._f_lo, self._f_hi, self._mix, self._Minv,
+                float(self._w2_lo), float(self._w2_hi), float(self.params.omega2_max),
+                np.ascontiguousarray(bar.centers, dtype=float).reshape(-1, 3),
+                np.ascontiguousarray(bar.radii, dtype=float),
+                np.ascontiguousarray(bar.normals, dtype=float).reshape(-1, 3),
+                np.ascontiguousarray(bar.offsets, dtype=float), *bar.shapes.kernel_data(),
+                np.zeros((0, 18)))  # fmt: skip
+        status = backup.backup_rollout(x, np.asarray(u, dtype=float), *args)[0]
+        self.backup_status = int(status)
+        if status == backup.VERIFIED:
+            return None
+        ub = np.empty(4)
+        backup.backup_input(x, dc, float(gn.backup_brake), float(gn.backup_gain), self._m,
+                            self._g, self._J, float(gn.k_R), float(gn.k_Omega), self._f_lo,
+                            self._f_hi, self._Minv, float(self._w2_lo), float(self._w2_hi),
+                            ub)  # fmt: skip
+        if backup.backup_rollout(x, ub, *args)[0] != backup.VERIFIED:
+            self.backup_status = backup.UNRECOVERABLE
+            return None  # neither is verified: the filter's own input, not the backup's
+        return ub
 
     def fit_rotor_box(self, u, f_hi=None):
         """``u`` fitted into the rotor box ``[ω²_lo, ω²_max]`` with the priorities of a mixer

@@ -31,6 +31,7 @@ from tcbf_drake.kernels import (
     ldp_project,
     one_row,
 )
+from tcbf_drake.safety.backup import backup_input, backup_rollout
 
 
 @_jit
@@ -353,8 +354,8 @@ def braking_tick(
     eps, sigma, tr, fidx, sep, a_p, p_k, p_eps, p_sigma, p_tr, v_lim, slide, release, G, h,
     center, reach, kappa,
     beta, max_step, m, g, J, Jinv, kR, kW, cap, ff, dt, f_lo, f_hi, rise, fall, tau, cos_tilt,
-    cos_env, rate_env, k_env, Minv, w2_lo, w2_hi, obs, d_cap, f_max, kf, row_cos, tol, V, prune,
-    full,
+    cos_env, rate_env, k_env, Minv, w2_lo, w2_hi, obs, d_cap, f_max, kf, row_cos, bk_h, bk_brake,
+    bk_gain, mix, tol, V, prune, full,
     A, b, b1, cand, tel_work, u_out, tel,
 ):  # fmt: skip
     """One tick of the braking formulation's filter for the common cases (module docstring).
@@ -534,6 +535,29 @@ def braking_tick(
                         break
         if not math.isfinite(u_out[0] + u_out[1] + u_out[2] + u_out[3]):
             return TICK_GENERAL
+    if bk_h > 0.0:  # the backup check (BrakingFormulation.backup_guard)
+        x18 = x2[0:18].copy()
+        status, _, _ = backup_rollout(
+            x18, u_out.copy(), t, dt, bk_h, dc, bk_brake, bk_gain, m, g, J, Jinv, kR, kW, f_lo,
+            f_hi, mix, Minv, w2_lo, w2_hi, w2_hi, c, rho, pn, po, sf, si, pt, pp, pf,
+            np.zeros((0, 18)),
+        )  # fmt: skip
+        if status != 0:
+            ub = np.empty(4)
+            backup_input(x18, dc, bk_brake, bk_gain, m, g, J, kR, kW, f_lo, f_hi, Minv, w2_lo,
+                         w2_hi, ub)  # fmt: skip
+            if not math.isfinite(ub[0] + ub[1] + ub[2] + ub[3]):
+                return TICK_GENERAL
+            status_b, _, _ = backup_rollout(
+                x18, ub.copy(), t, dt, bk_h, dc, bk_brake, bk_gain, m, g, J, Jinv, kR, kW, f_lo,
+                f_hi, mix, Minv, w2_lo, w2_hi, w2_hi, c, rho, pn, po, sf, si, pt, pp, pf,
+                np.zeros((0, 18)),
+            )  # fmt: skip
+            if status_b == 0:  # the backup is verified: apply it (else keep u_out)
+                for j in range(4):
+                    u_out[j] = ub[j]
+                passed = False
+                lam_new = 1.0
     acceleration_telemetry(x2, u_nom, u_out, w, A, b, b1, m, g, tol, telc)  # passed: 0 exactly
     fm = u_out[0] / m  # the realisation error with the compensated estimate (error_of)
     e0 = (fm * x2[8] - w[0]) + dc[0]
@@ -596,8 +620,9 @@ def warm_up() -> None:
         *NO_PAIRS, G,
         h, np.zeros(3), np.ones(3), 0.5, 1.0, 0.1, 0.5, 9.81, J, J, 300.0, 35.0, 5.0, 0.04, 0.002,
         1.0, 40.0, 0.2, 0.01, 0.1, 0.7, 0.5, 15.0, 20.0, np.eye(4), 0.1, 2.0, 0.02, 19.6,
-        50.0, np.ones(4), 0.34, 1e-6, np.ones((3, 3)), True, True, np.zeros((2, 3)), np.zeros(2),
-        np.zeros(2), np.zeros(2, dtype=np.int64), np.zeros(32), np.zeros(4), np.zeros(32),
+        50.0, np.ones(4), 0.34, 0.0, 6.0, 2.0, np.eye(4), 1e-6, np.ones((3, 3)), True, True,
+        np.zeros((2, 3)), np.zeros(2), np.zeros(2), np.zeros(2, dtype=np.int64), np.zeros(32),
+        np.zeros(4), np.zeros(32),
     )  # fmt: skip
 
 
