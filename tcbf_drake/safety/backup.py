@@ -57,7 +57,7 @@ import math
 import numpy as np
 
 from tcbf_drake.core.shapes import shape_geometry_one
-from tcbf_drake.kernels import _e_R, _jit
+from tcbf_drake.kernels import _e_R, _jit, quadrotor_xdot
 
 #: A simulated vehicle is at rest below these: speed [m/s], body rate [rad/s], cos(tilt). The
 #: distance it may still cover, ``‖v‖/k_v`` (the law's exponential tail), is kept free too.
@@ -117,63 +117,24 @@ def backup_input(x, dc, a_brake, k_v, m, g, J, kR, kW, f_lo, f_hi, Minv, w2_lo, 
 
 
 @_jit
-def _mixed_wrench(u, Minv, mix, w2_max, out):
-    """``out = mix · clip(M⁻¹ u, 0, ω²_max)``: the ``(f, M)`` the mixer's clipped rotor speeds
-    give the plant."""
-    for j in range(4):
-        out[j] = 0.0
+def _mixed(u, Minv, w2_max, out):
+    """``out = clip(M⁻¹ u, 0, ω²_max)``: the rotor speeds the mixer hands the plant."""
     for i in range(4):
         wi = Minv[i, 0] * u[0] + Minv[i, 1] * u[1] + Minv[i, 2] * u[2] + Minv[i, 3] * u[3]
-        wi = min(max(wi, 0.0), w2_max)
-        for j in range(4):
-            out[j] += mix[j, i] * wi
+        out[i] = min(max(wi, 0.0), w2_max)
 
 
 @_jit
-def _xdot(x, fM, m, g, J, Jinv, d, out):
-    """:func:`tcbf_drake.kernels.quadrotor_xdot` for the wrench ``fM`` (f, M) and a force
-    ``d`` [N] (the same arithmetic, without the mixer and the disturbance torque)."""
-    r00, r01, r02, r10, r11, r12, r20, r21, r22 = (
-        x[6],
-        x[7],
-        x[8],
-        x[9],
-        x[10],
-        x[11],
-        x[12],
-        x[13],
-        x[14],
-    )
-    wx, wy, wz = x[15], x[16], x[17]
-    fm = fM[0] / m
-    out[0], out[1], out[2] = x[3], x[4], x[5]
-    out[3] = r02 * fm + d[0] / m
-    out[4] = r12 * fm + d[1] / m
-    out[5] = r22 * fm - g + d[2] / m
-    out[6], out[7], out[8] = r01 * wz - r02 * wy, r02 * wx - r00 * wz, r00 * wy - r01 * wx
-    out[9], out[10], out[11] = r11 * wz - r12 * wy, r12 * wx - r10 * wz, r10 * wy - r11 * wx
-    out[12], out[13], out[14] = r21 * wz - r22 * wy, r22 * wx - r20 * wz, r20 * wy - r21 * wx
-    hx = J[0, 0] * wx + J[0, 1] * wy + J[0, 2] * wz
-    hy = J[1, 0] * wx + J[1, 1] * wy + J[1, 2] * wz
-    hz = J[2, 0] * wx + J[2, 1] * wy + J[2, 2] * wz
-    mx = fM[1] - (wy * hz - wz * hy)
-    my = fM[2] - (wz * hx - wx * hz)
-    mz = fM[3] - (wx * hy - wy * hx)
-    out[15] = Jinv[0, 0] * mx + Jinv[0, 1] * my + Jinv[0, 2] * mz
-    out[16] = Jinv[1, 0] * mx + Jinv[1, 1] * my + Jinv[1, 2] * mz
-    out[17] = Jinv[2, 0] * mx + Jinv[2, 1] * my + Jinv[2, 2] * mz
-
-
-@_jit
-def _rk3(x, fM, h, m, g, J, Jinv, d, k1, k2, k3, tmp):
-    """One step of Kutta's third-order method (the plant's fixed-step integrator), in place."""
-    _xdot(x, fM, m, g, J, Jinv, d, k1)
+def _rk3(x, w2, h, mix, m, g, J, Jinv, d, k1, k2, k3, tmp):
+    """One step of Kutta's third-order method (the plant's fixed-step integrator) on the
+    plant's own derivative (:func:`tcbf_drake.kernels.quadrotor_xdot`), in place."""
+    quadrotor_xdot(x, w2, mix, m, g, J, Jinv, d, k1)
     for i in range(18):
         tmp[i] = x[i] + 0.5 * h * k1[i]
-    _xdot(tmp, fM, m, g, J, Jinv, d, k2)
+    quadrotor_xdot(tmp, w2, mix, m, g, J, Jinv, d, k2)
     for i in range(18):
         tmp[i] = x[i] + h * (2.0 * k2[i] - k1[i])
-    _xdot(tmp, fM, m, g, J, Jinv, d, k3)
+    quadrotor_xdot(tmp, w2, mix, m, g, J, Jinv, d, k3)
     for i in range(18):
         x[i] += h * (k1[i] + 4.0 * k2[i] + k3[i]) / 6.0
 
@@ -204,13 +165,13 @@ def backup_rollout(
     d = np.zeros(6)
     for j in range(3):
         d[j] = m * dc[j]  # the held disturbance estimate, as a force
-    fM = np.empty(4)
+    w2 = np.empty(4)
     u = u0.copy()
     k1, k2, k3, tmp = np.empty(18), np.empty(18), np.empty(18), np.empty(18)
     status, n, tail = NOT_AT_REST, steps_max, 0.0
     for k in range(steps_max):
-        _mixed_wrench(u, Minv, mix, w2_max, fM)
-        _rk3(x, fM, dt, m, g, J, Jinv, d, k1, k2, k3, tmp)
+        _mixed(u, Minv, w2_max, w2)
+        _rk3(x, w2, dt, mix, m, g, J, Jinv, d, k1, k2, k3, tmp)
         if k < traj.shape[0]:
             traj[k, :] = x
         P[k + 1, 0], P[k + 1, 1], P[k + 1, 2] = x[0], x[1], x[2]
