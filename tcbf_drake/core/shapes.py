@@ -579,10 +579,16 @@ def _registered_hull(shape: RegisteredShape, spec, label: str) -> ConvexHull:
         hull = ConvexHull(V)
     except ValueError as e:
         raise ValueError(f"{label}: the {shape.name} shape's vertices: {e}") from None
+    return _within_extent(hull, label, f"the {shape.name}'s origin")
+
+
+def _within_extent(hull: ConvexHull, where: str, origin: str) -> ConvexHull:
+    """``hull``, or ``ValueError`` (``where``: the message's field) if a vertex lies farther
+    than :data:`MAX_MESH_EXTENT_M` from ``origin``."""
     if not hull.radius <= MAX_MESH_EXTENT_M:
         raise ValueError(
-            f"{label}: a vertex of the {shape.name} lies {hull.radius:.3g} m from its origin, "
-            f"at most {MAX_MESH_EXTENT_M:g} m"
+            f"{where}: a vertex lies {hull.radius:.3g} m from {origin}, at most "
+            f"{MAX_MESH_EXTENT_M:g} m"
         )
     return hull
 
@@ -915,11 +921,7 @@ def shape_from_spec(spec, label: str = "obstacle"):
             hull = mesh_hull(file, float(scale))
         except ValueError as e:
             raise ValueError(f"{label}.file: {e}") from None
-        if not hull.radius <= MAX_MESH_EXTENT_M:
-            raise ValueError(
-                f"{label}.file: a vertex lies {hull.radius:.3g} m from the mesh's origin (after "
-                f"scale), at most {MAX_MESH_EXTENT_M:g} m"
-            )
+        _within_extent(hull, f"{label}.file", "the mesh's origin (after scale)")
         dims = np.array([hull.radius, 0.0, 0.0])
     elif kind == SPHERE:
         dims = np.array([positive("radius")[0], 0.0, 0.0])

@@ -110,7 +110,7 @@ import numpy as np
 
 from tcbf_drake.core.braking import BrakingBarrier, speed_limit_rows
 from tcbf_drake.quadrotor.params import mixer_matrix
-from tcbf_drake.safety import braking_tick, ldp  # noqa: F401 (registers its warm-up)
+from tcbf_drake.safety import backup, braking_tick, ldp  # noqa: F401 (registers its warm-up)
 from tcbf_drake.safety.braking_tick import NO_GRID, NO_PAIRS
 from tcbf_drake.safety.formulations import (
     ThrustVectorSet,
@@ -746,8 +746,6 @@ class BrakingFormulation(FormulationDefaults):
         gn = self.gains
         if not gn.backup_horizon:
             return None
-        from tcbf_drake.safety import backup
-
         bar = self.barrier
         x = np.ascontiguousarray(x2[:18], dtype=float)
         dc = np.asarray(dc, dtype=float)
