@@ -981,7 +981,8 @@ def _validate_braking(s: Scenario, params) -> None:
                      ("speed_smoothing", 10.0), ("reaction_time", 1.0),
                      ("pair_slide_speed", 100.0), ("pair_release_speed", 100.0),
                      ("fleet_speed_limit", 1e3), ("backup_horizon", 30.0), ("backup_gain", 100.0),
-                     ("backup_brake", 100.0)):
+                     ("backup_brake", 100.0), ("escalation_time", 100.0),
+                     ("escalation_speed", 10.0), ("escalation_slide", 10.0)):
         # fmt: on
         _finite_in(getattr(g, name), f"filter.braking.{name}", 0.0, hi, lo_open=False)
     if not 0.0 < g.thrust_floor < 1.0:

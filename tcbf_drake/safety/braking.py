@@ -137,6 +137,13 @@ def braking_thrust_set(params, gains, rotor_floor: float = 0.0, max_tilt_deg: fl
     )
 
 
+def _turns(a_nom, A, b) -> bool:
+    """Whether ``a_nom`` violates a row that the deadlock breaking turns around (a normal with a
+    horizontal part: not the floor's, a ceiling's or another level face's)."""
+    bad = np.asarray(A @ a_nom < b)
+    return bool(np.any(bad & (np.hypot(A[:, 0], A[:, 1]) > 1e-9 * np.abs(A[:, 2]))))
+
+
 def _fit_scale(base, d, lo, hi) -> float:
     """The largest ``s ∈ [0, 1]`` with ``lo ≤ base + s d ≤ hi`` per rotor (``base`` inside)."""
     s = 1.0
@@ -225,6 +232,14 @@ class BrakingGains:
             fleet refuses it (the other vehicles are not in the check).
         backup_gain: ``k_v`` [1/s] of the backup law's braking command ``−sat(k_v v)``.
         backup_brake: [m/s²] the saturation of that command (the backup's deceleration).
+        escalation_time: [s] the deadlock breaking's escalation (module docstring): the stuck
+            measure ``σ`` rises by ``Δt/escalation_time`` on a tick where ``a_nom`` violates a
+            row and the vehicle is slower than ``escalation_speed``, falls by as much on a
+            tick where ``a_nom`` meets every row (``σ ∈ [0, 2]``), and is held otherwise; while
+            ``σ ≥ 1`` the obstacles' push is the roundabout at ``escalation_slide``. 0: off.
+        escalation_speed: [m/s] below this speed a tick with a violated row counts as stuck.
+        escalation_slide: [m/s] the roundabout's speed along the obstacles once stuck
+            (``slide`` of :func:`~tcbf_drake.safety.formulations.circulation_push`).
     """
 
     a_brake: float = 3.0
@@ -256,6 +271,9 @@ class BrakingGains:
     backup_horizon: float = 0.0
     backup_gain: float = 6.0
     backup_brake: float = 6.0
+    escalation_time: float = 0.5
+    escalation_speed: float = 0.2
+    escalation_slide: float = 1.0
 
     def validate(self) -> None:
         for name in (
@@ -290,6 +308,9 @@ class BrakingGains:
             "backup_horizon",
             "backup_gain",
             "backup_brake",
+            "escalation_time",
+            "escalation_speed",
+            "escalation_slide",
         ):
             value = getattr(self, name)
             if not (isinstance(value, int | float) and math.isfinite(value) and value >= 0):
@@ -333,8 +354,9 @@ class BrakingFormulation(FormulationDefaults):
     name = "braking"
     nominal_input_size = 3
     #: (λ, the QP's target (3), the previous command a* (3), the observer's previous velocity
-    #: (3), body axis (3) and realised thrust (1; 0: no previous tick), its estimate d̂ (3))
-    memory_size = 17
+    #: (3), body axis (3) and realised thrust (1; 0: no previous tick), its estimate d̂ (3),
+    #: the push's escalation σ (1))
+    memory_size = 18
 
     def __init__(
         self,
@@ -394,6 +416,8 @@ class BrakingFormulation(FormulationDefaults):
         gn = self.gains
         self._rise, self._fall = self.period / gn.t_in, self.period / gn.t_out
         self._max_step = gn.target_rate * self.period
+        # the escalation's step per tick (0: off)
+        self._esc = self.period / gn.escalation_time if gn.escalation_time else 0.0
         # the observer's low-pass weight per tick (0: off)
         self._obs = 1.0 - math.exp(-self.period / gn.disturbance_tau) if gn.disturbance_tau else 0.0
         # the feed-forward command's low-pass weight per tick (1: unfiltered)
@@ -465,7 +489,8 @@ class BrakingFormulation(FormulationDefaults):
         """The QP's target on a tick where ``a_nom`` violates a row: the deadlock-breaking push
         on those rows, pulled toward the acceleration realisable now, and moved from the
         previous tick's target by at most ``target_rate · Δt`` (module docstring)."""
-        target = self._push(x2, a_nom, A, b)
+        sigma = float(memory[17]) if memory is not None else 0.0
+        target = self._push(x2, a_nom, A, b, sigma)
         beta = self.gains.realisable_weight
         if beta and u_nom is not None:
             now = (float(u_nom[0]) / self._m) * x2[[8, 11, 14]]
@@ -481,15 +506,22 @@ class BrakingFormulation(FormulationDefaults):
                 target = prev + step * (self._max_step / n)
         return target
 
-    def _push(self, x2, a_nom, A, b):
-        kappa = self.gains.circulation
+    def _push(self, x2, a_nom, A, b, sigma=0.0):
+        gn = self.gains
+        kappa = gn.circulation
         if not kappa:
             return a_nom
+        # the obstacles' push, or once stuck (σ ≥ 1) the escape along them
+        if self._esc and sigma > 0.0:  # an escape's nominal: within the braking budget
+            na = math.sqrt(float(a_nom @ a_nom))
+            if na > self.barrier.a_brake:
+                a_nom = a_nom * (self.barrier.a_brake / na)
+        n = self.barrier.num_rows
+        esc = gn.escalation_slide if self._esc and sigma >= 1.0 else 0.0
+        a = push_on_violated_rows(a_nom, x2[3:6], A[:n], b[:n], 1.0, kappa, esc)
         if self.pairs is None:
-            return push_on_violated_rows(a_nom, x2[3:6], A, b, 1.0, kappa)
-        n = self.barrier.num_rows  # the obstacles' push, then the pairs' roundabout
-        m = n + self.pairs.count  # (not on the speed limit's row, the last)
-        a = push_on_violated_rows(a_nom, x2[3:6], A[:n], b[:n], 1.0, kappa)
+            return a
+        m = n + self.pairs.count  # the pairs' roundabout (not on the speed limit's row, the last)
         slide, release = self.gains.pair_slide_speed, self.gains.pair_release_speed
         pair = push_on_violated_rows(a_nom, x2[3:6], A[n:m], b[n:m], 1.0, kappa, slide, release)
         return a + pair - a_nom
@@ -536,12 +568,27 @@ class BrakingFormulation(FormulationDefaults):
             f = float(self._mix[0] @ w2)
         return f if math.isfinite(f) else 0.0  # 0: the observer skips its next tick
 
-    def _memory(self, lam, target, a, x2, u, d):
-        """The 17 numbers a tick leaves to the next: ``[λ, target (3), a_ff (3: the low-passed
+    def escalation(self, sigma, rows_met, x2) -> float:
+        """The stuck measure ``σ ∈ [0, 2]`` after this tick (module docstring, "Deadlock
+        breaking"): up by ``Δt/escalation_time`` on a tick where ``a_nom`` violates a row and
+        ``‖v‖ < escalation_speed``, down by as much on a tick where it meets every row, else
+        held (0 with the escalation off)."""
+        if not self._esc:
+            return 0.0
+        if rows_met:
+            return max(0.0, sigma - self._esc)
+        v = x2[3:6]
+        if math.sqrt(float(v @ v)) < self.gains.escalation_speed:
+            return min(2.0, sigma + self._esc)
+        return sigma
+
+    def _memory(self, lam, target, a, x2, u, d, sigma):
+        """The 18 numbers a tick leaves to the next: ``[λ, target (3), a_ff (3: the low-passed
         command of the feed-forward), v (3), b̂3 (3: R e3), f_real (1: the thrust the mixer
-        realises for u, 0 = none), d̂ (3: the disturbance estimate)]``."""
+        realises for u, 0 = none), d̂ (3: the disturbance estimate), σ (1: the push's
+        escalation)]``."""
         return np.concatenate(
-            [[lam], target, a, x2[3:6], x2[[8, 11, 14]], [self.realised_thrust(u)], d]
+            [[lam], target, a, x2[3:6], x2[[8, 11, 14]], [self.realised_thrust(u)], d, [sigma]]
         )
 
     def realise(self, x2, u_nom, a_nom, a):
@@ -585,7 +632,14 @@ class BrakingFormulation(FormulationDefaults):
                 bar.reaction,
                 *pairs,
             ),
-            "target": (float(gn.circulation), float(gn.realisable_weight), self._max_step),
+            "target": (
+                float(gn.circulation),
+                float(gn.realisable_weight),
+                self._max_step,
+                self._esc,
+                float(gn.escalation_speed),
+                float(gn.escalation_slide),
+            ),
             "own": (
                 self._m,
                 self._g,
@@ -689,13 +743,14 @@ class BrakingFormulation(FormulationDefaults):
         Args:
             u_nom: the (finite) nominal input.  a_nom: the nominal decision.  a: the QP's
             solution.  rows_met: ``a_nom`` met every row (so ``a = a_nom``).  memory: the
-            previous tick's 17 numbers (:meth:`_memory`).  A, b: the tick's rows.  target: the
+            previous tick's 18 numbers (:meth:`_memory`).  A, b: the tick's rows.  target: the
             QP's target this tick (``None``: ``a_nom``).
 
         Returns:
             ``(u2, ‖e_a‖, memory, passed)``; ``passed``: ``u2`` is ``u_nom`` bit for bit.
         """
         lam = float(memory[0])
+        sigma = self.escalation(float(memory[17]), rows_met or not _turns(a_nom, A, b), x2)
         a = np.asarray(a, dtype=float)
         dh = self.observe(x2, memory)
         dc = self.compensation(dh)
@@ -713,9 +768,9 @@ class BrakingFormulation(FormulationDefaults):
         if not engaged and lam <= 0.0:
             ub = self.backup_guard(x2, u_nom, dc)
             if ub is None:
-                mem = self._memory(0.0, a_nom, a, x2, u_nom, dh)
+                mem = self._memory(0.0, a_nom, a, x2, u_nom, dh, sigma)
                 return u_nom.copy(), self.error_of(x2, u_nom, a, dc), mem, True
-            mem = self._memory(1.0, tgt, a, x2, ub, dh)
+            mem = self._memory(1.0, tgt, a, x2, ub, dh, sigma)
             return ub, self.error_of(x2, ub, a, dc), mem, False
         a_prev = np.asarray(memory[4:7], dtype=float) if lam > 0.0 else None
         lam = min(1.0, lam + self._rise) if engaged else max(0.0, lam - self._fall)
@@ -736,7 +791,7 @@ class BrakingFormulation(FormulationDefaults):
         ub = self.backup_guard(x2, u, dc)
         if ub is not None:
             u, lam = ub, 1.0
-        mem = self._memory(lam, tgt, a_ff, x2, u, dh)
+        mem = self._memory(lam, tgt, a_ff, x2, u, dh, sigma)
         return u, self.error_of(x2, u, a, dc), mem, False
 
     def backup_guard(self, x2, u, dc):

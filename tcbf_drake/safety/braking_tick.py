@@ -353,14 +353,14 @@ def braking_tick(
     k,
     eps, sigma, tr, fidx, sep, a_p, p_k, p_eps, p_sigma, p_tr, v_lim, slide, release, G, h,
     center, reach, kappa,
-    beta, max_step, m, g, J, Jinv, kR, kW, cap, ff, dt, f_lo, f_hi, rise, fall, tau, cos_tilt,
+    beta, max_step, e_step, e_speed, e_slide, m, g, J, Jinv, kR, kW, cap, ff, dt, f_lo, f_hi, rise, fall, tau, cos_tilt,
     cos_env, rate_env, k_env, Minv, w2_lo, w2_hi, obs, d_cap, f_max, kf, row_cos, bk_h, bk_brake,
     bk_gain, mix, tol, V, prune, full,
     A, b, b1, cand, tel_work, u_out, tel,
 ):  # fmt: skip
     """One tick of the braking formulation's filter for the common cases (module docstring).
     Writes ``u_out`` (4) and the telemetry ``tel`` (status, slack, min_b2, active_rows,
-    intervention, u_nom (4), b2 (N), qp_solution (3), realisation_error, memory (17)) and
+    intervention, u_nom (4), b2 (N), qp_solution (3), realisation_error, memory (18)) and
     returns :data:`TICK_DONE`, or returns :data:`TICK_GENERAL`."""
     N_all = A.shape[0]
     # a fleet's vehicle (fidx >= 0): the world's rows, then one per other vehicle (R2), then
@@ -428,7 +428,7 @@ def braking_tick(
                       A, b, b1)  # fmt: skip
     full_A, full_b, full_b1 = A, b, b1
     A, b, b1 = full_A[:n_rows], full_b[:n_rows], full_b1[:n_rows]
-    telc = tel_work[: 30 + n_rows] if compact else tel[: 30 + N_all]
+    telc = tel_work[: 31 + n_rows] if compact else tel[: 31 + N_all]
     N = n_rows
     total = u_sum + wn[0] + wn[1] + wn[2] + mem[0] + mem[1] + mem[2] + mem[3]
     if not finite_with_rows(total, x2, A, b, b1):
@@ -452,15 +452,25 @@ def braking_tick(
         w[:] = wn
         tgt[:] = wn
     else:  # adjust_nominal: push, the pull toward a_now, the rate limit
-        if kappa != 0.0 and fidx >= 0:  # the obstacles' push, then the pairs' roundabout
-            acceleration_push(wn, x2[3:6], A[:n_obs], b[:n_obs], 1.0, kappa, tgt)
-            tp = np.empty(3)
-            pair_push(wn, x2[3:6], A[n_obs : n_obs + n_pair], b[n_obs : n_obs + n_pair], 1.0,
-                      kappa, slide, release, tp)  # fmt: skip
-            for j in range(3):
-                tgt[j] = (tgt[j] + tp[j]) - wn[j]
-        elif kappa != 0.0:
-            acceleration_push(wn, x2[3:6], A, b, 1.0, kappa, tgt)
+        if kappa != 0.0:
+            # an escape's nominal (σ > 0): within the braking budget; once stuck (σ ≥ 1) the
+            # obstacles' roundabout, else their push (BrakingFormulation._push)
+            wp = wn.copy()
+            if e_step > 0.0 and mem[17] > 0.0:
+                na = math.sqrt(wn[0] * wn[0] + wn[1] * wn[1] + wn[2] * wn[2])
+                if na > a_b:
+                    for j in range(3):
+                        wp[j] = wn[j] * (a_b / na)
+            if e_step > 0.0 and mem[17] >= 1.0:
+                pair_push(wp, x2[3:6], A[:n_obs], b[:n_obs], 1.0, kappa, e_slide, 0.0, tgt)
+            else:
+                acceleration_push(wp, x2[3:6], A[:n_obs], b[:n_obs], 1.0, kappa, tgt)
+            if fidx >= 0:  # then the pairs' roundabout
+                tp = np.empty(3)
+                pair_push(wp, x2[3:6], A[n_obs : n_obs + n_pair], b[n_obs : n_obs + n_pair],
+                          1.0, kappa, slide, release, tp)  # fmt: skip
+                for j in range(3):
+                    tgt[j] = (tgt[j] + tp[j]) - wp[j]
         else:
             tgt[:] = wn
         if beta != 0.0:
@@ -480,7 +490,23 @@ def braking_tick(
         if not one_row(tgt, A, b, b, G, h, tol, w):
             if not (full and hard_stage(tgt, A, b, G, h, V, prune, tol, w)):
                 return TICK_GENERAL
-    # finish(): engagement, pass-through, the owned realisation
+    # finish(): the escalation (BrakingFormulation.escalation), engagement, pass-through, the
+    # owned realisation
+    sig = 0.0
+    if e_step > 0.0:
+        turns = False
+        if not feasible:  # a_nom violates a row that the deadlock breaking turns around
+            for i in range(N):
+                if b[i] - (A[i, 0] * wn[0] + A[i, 1] * wn[1] + A[i, 2] * wn[2]) > 0.0:
+                    if math.hypot(A[i, 0], A[i, 1]) > 1e-9 * abs(A[i, 2]):
+                        turns = True
+                        break
+        if not turns:
+            sig = max(0.0, mem[17] - e_step)
+        elif math.sqrt(x2[3] * x2[3] + x2[4] * x2[4] + x2[5] * x2[5]) < e_speed:
+            sig = min(2.0, mem[17] + e_step)
+        else:
+            sig = mem[17]
     lam = mem[0]
     engaged = not feasible
     if not engaged:
@@ -581,6 +607,7 @@ def braking_tick(
         telc[23 + N + j] = x2[8 + 3 * j]
         telc[27 + N + j] = dh[j]
     telc[26 + N] = f_real if math.isfinite(f_real) else 0.0  # 0: the observer skips a tick
+    telc[30 + N] = sig
     if compact:  # scatter: the candidates' b1 to their rows, the lower bound B* elsewhere
         for j in range(9):
             tel[j] = telc[j]
@@ -588,7 +615,7 @@ def braking_tick(
             tel[9 + i] = bstar
         for j in range(n_rows):
             tel[9 + cand[j]] = telc[9 + j]
-        for j in range(21):
+        for j in range(22):
             tel[9 + N_all + j] = telc[9 + n_rows + j]
         tel[2] = min(telc[2], bstar)
     return TICK_DONE
@@ -615,10 +642,10 @@ def warm_up() -> None:
     pn, po = np.array([[0.0, 0.0, 1.0]]), np.zeros(1)
     G, h = np.ones((2, 3)), np.ones(2)
     braking_tick(
-        x, np.ones(4), np.zeros(3), True, np.zeros(17), 0.0, c, rho, pn, po,
+        x, np.ones(4), np.zeros(3), True, np.zeros(18), 0.0, c, rho, pn, po,
         *ShapeSet.empty().kernel_data(), *NO_GRID, 0.0, 0.0, 3.0, 2.0, 1.0, 0.2, 0.1,
         *NO_PAIRS, G,
-        h, np.zeros(3), np.ones(3), 0.5, 1.0, 0.1, 0.5, 9.81, J, J, 300.0, 35.0, 5.0, 0.04, 0.002,
+        h, np.zeros(3), np.ones(3), 0.5, 1.0, 0.1, 0.004, 0.2, 1.0, 0.5, 9.81, J, J, 300.0, 35.0, 5.0, 0.04, 0.002,
         1.0, 40.0, 0.2, 0.01, 0.1, 0.7, 0.5, 15.0, 20.0, np.eye(4), 0.1, 2.0, 0.02, 19.6,
         50.0, np.ones(4), 0.34, 0.0, 6.0, 2.0, np.eye(4), 1e-6, np.ones((3, 3)), True, True,
         np.zeros((2, 3)), np.zeros(2), np.zeros(2), np.zeros(2, dtype=np.int64), np.zeros(32),
