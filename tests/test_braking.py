@@ -12,6 +12,7 @@ import pytest
 from tcbf_drake.builder import make_braking, make_formulation, make_transfer
 from tcbf_drake.core.braking import BrakingBarrier, bounds_half_spaces
 from tcbf_drake.quadrotor.params import mixer_matrix
+from tcbf_drake.safety import braking
 from tcbf_drake.safety.braking import BrakingFormulation
 from tcbf_drake.safety.filter import TcbfFilter
 from tcbf_drake.safety.formulations import DEFAULT_FORMULATION
@@ -308,9 +309,11 @@ def test_the_compiled_tick_equals_the_reference_tick(form):
     assert fused._fused is not None and ref._fused is None
     m, g = form.params.mass, form.params.gravity
     c = form.barrier.centers[0]
-    taken = 0
+    taken, rose, escaping = 0, 0, 0
     for _ in range(400):
-        x = hover(c + RNG.normal(0, 1, 3) * [1.5, 1.5, 0.6], RNG.normal(0, 1.5, 3))
+        slow = RNG.random() < 0.3  # below escalation_speed: the stuck measure rises
+        v = RNG.normal(0, 1.5, 3) * (0.03 if slow else 1.0)
+        x = hover(c + RNG.normal(0, 1, 3) * [1.5, 1.5, 0.6], v)
         x[2] = max(x[2], 0.4)
         ax = RNG.normal(0, 0.3, 3)
         th = np.linalg.norm(ax)
@@ -328,6 +331,7 @@ def test_the_compiled_tick_equals_the_reference_tick(form):
                 x[[8, 11, 14]] + RNG.normal(0, 0.01, 3),  # the previous body axis
                 [f_prev],
                 RNG.normal(0, 2, 3) * RNG.choice([0.0, 1.0, 10.0]),  # d̂ (10: above the cap)
+                [RNG.choice([0.0, 0.5, 0.999, 1.0, 1.5])],  # σ: the push, then the roundabout
             ]
         )
         u1, t1 = fused.step(x, u_nom, a, None, mem)
@@ -336,7 +340,9 @@ def test_the_compiled_tick_equals_the_reference_tick(form):
         np.testing.assert_allclose(t1, t2, atol=1e-6, rtol=1e-6)
         code = fused._run_fused(x, u_nom, a, mem)
         taken += code is not None
-    assert taken > 300
+        rose += t2[-1] > mem[17]
+        escaping += mem[17] >= 1.0 and t2[-1] > 0.0
+    assert taken > 300 and rose > 20 and escaping > 20, (taken, rose, escaping)
 
 
 def test_the_fed_forward_rate_follows_the_low_passed_command(head_on):
@@ -509,3 +515,54 @@ def test_huge_obstacles_are_refused_not_silently_unfiltered(head_on, field):
     sc = dataclasses.replace(head_on, obstacles=[ob])
     with pytest.raises(ScenarioError, match=rf"obstacles\[0\]\.{field}"):
         validate_scenario(sc)
+
+
+def test_the_stuck_measure_rises_only_while_stuck(form):
+    """σ (the push's escalation, memory[17]) rises by Δt/escalation_time on a tick where a_nom
+    violates a row with a horizontal normal and the progress along a_nom is slow, falls by as
+    much otherwise (also for a violated level row: the floor), and stays in [0, 2]."""
+    step = form.period / form.gains.escalation_time
+    A = np.array([[-1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])  # a face ahead (+x), the floor
+    b = np.array([-1.0, -5.0])  # a_x ≤ 1 toward the face, a_z ≥ −5
+    push = np.array([3.0, 0.0, 0.0])  # into the face: violates row 0
+    at_rest = hover([4.0, 5.0, 1.5])
+    sliding = hover([4.0, 5.0, 1.5], [0.0, -1.0, 0.0])  # along the face: no progress
+    creeping = hover([4.0, 5.0, 1.5], [0.3, 0.0, 0.0])  # forward along a_nom: progress
+    assert form.escalation(0.5, False, at_rest, push) == pytest.approx(0.5 + step)
+    assert form.escalation(0.5, False, sliding, push) == pytest.approx(0.5 + step)
+    assert form.escalation(0.5, False, creeping, push) == pytest.approx(0.5 - step)
+    assert form.escalation(0.5, True, at_rest, push) == pytest.approx(0.5 - step)
+    assert form.escalation(2.0, False, at_rest, push) == 2.0
+    assert form.escalation(0.0, True, at_rest, push) == 0.0
+    down = np.array([0.0, 0.0, -9.0])  # into the floor only: a level row, no circulation
+    assert braking._turns(down, A, b) is False and braking._turns(push, A, b) is True
+    off = BrakingFormulation(
+        form.barrier,
+        form.params,
+        period=form.period,
+        gains=dataclasses.replace(form.gains, escalation_time=0.0),
+    )
+    assert off.escalation(0.5, False, at_rest, push) == 0.0
+
+
+def test_once_stuck_the_target_is_the_roundabout_not_the_weakened_push(form):
+    """At rest at a face with a nominal that pulls into it and back along it (the balance that
+    held an LQR at the bench of shapes_low_ceiling): below σ = 1 the push is cancelled by the
+    pull; from σ = 1 the target slides along the face against it, and a_nom is cut to a_b."""
+    x = hover(form.barrier.centers[0] + [-(form.barrier.radii[0] + 0.05), 0.0, 0.0])
+    A, b, _ = form.rows(x, t=0.0)
+    d = x[0:3] - form.barrier.centers[0]
+    n = d / np.linalg.norm(d)
+    t = np.array([-n[1], n[0], 0.0]) / math.hypot(n[0], n[1])  # e3 × n: the circulation
+    a_nom = -6.0 * n - 3.0 * t  # into the sphere and back along it
+    assert (A @ a_nom < b).any()
+    mem = np.zeros(18)
+    mem[1:4] = a_nom  # no rate limit in the way
+    gains = dataclasses.replace(form.gains, realisable_weight=0.0, target_rate=0.0)
+    f = BrakingFormulation(form.barrier, form.params, period=form.period, gains=gains)
+    weak = f.adjust_nominal(x, a_nom, A, b, memory=mem)
+    mem[17] = 1.0
+    stuck = f.adjust_nominal(x, a_nom, A, b, memory=mem)
+    assert weak @ t < 0.0  # the pull wins: the vehicle would not move along the face
+    assert stuck @ t == pytest.approx(gains.escalation_slide, rel=1e-9)  # k_b1 (slide − v·t)
+    assert stuck @ n >= -1e-12  # the drive into the sphere is taken out

@@ -31,9 +31,7 @@ CONTROLLERS = {
 #: Flights that stop safely short of the goal (README, "Obstacles beyond spheres"): filter
 #: deadlocks in front of a face that the straight nominal points into, where a path exists.
 KNOWN_STOPS = {
-    ("shapes_low_ceiling", "lqr"): "stops at the bench's face under the ceiling (0.2 m band)",
-    ("shapes_low_ceiling", "pd"): "stops at the bench's face under the ceiling (0.2 m band)",
-    ("shapes_poles", "pd"): "stops between two poles",
+    ("shapes_poles", "pd"): "stops in the pocket in front of two poles (a local limit cycle)",
 }
 
 

@@ -84,7 +84,26 @@ per tick on entry and 1/150 of it on the way out.
 
 **Deadlock breaking**: the acceleration formulation's push (:func:`~tcbf_drake.safety.
 formulations.circulation_push`) on the rows ``a_nom`` violates, around the obstacle (zero for
-the floor and for obstacles straight above or below); only the QP's target changes.
+the floor and for obstacles straight above or below); only the QP's target changes. That push
+weakens under the nominal's own pull (its gain is reduced by the tangential drive), so a
+nominal that pulls back toward its straight line holds the vehicle at rest in front of a wide
+face, where the two balance (measured: an LQR and a PD at the bench of ``shapes_low_ceiling``).
+So the push **escalates** with a *stuck measure* ``σ ∈ [0, 2]`` kept in the memory:
+``σ ← σ + Δt/T_e`` on a tick where ``a_nom`` violates a row with a horizontal normal and
+the progress along it is slow, ``v·a_nom/‖a_nom‖ < v_e`` (sliding sideways along a face is not
+progress; creeping forward through a gap is), ``σ ← σ − Δt/T_e`` on every other tick
+(``T_e, v_e`` = ``escalation_time``, ``escalation_speed``; measured: holding ``σ`` while the
+vehicle moved kept the roundabout on after the vehicle had rounded the bench, and it slid on
+into a corner of the world's walls). While ``σ > 0`` the target starts
+from ``a_nom`` cut to the braking budget ``‖a_nom‖ ≤ a_b`` (measured: without the cut, a
+nominal held back for seconds sprinted round the corner at 3 m/s once the rows let it, the
+owned attitude loop lagged the flip of ``a*`` and the vehicle touched the bench). While
+``σ ≥ 1`` the obstacles' push is the roundabout of the fleets' pair rows
+(``circulation_push`` with ``slide`` = ``escalation_slide``): the drive into the rows is taken
+out of the target and the speed along the circulation is driven to ``escalation_slide``,
+whatever the nominal's pull. A local rule: it leaves a face (it slides along it to its end),
+not a pocket (two poles in front of the vehicle, ``shapes_poles`` with the PD: it backs off,
+the nominal pulls it back in, a limit cycle; README).
 
 What the guarantee is, and what it is not: the rows are a valid CBF condition for Σ1 under the
 bounded input (:mod:`tcbf_drake.core.braking`), tightened by ``ε``; the realisation error of the
@@ -234,10 +253,11 @@ class BrakingGains:
         backup_brake: [m/s²] the saturation of that command (the backup's deceleration).
         escalation_time: [s] the deadlock breaking's escalation (module docstring): the stuck
             measure ``σ`` rises by ``Δt/escalation_time`` on a tick where ``a_nom`` violates a
-            row and the vehicle is slower than ``escalation_speed``, falls by as much on a
-            tick where ``a_nom`` meets every row (``σ ∈ [0, 2]``), and is held otherwise; while
-            ``σ ≥ 1`` the obstacles' push is the roundabout at ``escalation_slide``. 0: off.
-        escalation_speed: [m/s] below this speed a tick with a violated row counts as stuck.
+            row and the progress along it is slower than ``escalation_speed``, and falls by as
+            much on every other tick (``σ ∈ [0, 2]``); while ``σ ≥ 1`` the obstacles' push
+            is the roundabout at ``escalation_slide``. 0: off.
+        escalation_speed: [m/s] a tick with a violated row counts as stuck when the progress
+            along ``a_nom``, ``v·a_nom/‖a_nom‖``, is below this.
         escalation_slide: [m/s] the roundabout's speed along the obstacles once stuck
             (``slide`` of :func:`~tcbf_drake.safety.formulations.circulation_push`).
     """
@@ -272,7 +292,7 @@ class BrakingGains:
     backup_gain: float = 6.0
     backup_brake: float = 6.0
     escalation_time: float = 0.5
-    escalation_speed: float = 0.2
+    escalation_speed: float = 0.1
     escalation_slide: float = 1.0
 
     def validate(self) -> None:
@@ -568,19 +588,21 @@ class BrakingFormulation(FormulationDefaults):
             f = float(self._mix[0] @ w2)
         return f if math.isfinite(f) else 0.0  # 0: the observer skips its next tick
 
-    def escalation(self, sigma, rows_met, x2) -> float:
+    def escalation(self, sigma, rows_met, x2, a_nom) -> float:
         """The stuck measure ``σ ∈ [0, 2]`` after this tick (module docstring, "Deadlock
         breaking"): up by ``Δt/escalation_time`` on a tick where ``a_nom`` violates a row and
-        ``‖v‖ < escalation_speed``, down by as much on a tick where it meets every row, else
-        held (0 with the escalation off)."""
+        the vehicle's progress along it, ``v·a_nom/‖a_nom‖``, is below ``escalation_speed``,
+        else down by as much (0 with the escalation off)."""
         if not self._esc:
             return 0.0
         if rows_met:
             return max(0.0, sigma - self._esc)
+        na = math.sqrt(float(a_nom @ a_nom))
         v = x2[3:6]
-        if math.sqrt(float(v @ v)) < self.gains.escalation_speed:
+        progress = float(v @ a_nom) / na if na > 0.0 else math.sqrt(float(v @ v))
+        if progress < self.gains.escalation_speed:
             return min(2.0, sigma + self._esc)
-        return sigma
+        return max(0.0, sigma - self._esc)
 
     def _memory(self, lam, target, a, x2, u, d, sigma):
         """The 18 numbers a tick leaves to the next: ``[λ, target (3), a_ff (3: the low-passed
@@ -750,7 +772,9 @@ class BrakingFormulation(FormulationDefaults):
             ``(u2, ‖e_a‖, memory, passed)``; ``passed``: ``u2`` is ``u_nom`` bit for bit.
         """
         lam = float(memory[0])
-        sigma = self.escalation(float(memory[17]), rows_met or not _turns(a_nom, A, b), x2)
+        sigma = self.escalation(
+            float(memory[17]), rows_met or not _turns(a_nom, A, b), x2, a_nom
+        )
         a = np.asarray(a, dtype=float)
         dh = self.observe(x2, memory)
         dc = self.compensation(dh)

@@ -503,10 +503,16 @@ def braking_tick(
                         break
         if not turns:
             sig = max(0.0, mem[17] - e_step)
-        elif math.sqrt(x2[3] * x2[3] + x2[4] * x2[4] + x2[5] * x2[5]) < e_speed:
-            sig = min(2.0, mem[17] + e_step)
         else:
-            sig = mem[17]
+            na = math.sqrt(wn[0] * wn[0] + wn[1] * wn[1] + wn[2] * wn[2])
+            if na > 0.0:
+                progress = (x2[3] * wn[0] + x2[4] * wn[1] + x2[5] * wn[2]) / na
+            else:
+                progress = math.sqrt(x2[3] * x2[3] + x2[4] * x2[4] + x2[5] * x2[5])
+            if progress < e_speed:
+                sig = min(2.0, mem[17] + e_step)
+            else:
+                sig = max(0.0, mem[17] - e_step)
     lam = mem[0]
     engaged = not feasible
     if not engaged:
