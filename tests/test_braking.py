@@ -297,13 +297,22 @@ def test_the_other_formulations_have_the_floor(head_on):
         assert make_formulation(sc, params, transfer).num_rows == len(head_on.obstacles) + extra
 
 
+@pytest.fixture(scope="module")
+def escalating(form):
+    """The default formulation with the opt-in escalation of its deadlock breaking on."""
+    gains = dataclasses.replace(form.gains, escalation_time=0.5)
+    return BrakingFormulation(form.barrier, form.params, period=form.period, gains=gains)
+
+
 @pytest.mark.skipif(not __import__("tcbf_drake").kernels.ENABLED, reason="kernels disabled")
-def test_the_compiled_tick_equals_the_reference_tick(form):
+@pytest.mark.parametrize("escalation", [False, True], ids=["default", "escalating"])
+def test_the_compiled_tick_equals_the_reference_tick(form, escalating, escalation):
     """:func:`braking_tick` against the general Python path (``fast_paths=False``, every stage
     solved in full) on random ticks near the obstacle and the floor: same input and telemetry
     to 1e-6, and it must take the common cases (the kernel's ticks are counted)."""
     from tcbf_drake.safety.filter import FilterConfig
 
+    form = escalating if escalation else form
     fused = TcbfFilter(form)
     ref = TcbfFilter(form, config=FilterConfig(fast_paths=False))
     assert fused._fused is not None and ref._fused is None
@@ -342,7 +351,8 @@ def test_the_compiled_tick_equals_the_reference_tick(form):
         taken += code is not None
         rose += t2[-1] > mem[17]
         escaping += mem[17] >= 1.0 and t2[-1] > 0.0
-    assert taken > 300 and rose > 20 and escaping > 20, (taken, rose, escaping)
+    assert taken > 300
+    assert (rose > 20 and escaping > 20) if escalation else rose == escaping == 0
 
 
 def test_the_fed_forward_rate_follows_the_low_passed_command(head_on):
@@ -517,10 +527,11 @@ def test_huge_obstacles_are_refused_not_silently_unfiltered(head_on, field):
         validate_scenario(sc)
 
 
-def test_the_stuck_measure_rises_only_while_stuck(form):
+def test_the_stuck_measure_rises_only_while_stuck(escalating):
     """σ (the push's escalation, memory[17]) rises by Δt/escalation_time on a tick where a_nom
     violates a row with a horizontal normal and the progress along a_nom is slow, falls by as
     much otherwise (also for a violated level row: the floor), and stays in [0, 2]."""
+    form = escalating
     step = form.period / form.gains.escalation_time
     A = np.array([[-1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])  # a face ahead (+x), the floor
     b = np.array([-1.0, -5.0])  # a_x ≤ 1 toward the face, a_z ≥ −5
@@ -545,10 +556,11 @@ def test_the_stuck_measure_rises_only_while_stuck(form):
     assert off.escalation(0.5, False, at_rest, push) == 0.0
 
 
-def test_once_stuck_the_target_is_the_roundabout_not_the_weakened_push(form):
+def test_once_stuck_the_target_is_the_roundabout_not_the_weakened_push(escalating):
     """At rest at a face with a nominal that pulls into it and back along it (the balance that
     held an LQR at the bench of shapes_low_ceiling): below σ = 1 the push is cancelled by the
     pull; from σ = 1 the target slides along the face against it, and a_nom is cut to a_b."""
+    form = escalating
     x = hover(form.barrier.centers[0] + [-(form.barrier.radii[0] + 0.05), 0.0, 0.0])
     A, b, _ = form.rows(x, t=0.0)
     d = x[0:3] - form.barrier.centers[0]
