@@ -496,8 +496,8 @@ def braking_tick(
     sig = 0.0
     if e_step > 0.0:
         turns = False
-        if not feasible:  # a_nom violates a row that the deadlock breaking turns around
-            for i in range(N):
+        if not feasible:  # a_nom violates an obstacle's row that the push turns around
+            for i in range(min(N, n_obs)):
                 if b[i] - (A[i, 0] * wn[0] + A[i, 1] * wn[1] + A[i, 2] * wn[2]) > 0.0:
                     if math.hypot(A[i, 0], A[i, 1]) > 1e-9 * abs(A[i, 2]):
                         turns = True
