@@ -299,27 +299,21 @@ def test_the_other_formulations_have_the_floor(head_on):
 
 @pytest.fixture(scope="module")
 def escalating(form):
-    """The default formulation (the escalation of its deadlock breaking on)."""
-    assert form.gains.escalation_time > 0.0
-    return form
-
-
-@pytest.fixture(scope="module")
-def not_escalating(form):
-    """The default formulation with the escalation of its deadlock breaking off."""
-    gains = dataclasses.replace(form.gains, escalation_time=0.0)
+    """The default formulation with the opt-in escalation of its deadlock breaking on."""
+    assert form.gains.escalation_time == 0.0  # off by default
+    gains = dataclasses.replace(form.gains, escalation_time=2.0)
     return BrakingFormulation(form.barrier, form.params, period=form.period, gains=gains)
 
 
 @pytest.mark.skipif(not __import__("tcbf_drake").kernels.ENABLED, reason="kernels disabled")
-@pytest.mark.parametrize("escalation", [True, False], ids=["default", "no_escalation"])
-def test_the_compiled_tick_equals_the_reference_tick(form, not_escalating, escalation):
+@pytest.mark.parametrize("escalation", [False, True], ids=["default", "escalating"])
+def test_the_compiled_tick_equals_the_reference_tick(form, escalating, escalation):
     """:func:`braking_tick` against the general Python path (``fast_paths=False``, every stage
     solved in full) on random ticks near the obstacle and the floor: same input and telemetry
     to 1e-6, and it must take the common cases (the kernel's ticks are counted)."""
     from tcbf_drake.safety.filter import FilterConfig
 
-    form = form if escalation else not_escalating
+    form = escalating if escalation else form
     fused = TcbfFilter(form)
     ref = TcbfFilter(form, config=FilterConfig(fast_paths=False))
     assert fused._fused is not None and ref._fused is None

@@ -31,7 +31,9 @@ CONTROLLERS = {
 #: Flights that stop safely short of the goal (README, "Obstacles beyond spheres"): filter
 #: deadlocks in front of a face that the straight nominal points into, where a path exists.
 KNOWN_STOPS = {
-    ("shapes_poles", "pd"): "stops in the pocket in front of two poles (a local limit cycle)",
+    ("shapes_low_ceiling", "lqr"): "stops at the bench's face under the ceiling (0.2 m band)",
+    ("shapes_low_ceiling", "pd"): "stops at the bench's face under the ceiling (0.2 m band)",
+    ("shapes_poles", "pd"): "stops between two poles",
 }
 
 
@@ -70,19 +72,19 @@ def test_the_known_stops_are_safe_and_at_rest(name, controller):
 
 
 @pytest.mark.parametrize("controller", ["lqr", "pd"])
-def test_without_the_escalation_the_bench_holds_the_vehicle(controller):
-    """With the deadlock breaking's escalation off (``escalation_time`` 0) the LQR and the PD
-    stop at the bench's face of shapes_low_ceiling, safe and at rest: the push and the
-    nominal's pull back balance (with it, both arrive: the matrix above)."""
+def test_the_escalation_frees_the_stop_at_the_bench(controller):
+    """With the opt-in escalation of the deadlock breaking (``escalation_time`` 2 s) the two
+    stops at the bench of shapes_low_ceiling round it and arrive: safe, the inflated set kept,
+    no slack tick, no QP failure (without it: the strict xfails above)."""
     s = load_scenario("shapes_low_ceiling")
-    gains = dataclasses.replace(s.filter.braking, escalation_time=0.0)
+    gains = dataclasses.replace(s.filter.braking, escalation_time=2.0)
     s = dataclasses.replace(s, filter=dataclasses.replace(s.filter, braking=gains))
     result, _ = fly(s, controller=CONTROLLERS[controller])
     m = result.metrics
     assert m.safe and m.qp_failures == 0 and m.slack_ticks == 0
-    assert not m.reached_goal and m.final_goal_error > 4.0
-    assert np.linalg.norm(result.logs.state[3:6, -1]) < 0.05
-    assert result.logs["memory"][17].max() == 0.0
+    assert m.min_clearance_inflated >= -1e-3
+    assert m.reached_goal, f"stopped {m.final_goal_error:.2f} m from the goal"
+    assert result.logs["memory"][17].max() >= 1.0  # it escaped by the roundabout
 
 
 DESCEND = """
