@@ -4,6 +4,7 @@ exact end points, determinism for a seed, the memo, a blocked goal and invalid s
 
 Every fresh plan runs in a child interpreter (~0.5 s); this module runs 7 of them."""
 
+import contextlib
 import time
 
 import numpy as np
@@ -56,6 +57,22 @@ def min_clearance(path, centers, radii):
     return worst
 
 
+@contextlib.contextmanager
+def _no_child_process():
+    """Fail the test if the planner starts its child process inside the block (what was
+    once a wall-clock bound, which a loaded machine can break)."""
+
+    def refuse(*args, **kwargs):
+        raise AssertionError("the planner started a child process")
+
+    saved = planner.subprocess.run
+    planner.subprocess.run = refuse
+    try:
+        yield
+    finally:
+        planner.subprocess.run = saved
+
+
 @pytest.fixture(scope="module")
 def plans():
     """seed -> (path, plan time [s]); planned once per module."""
@@ -89,9 +106,8 @@ def test_same_seed_same_path_and_memo(plans):
     centers, radii = world(seed)
     first, _ = plans[seed]
     # memoized: no child process, a copy that the caller may modify
-    t = time.perf_counter()
-    memo = plan_rrt_star(LOWER, UPPER, START, GOAL, centers, radii, seed=seed, config=CONFIG)
-    assert time.perf_counter() - t < 0.1
+    with _no_child_process():
+        memo = plan_rrt_star(LOWER, UPPER, START, GOAL, centers, radii, seed=seed, config=CONFIG)
     assert np.array_equal(memo, first)
     memo[1] += 100.0
     again = plan_rrt_star(LOWER, UPPER, START, GOAL, centers, radii, seed=seed, config=CONFIG)
@@ -132,10 +148,8 @@ def test_blocked_goal_raises_planning_error_naming_the_budget():
 )
 def test_invalid_start_or_goal_raises_value_error(start, goal):
     centers, radii = world(0)
-    t = time.perf_counter()
-    with pytest.raises(ValueError):
+    with _no_child_process(), pytest.raises(ValueError):  # rejected before any child process
         plan_rrt_star(LOWER, UPPER, start, goal, centers, radii, seed=0, config=CONFIG)
-    assert time.perf_counter() - t < 0.3  # rejected before any child process
 
 
 def test_wall_clock_cap_is_reported_not_silent():
