@@ -253,7 +253,7 @@ def test_the_compiled_tick_equals_the_reference_tick_with_the_check(setup):
             lo, hi = (lo, mid) if ok == backup.VERIFIED else (mid, hi)
         x = state(hi + rng.uniform(-0.01, 0.03))
         u_nom = np.concatenate([[hover * rng.uniform(0.7, 1.9)], rng.normal(0, 0.05, 3)])
-        mem = np.zeros(18)
+        mem = np.zeros(19)
         mem[0] = rng.choice([0.0, 1.0])
         mem[7:10], mem[10:13] = x[3:6], x[[8, 11, 14]]
         u1, t1 = fused.step(x, u_nom, None, None, mem)

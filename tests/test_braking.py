@@ -319,7 +319,7 @@ def test_the_compiled_tick_equals_the_reference_tick(form, escalating, escalatio
     assert fused._fused is not None and ref._fused is None
     m, g = form.params.mass, form.params.gravity
     c = form.barrier.centers[0]
-    taken, rose, escaping = 0, 0, 0
+    taken, rose, escaping, flagged = 0, 0, 0, 0
     for _ in range(400):
         slow = RNG.random() < 0.3  # below escalation_speed: the stuck measure rises
         v = RNG.normal(0, 1.5, 3) * (0.03 if slow else 1.0)
@@ -342,6 +342,7 @@ def test_the_compiled_tick_equals_the_reference_tick(form, escalating, escalatio
                 [f_prev],
                 RNG.normal(0, 2, 3) * RNG.choice([0.0, 1.0, 10.0]),  # d̂ (10: above the cap)
                 [RNG.choice([0.0, 0.5, 0.999, 1.0, 1.5])],  # σ: the push, then the roundabout
+                [RNG.choice([0.0, 1.0])],  # escalated: the a_nom cut
             ]
         )
         u1, t1 = fused.step(x, u_nom, a, None, mem)
@@ -350,10 +351,14 @@ def test_the_compiled_tick_equals_the_reference_tick(form, escalating, escalatio
         np.testing.assert_allclose(t1, t2, atol=1e-6, rtol=1e-6)
         code = fused._run_fused(x, u_nom, a, mem)
         taken += code is not None
-        rose += t2[-1] > mem[17]
-        escaping += mem[17] >= 1.0 and t2[-1] > 0.0
+        rose += t2[-2] > mem[17]
+        escaping += mem[17] >= 1.0 and t2[-2] > 0.0
+        flagged += t2[-1] == 1.0 and mem[18] == 0.0
     assert taken > 300
-    assert (rose > 20 and escaping > 20) if escalation else rose == escaping == 0
+    if escalation:
+        assert rose > 20 and escaping > 20 and flagged > 5
+    else:
+        assert rose == escaping == flagged == 0
 
 
 def test_the_fed_forward_rate_follows_the_low_passed_command(head_on):
@@ -531,7 +536,8 @@ def test_huge_obstacles_are_refused_not_silently_unfiltered(head_on, field):
 def test_the_stuck_measure_rises_only_while_stuck(escalating):
     """σ (the push's escalation, memory[17]) rises by Δt/escalation_time on a tick where a_nom
     violates a row with a horizontal normal and the progress along a_nom is slow, falls by as
-    much otherwise (also for a violated level row: the floor), and stays in [0, 2]."""
+    much otherwise (also for a violated level row: the floor), and stays in [0, 2]; the flag
+    (memory[18]) is up from the tick σ reaches 1 until σ is back at 0."""
     form = escalating
     step = form.period / form.gains.escalation_time
     A = np.array([[-1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])  # a face ahead (+x), the floor
@@ -540,12 +546,21 @@ def test_the_stuck_measure_rises_only_while_stuck(escalating):
     at_rest = hover([4.0, 5.0, 1.5])
     sliding = hover([4.0, 5.0, 1.5], [0.0, -1.0, 0.0])  # along the face: no progress
     creeping = hover([4.0, 5.0, 1.5], [0.3, 0.0, 0.0])  # forward along a_nom: progress
-    assert form.escalation(0.5, False, at_rest, push) == pytest.approx(0.5 + step)
-    assert form.escalation(0.5, False, sliding, push) == pytest.approx(0.5 + step)
-    assert form.escalation(0.5, False, creeping, push) == pytest.approx(0.5 - step)
-    assert form.escalation(0.5, True, at_rest, push) == pytest.approx(0.5 - step)
-    assert form.escalation(2.0, False, at_rest, push) == 2.0
-    assert form.escalation(0.0, True, at_rest, push) == 0.0
+
+    def sigma(s, met, x, a, flag=0.0):
+        return form.escalation(s, flag, met, x, a)[0]
+
+    assert sigma(0.5, False, at_rest, push) == pytest.approx(0.5 + step)
+    assert sigma(0.5, False, sliding, push) == pytest.approx(0.5 + step)
+    assert sigma(0.5, False, creeping, push) == pytest.approx(0.5 - step)
+    assert sigma(0.5, True, at_rest, push) == pytest.approx(0.5 - step)
+    assert sigma(2.0, False, at_rest, push) == 2.0
+    assert sigma(0.0, True, at_rest, push) == 0.0
+    # the flag: not below σ = 1, up from it, kept while σ falls, down at 0
+    assert form.escalation(0.5, 0.0, False, at_rest, push)[1] == 0.0
+    assert form.escalation(1.0 - step / 2, 0.0, False, at_rest, push)[1] == 1.0
+    assert form.escalation(0.5, 1.0, False, creeping, push) == (pytest.approx(0.5 - step), 1.0)
+    assert form.escalation(step / 2, 1.0, False, creeping, push) == (0.0, 0.0)
     down = np.array([0.0, 0.0, -9.0])  # into the floor only: a level row, no circulation
     assert braking._turns(down, A, b) is False and braking._turns(push, A, b) is True
     off = BrakingFormulation(
@@ -554,13 +569,14 @@ def test_the_stuck_measure_rises_only_while_stuck(escalating):
         period=form.period,
         gains=dataclasses.replace(form.gains, escalation_time=0.0),
     )
-    assert off.escalation(0.5, False, at_rest, push) == 0.0
+    assert off.escalation(0.5, 1.0, False, at_rest, push) == (0.0, 0.0)
 
 
 def test_once_stuck_the_target_is_the_roundabout_not_the_weakened_push(escalating):
     """At rest at a face with a nominal that pulls into it and back along it (the balance that
     held an LQR at the bench of shapes_low_ceiling): below σ = 1 the push is cancelled by the
-    pull; from σ = 1 the target slides along the face against it, and a_nom is cut to a_b."""
+    pull; from σ = 1 the target slides along the face against it. a_nom is cut to a_b only
+    once escalated (the flag), not while σ first rises (a vehicle still creeping past)."""
     form = escalating
     x = hover(form.barrier.centers[0] + [-(form.barrier.radii[0] + 0.05), 0.0, 0.0])
     A, b, _ = form.rows(x, t=0.0)
@@ -569,13 +585,20 @@ def test_once_stuck_the_target_is_the_roundabout_not_the_weakened_push(escalatin
     t = np.array([-n[1], n[0], 0.0]) / math.hypot(n[0], n[1])  # e3 × n: the circulation
     a_nom = -6.0 * n - 3.0 * t  # into the sphere and back along it
     assert (A @ a_nom < b).any()
-    mem = np.zeros(18)
+    mem = np.zeros(19)
     mem[1:4] = a_nom  # no rate limit in the way
     gains = dataclasses.replace(form.gains, realisable_weight=0.0, target_rate=0.0)
     f = BrakingFormulation(form.barrier, form.params, period=form.period, gains=gains)
     weak = f.adjust_nominal(x, a_nom, A, b, memory=mem)
-    mem[17] = 1.0
+    mem[17] = 0.5  # rising, not escalated: neither the roundabout nor the cut
+    np.testing.assert_array_equal(f.adjust_nominal(x, a_nom, A, b, memory=mem), weak)
+    mem[17] = mem[18] = 1.0
     stuck = f.adjust_nominal(x, a_nom, A, b, memory=mem)
+    mem[17] = 0.5  # falling, still escalated: the push on the cut a_nom
+    cut = a_nom * (f.barrier.a_brake / np.linalg.norm(a_nom))
+    np.testing.assert_allclose(
+        f.adjust_nominal(x, a_nom, A, b, memory=mem), f._push(x, cut, A, b), rtol=1e-12
+    )
     assert weak @ t < 0.0  # the pull wins: the vehicle would not move along the face
     assert stuck @ t == pytest.approx(gains.escalation_slide, rel=1e-9)  # k_b1 (slide − v·t)
     assert stuck @ n >= -1e-12  # the drive into the sphere is taken out

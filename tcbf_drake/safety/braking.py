@@ -385,8 +385,9 @@ class BrakingFormulation(FormulationDefaults):
     nominal_input_size = 3
     #: (λ, the QP's target (3), the previous command a* (3), the observer's previous velocity
     #: (3), body axis (3) and realised thrust (1; 0: no previous tick), its estimate d̂ (3),
-    #: the push's escalation σ (1))
-    memory_size = 18
+    #: the push's escalation σ (1) and whether it has escalated (1: since σ reached 1, until it
+    #: is back at 0))
+    memory_size = 19
 
     def __init__(
         self,
@@ -519,8 +520,8 @@ class BrakingFormulation(FormulationDefaults):
         """The QP's target on a tick where ``a_nom`` violates a row: the deadlock-breaking push
         on those rows, pulled toward the acceleration realisable now, and moved from the
         previous tick's target by at most ``target_rate · Δt`` (module docstring)."""
-        sigma = float(memory[17]) if memory is not None else 0.0
-        target = self._push(x2, a_nom, A, b, sigma)
+        sigma, escalated = (memory[17], memory[18]) if memory is not None else (0.0, 0.0)
+        target = self._push(x2, a_nom, A, b, float(sigma), bool(escalated))
         beta = self.gains.realisable_weight
         if beta and u_nom is not None:
             now = (float(u_nom[0]) / self._m) * x2[[8, 11, 14]]
@@ -536,13 +537,13 @@ class BrakingFormulation(FormulationDefaults):
                 target = prev + step * (self._max_step / n)
         return target
 
-    def _push(self, x2, a_nom, A, b, sigma=0.0):
+    def _push(self, x2, a_nom, A, b, sigma=0.0, escalated=False):
         gn = self.gains
         kappa = gn.circulation
         if not kappa:
             return a_nom
         # the obstacles' push, or once stuck (σ ≥ 1) the escape along them
-        if self._esc and sigma > 0.0:  # an escape's nominal: within the braking budget
+        if self._esc and escalated:  # an escape's nominal: within the braking budget
             na = math.sqrt(float(a_nom @ a_nom))
             if na > self.barrier.a_brake:
                 a_nom = a_nom * (self.barrier.a_brake / na)
@@ -598,30 +599,34 @@ class BrakingFormulation(FormulationDefaults):
             f = float(self._mix[0] @ w2)
         return f if math.isfinite(f) else 0.0  # 0: the observer skips its next tick
 
-    def escalation(self, sigma, rows_met, x2, a_nom) -> float:
-        """The stuck measure ``σ ∈ [0, 2]`` after this tick (module docstring, "Deadlock
-        breaking"): up by ``Δt/escalation_time`` on a tick where ``a_nom`` violates a row and
-        the vehicle's progress along it, ``v·a_nom/‖a_nom‖``, is below ``escalation_speed``,
-        else down by as much (0 with the escalation off)."""
+    def escalation(self, sigma, escalated, rows_met, x2, a_nom) -> tuple[float, float]:
+        """``(σ, escalated)`` after this tick (module docstring, "Deadlock breaking"). The
+        stuck measure ``σ ∈ [0, 2]`` rises by ``Δt/escalation_time`` on a tick where ``a_nom``
+        violates a row and the vehicle's progress along it, ``v·a_nom/‖a_nom‖``, is below
+        ``escalation_speed``, else falls by as much; ``escalated`` is 1 from the tick ``σ``
+        reaches 1 until it is back at 0, else 0. ``(0, 0)`` with the escalation off."""
         if not self._esc:
-            return 0.0
-        if rows_met:
-            return max(0.0, sigma - self._esc)
-        na = math.sqrt(float(a_nom @ a_nom))
-        v = x2[3:6]
-        progress = float(v @ a_nom) / na if na > 0.0 else math.sqrt(float(v @ v))
-        if progress < self.gains.escalation_speed:
-            return min(2.0, sigma + self._esc)
-        return max(0.0, sigma - self._esc)
+            return 0.0, 0.0
+        up = False
+        if not rows_met:
+            na = math.sqrt(float(a_nom @ a_nom))
+            v = x2[3:6]
+            progress = float(v @ a_nom) / na if na > 0.0 else math.sqrt(float(v @ v))
+            up = progress < self.gains.escalation_speed
+        sigma = min(2.0, sigma + self._esc) if up else max(0.0, sigma - self._esc)
+        if sigma <= 0.0:
+            return 0.0, 0.0
+        return sigma, 1.0 if sigma >= 1.0 or escalated else 0.0
 
-    def _memory(self, lam, target, a, x2, u, d, sigma):
-        """The 18 numbers a tick leaves to the next: ``[λ, target (3), a_ff (3: the low-passed
+    def _memory(self, lam, target, a, x2, u, d, sigma, escalated):
+        """The 19 numbers a tick leaves to the next: ``[λ, target (3), a_ff (3: the low-passed
         command of the feed-forward), v (3), b̂3 (3: R e3), f_real (1: the thrust the mixer
         realises for u, 0 = none), d̂ (3: the disturbance estimate), σ (1: the push's
-        escalation)]``."""
+        escalation), escalated (1: 1 from σ = 1 until σ = 0, else 0)]``."""
         return np.concatenate(
-            [[lam], target, a, x2[3:6], x2[[8, 11, 14]], [self.realised_thrust(u)], d, [sigma]]
-        )
+            [[lam], target, a, x2[3:6], x2[[8, 11, 14]], [self.realised_thrust(u)], d,
+             [sigma, escalated]]
+        )  # fmt: skip
 
     def realise(self, x2, u_nom, a_nom, a):
         """``(u_own, ‖e_a‖)``: the owned realisation of ``a`` alone (no blend, no memory)."""
@@ -775,7 +780,7 @@ class BrakingFormulation(FormulationDefaults):
         Args:
             u_nom: the (finite) nominal input.  a_nom: the nominal decision.  a: the QP's
             solution.  rows_met: ``a_nom`` met every row (so ``a = a_nom``).  memory: the
-            previous tick's 18 numbers (:meth:`_memory`).  A, b: the tick's rows.  target: the
+            previous tick's 19 numbers (:meth:`_memory`).  A, b: the tick's rows.  target: the
             QP's target this tick (``None``: ``a_nom``).
 
         Returns:
@@ -783,8 +788,12 @@ class BrakingFormulation(FormulationDefaults):
         """
         lam = float(memory[0])
         n = self.barrier.num_rows  # the obstacles' rows (not a fleet's pair rows)
-        sigma = self.escalation(
-            float(memory[17]), rows_met or not _turns(a_nom, A[:n], b[:n]), x2, a_nom
+        sigma, escalated = self.escalation(
+            float(memory[17]),
+            float(memory[18]),
+            rows_met or not _turns(a_nom, A[:n], b[:n]),
+            x2,
+            a_nom,
         )
         a = np.asarray(a, dtype=float)
         dh = self.observe(x2, memory)
@@ -803,9 +812,9 @@ class BrakingFormulation(FormulationDefaults):
         if not engaged and lam <= 0.0:
             ub = self.backup_guard(x2, u_nom, dc)
             if ub is None:
-                mem = self._memory(0.0, a_nom, a, x2, u_nom, dh, sigma)
+                mem = self._memory(0.0, a_nom, a, x2, u_nom, dh, sigma, escalated)
                 return u_nom.copy(), self.error_of(x2, u_nom, a, dc), mem, True
-            mem = self._memory(1.0, tgt, a, x2, ub, dh, sigma)
+            mem = self._memory(1.0, tgt, a, x2, ub, dh, sigma, escalated)
             return ub, self.error_of(x2, ub, a, dc), mem, False
         a_prev = np.asarray(memory[4:7], dtype=float) if lam > 0.0 else None
         lam = min(1.0, lam + self._rise) if engaged else max(0.0, lam - self._fall)
@@ -826,7 +835,7 @@ class BrakingFormulation(FormulationDefaults):
         ub = self.backup_guard(x2, u, dc)
         if ub is not None:
             u, lam = ub, 1.0
-        mem = self._memory(lam, tgt, a_ff, x2, u, dh, sigma)
+        mem = self._memory(lam, tgt, a_ff, x2, u, dh, sigma, escalated)
         return u, self.error_of(x2, u, a, dc), mem, False
 
     def backup_guard(self, x2, u, dc):

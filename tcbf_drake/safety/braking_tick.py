@@ -297,7 +297,8 @@ def pair_rows(x2, fidx, sep, a_p, k, eps, sigma, tr, limit, a_b, k_b, eps_b, sta
 @_jit
 def pair_push(a_nom, v, A, b, k_b1, kappa, slide, release, out):
     """``out = a_nom +`` :func:`~tcbf_drake.safety.formulations.circulation_push` with
-    ``slide`` and ``release`` (the roundabout on a fleet's pair rows) over the rows ``a_nom``
+    ``slide`` and ``release`` (the roundabout on a fleet's pair rows, and the escalation's on
+    the obstacles') over the rows ``a_nom``
     violates (:func:`~tcbf_drake.safety.formulations.push_on_violated_rows`)."""
     out[0], out[1], out[2] = a_nom[0], a_nom[1], a_nom[2]
     if kappa == 0.0:
@@ -361,7 +362,7 @@ def braking_tick(
 ):  # fmt: skip
     """One tick of the braking formulation's filter for the common cases (module docstring).
     Writes ``u_out`` (4) and the telemetry ``tel`` (status, slack, min_b2, active_rows,
-    intervention, u_nom (4), b2 (N), qp_solution (3), realisation_error, memory (18)) and
+    intervention, u_nom (4), b2 (N), qp_solution (3), realisation_error, memory (19)) and
     returns :data:`TICK_DONE`, or returns :data:`TICK_GENERAL`."""
     N_all = A.shape[0]
     # a fleet's vehicle (fidx >= 0): the world's rows, then one per other vehicle (R2), then
@@ -429,7 +430,7 @@ def braking_tick(
                       A, b, b1)  # fmt: skip
     full_A, full_b, full_b1 = A, b, b1
     A, b, b1 = full_A[:n_rows], full_b[:n_rows], full_b1[:n_rows]
-    telc = tel_work[: 31 + n_rows] if compact else tel[: 31 + N_all]
+    telc = tel_work[: 32 + n_rows] if compact else tel[: 32 + N_all]
     N = n_rows
     total = u_sum + wn[0] + wn[1] + wn[2] + mem[0] + mem[1] + mem[2] + mem[3]
     if not finite_with_rows(total, x2, A, b, b1):
@@ -454,10 +455,11 @@ def braking_tick(
         tgt[:] = wn
     else:  # adjust_nominal: push, the pull toward a_now, the rate limit
         if kappa != 0.0:
-            # an escape's nominal (σ > 0): within the braking budget; once stuck (σ ≥ 1) the
-            # obstacles' roundabout, else their push (BrakingFormulation._push)
+            # an escape's nominal (escalated, mem[18] = 1): within the braking budget; once
+            # stuck (σ ≥ 1) the obstacles' roundabout, else their push
+            # (BrakingFormulation._push)
             wp = wn.copy()
-            if e_step > 0.0 and mem[17] > 0.0:
+            if e_step > 0.0 and mem[18] != 0.0:
                 na = math.sqrt(wn[0] * wn[0] + wn[1] * wn[1] + wn[2] * wn[2])
                 if na > a_b:
                     for j in range(3):
@@ -493,7 +495,7 @@ def braking_tick(
                 return TICK_GENERAL
     # finish(): the escalation (BrakingFormulation.escalation), engagement, pass-through, the
     # owned realisation
-    sig = 0.0
+    sig = escd = 0.0
     if e_step > 0.0:
         turns = False
         if not feasible:  # a_nom violates an obstacle's row that the push turns around
@@ -514,6 +516,8 @@ def braking_tick(
                 sig = min(2.0, mem[17] + e_step)
             else:
                 sig = max(0.0, mem[17] - e_step)
+        if sig > 0.0 and (sig >= 1.0 or mem[18] != 0.0):  # escalated: from σ = 1 to σ = 0
+            escd = 1.0
     lam = mem[0]
     engaged = not feasible
     if not engaged:
@@ -615,6 +619,7 @@ def braking_tick(
         telc[27 + N + j] = dh[j]
     telc[26 + N] = f_real if math.isfinite(f_real) else 0.0  # 0: the observer skips a tick
     telc[30 + N] = sig
+    telc[31 + N] = escd
     if compact:  # scatter: the candidates' b1 to their rows, the lower bound B* elsewhere
         for j in range(9):
             tel[j] = telc[j]
@@ -622,7 +627,7 @@ def braking_tick(
             tel[9 + i] = bstar
         for j in range(n_rows):
             tel[9 + cand[j]] = telc[9 + j]
-        for j in range(22):
+        for j in range(23):
             tel[9 + N_all + j] = telc[9 + n_rows + j]
         tel[2] = min(telc[2], bstar)
     return TICK_DONE
@@ -649,15 +654,15 @@ def warm_up() -> None:
     pn, po = np.array([[0.0, 0.0, 1.0]]), np.zeros(1)
     G, h = np.ones((2, 3)), np.ones(2)
     braking_tick(
-        x, np.ones(4), np.zeros(3), True, np.zeros(18), 0.0, c, rho, pn, po,
+        x, np.ones(4), np.zeros(3), True, np.zeros(19), 0.0, c, rho, pn, po,
         *ShapeSet.empty().kernel_data(), *NO_GRID, 0.0, 0.0, 3.0, 2.0, 1.0, 0.2, 0.1,
         *NO_PAIRS, G,
         h, np.zeros(3), np.ones(3), 0.5, 1.0, 0.1, 0.004, 0.1, 1.0, 0.5, 9.81, J, J, 300.0, 35.0,
         5.0, 0.04, 0.002,
         1.0, 40.0, 0.2, 0.01, 0.1, 0.7, 0.5, 15.0, 20.0, np.eye(4), 0.1, 2.0, 0.02, 19.6,
         50.0, np.ones(4), 0.34, 0.0, 6.0, 2.0, np.eye(4), 1e-6, np.ones((3, 3)), True, True,
-        np.zeros((2, 3)), np.zeros(2), np.zeros(2), np.zeros(2, dtype=np.int64), np.zeros(32),
-        np.zeros(4), np.zeros(32),
+        np.zeros((2, 3)), np.zeros(2), np.zeros(2), np.zeros(2, dtype=np.int64), np.zeros(34),
+        np.zeros(4), np.zeros(34),
     )  # fmt: skip
 
 
