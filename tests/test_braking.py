@@ -298,22 +298,22 @@ def test_the_other_formulations_have_the_floor(head_on):
 
 
 @pytest.fixture(scope="module")
-def escalating(form):
-    """The default formulation with the opt-in escalation of its deadlock breaking on."""
-    assert form.gains.escalation_time == 0.0  # off by default
-    gains = dataclasses.replace(form.gains, escalation_time=2.0)
+def not_escalating(form):
+    """The default formulation with the escalation of its deadlock breaking off."""
+    assert form.gains.escalation_time == 2.0  # on by default
+    gains = dataclasses.replace(form.gains, escalation_time=0.0)
     return BrakingFormulation(form.barrier, form.params, period=form.period, gains=gains)
 
 
 @pytest.mark.skipif(not __import__("tcbf_drake").kernels.ENABLED, reason="kernels disabled")
-@pytest.mark.parametrize("escalation", [False, True], ids=["default", "escalating"])
-def test_the_compiled_tick_equals_the_reference_tick(form, escalating, escalation):
+@pytest.mark.parametrize("escalation", [True, False], ids=["default", "not_escalating"])
+def test_the_compiled_tick_equals_the_reference_tick(form, not_escalating, escalation):
     """:func:`braking_tick` against the general Python path (``fast_paths=False``, every stage
     solved in full) on random ticks near the obstacle and the floor: same input and telemetry
     to 1e-6, and it must take the common cases (the kernel's ticks are counted)."""
     from tcbf_drake.safety.filter import FilterConfig
 
-    form = escalating if escalation else form
+    form = form if escalation else not_escalating
     fused = TcbfFilter(form)
     ref = TcbfFilter(form, config=FilterConfig(fast_paths=False))
     assert fused._fused is not None and ref._fused is None
@@ -533,12 +533,11 @@ def test_huge_obstacles_are_refused_not_silently_unfiltered(head_on, field):
         validate_scenario(sc)
 
 
-def test_the_stuck_measure_rises_only_while_stuck(escalating):
+def test_the_stuck_measure_rises_only_while_stuck(form):
     """σ (the push's escalation, memory[17]) rises by Δt/escalation_time on a tick where a_nom
     violates a row with a horizontal normal and the progress along a_nom is slow, falls by as
     much otherwise (also for a violated level row: the floor), and stays in [0, 2]; the flag
     (memory[18]) is up from the tick σ reaches 1 until σ is back at 0."""
-    form = escalating
     step = form.period / form.gains.escalation_time
     A = np.array([[-1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])  # a face ahead (+x), the floor
     b = np.array([-1.0, -5.0])  # a_x ≤ 1 toward the face, a_z ≥ −5
@@ -572,12 +571,11 @@ def test_the_stuck_measure_rises_only_while_stuck(escalating):
     assert off.escalation(0.5, 1.0, False, at_rest, push) == (0.0, 0.0)
 
 
-def test_once_stuck_the_target_is_the_roundabout_not_the_weakened_push(escalating):
+def test_once_stuck_the_target_is_the_roundabout_not_the_weakened_push(form):
     """At rest at a face with a nominal that pulls into it and back along it (the balance that
     held an LQR at the bench of shapes_low_ceiling): below σ = 1 the push is cancelled by the
     pull; from σ = 1 the target slides along the face against it. a_nom is cut to a_b only
     once escalated (the flag), not while σ first rises (a vehicle still creeping past)."""
-    form = escalating
     x = hover(form.barrier.centers[0] + [-(form.barrier.radii[0] + 0.05), 0.0, 0.0])
     A, b, _ = form.rows(x, t=0.0)
     d = x[0:3] - form.barrier.centers[0]
@@ -602,3 +600,15 @@ def test_once_stuck_the_target_is_the_roundabout_not_the_weakened_push(escalatin
     assert weak @ t < 0.0  # the pull wins: the vehicle would not move along the face
     assert stuck @ t == pytest.approx(gains.escalation_slide, rel=1e-9)  # k_b1 (slide − v·t)
     assert stuck @ n >= -1e-12  # the drive into the sphere is taken out
+
+
+def test_a_memory_of_the_wrong_size_is_refused(form):
+    """The memory a tick is given must be the formulation's (19 numbers): a shorter one (an
+    earlier version's 18) is a typed error naming both sizes, not a read past its end in the
+    compiled tick."""
+    f = TcbfFilter(form)
+    x = hover([1.5, 5.0, 2.0])
+    u_nom = np.array([form.params.mass * form.params.gravity, 0.0, 0.0, 0.0])
+    f.step(x, u_nom, None, None, np.zeros(19))
+    with pytest.raises(ValueError, match=r"19 numbers.*got shape \(18,\)"):
+        f.step(x, u_nom, None, None, np.zeros(18))

@@ -455,7 +455,7 @@ def test_the_compiled_tick_of_a_fleet_vehicle_equals_the_reference_tick(index):
         a = rng.normal(0, 2, 3) if rng.random() < 0.5 else None
         mem = np.concatenate([[rng.choice([0.0, 0.5, 1.0])], rng.normal(0, 1, 6),
                               x[3:6] - 0.002 * rng.normal(0, 3, 3), x[[8, 11, 14]],
-                              [m * g], np.zeros(3), [0.0]])  # fmt: skip
+                              [m * g], np.zeros(3), [0.0, 0.0]])  # fmt: skip
         u1, t1 = fused.step(x, u_nom, a, None, mem)
         u2, t2 = ref.step(x, u_nom, a, None, mem)
         np.testing.assert_allclose(u1, u2, atol=1e-6, rtol=1e-6)

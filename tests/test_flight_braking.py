@@ -28,12 +28,10 @@ CONTROLLERS = {
 }
 
 
-#: Flights that stop safely short of the goal (README, "Obstacles beyond spheres"): filter
-#: deadlocks in front of a face that the straight nominal points into, where a path exists.
+#: Flights that stop safely short of the goal (docs/obstacles.md): a filter deadlock in a
+#: pocket that the straight nominal points into, where a path exists.
 KNOWN_STOPS = {
-    ("shapes_low_ceiling", "lqr"): "stops at the bench's face under the ceiling (0.2 m band)",
-    ("shapes_low_ceiling", "pd"): "stops at the bench's face under the ceiling (0.2 m band)",
-    ("shapes_poles", "pd"): "stops between two poles",
+    ("shapes_poles", "pd"): "stops in the pocket in front of two poles",
 }
 
 
@@ -73,18 +71,21 @@ def test_the_known_stops_are_safe_and_at_rest(name, controller):
 
 @pytest.mark.parametrize("controller", ["lqr", "pd"])
 def test_the_escalation_frees_the_stop_at_the_bench(controller):
-    """With the opt-in escalation of the deadlock breaking (``escalation_time`` 2 s) the two
-    stops at the bench of shapes_low_ceiling round it and arrive: safe, the inflated set kept,
-    no slack tick, no QP failure (without it: the strict xfails above)."""
+    """At the bench of shapes_low_ceiling the LQR's and the PD's pull back toward their line
+    balances the deadlock-breaking push: without the escalation (``escalation_time`` 0) the
+    vehicle stops at rest there, safe; with it (the default, flown and asserted in full above)
+    it escapes by the roundabout (σ reaches 1) and arrives."""
     s = load_scenario("shapes_low_ceiling")
-    gains = dataclasses.replace(s.filter.braking, escalation_time=2.0)
+    assert s.filter.braking.escalation_time == 2.0
+    result, _ = fly(s, controller=CONTROLLERS[controller])
+    assert result.metrics.reached_goal
+    assert result.logs["memory"][17].max() >= 1.0  # it escaped by the roundabout
+    gains = dataclasses.replace(s.filter.braking, escalation_time=0.0)
     s = dataclasses.replace(s, filter=dataclasses.replace(s.filter, braking=gains))
     result, _ = fly(s, controller=CONTROLLERS[controller])
     m = result.metrics
     assert m.safe and m.qp_failures == 0 and m.slack_ticks == 0
-    assert m.min_clearance_inflated >= -1e-3
-    assert m.reached_goal, f"stopped {m.final_goal_error:.2f} m from the goal"
-    assert result.logs["memory"][17].max() >= 1.0  # it escaped by the roundabout
+    assert not m.reached_goal and np.linalg.norm(result.logs.state[3:6, -1]) < 0.05
 
 
 DESCEND = """

@@ -94,17 +94,20 @@ along it is slow, ``v·a_nom/‖a_nom‖ < v_e`` (sliding sideways along a face 
 creeping forward through a gap is), ``σ ← σ − Δt/T_e`` on every other tick (``T_e, v_e`` =
 ``escalation_time``, ``escalation_speed``; measured: holding ``σ`` while the vehicle moved kept
 the roundabout on after the vehicle had rounded the bench, and it slid on into a corner of the
-world's walls). While ``σ > 0`` the target starts from ``a_nom`` cut to the braking budget
-``‖a_nom‖ ≤ a_b`` (measured: without the cut, a nominal held back for seconds sprinted round
-the corner at 3 m/s once the rows let it, the owned attitude loop lagged the flip of ``a*`` and
-the vehicle touched the bench). While ``σ ≥ 1`` the obstacles' push is the roundabout of the
-fleets' pair rows (``circulation_push`` with ``slide`` = ``escalation_slide``): the drive into
-the rows is taken out of the target and the speed along the circulation is driven to
-``escalation_slide``, whatever the nominal's pull. Opt-in (``escalation_time`` > 0, e.g. 2 s;
-:class:`BrakingGains` has the measurements and why it is off by default). A local rule: it
-leaves a face (it slides along it to its end), not a pocket (two poles in front of the vehicle,
-``shapes_poles`` with the PD: it backs off, the nominal pulls it back in, a limit cycle;
-README).
+world's walls). While ``σ ≥ 1`` the obstacles' push is the roundabout of the fleets' pair rows
+(``circulation_push`` with ``slide`` = ``escalation_slide``): the drive into the rows is taken
+out of the target and the speed along the circulation is driven to ``escalation_slide``,
+whatever the nominal's pull. From the tick ``σ`` reaches 1 until it is back at 0 the filter is
+*escalated* (a flag in the memory), and the target starts from ``a_nom`` cut to the braking
+budget ``‖a_nom‖ ≤ a_b`` (measured: without the cut, a nominal held back for seconds sprinted
+round the corner at 3 m/s once the rows let it, the owned attitude loop lagged the flip of
+``a*`` and the vehicle touched the bench; with the cut from the first stuck tick instead, an
+SE(3) vehicle creeping past a sphere at 0.2 m/s was stalled by it, escalated and sent the long
+way round). On by default (``escalation_time`` = 2 s; :class:`BrakingGains` has the
+measurements; 0 turns it off). A local rule: it leaves a face (it slides along it to its end),
+not a pocket or a wedge (two poles in front of the vehicle, ``shapes_poles`` with the PD; two
+spheres in ``world_0021`` and ``world_0074`` of the straight campaign): there the roundabout
+along one obstacle runs into the other and the QP holds the vehicle at rest (docs/obstacles.md).
 
 What the guarantee is, and what it is not: the rows are a valid CBF condition for Σ1 under the
 bounded input (:mod:`tcbf_drake.core.braking`), tightened by ``ε``; the realisation error of the
@@ -256,16 +259,16 @@ class BrakingGains:
             measure ``σ`` rises by ``Δt/escalation_time`` on a tick where ``a_nom`` violates a
             row and the progress along it is slower than ``escalation_speed``, and falls by as
             much on every other tick (``σ ∈ [0, 2]``); while ``σ ≥ 1`` the obstacles' push
-            is the roundabout at ``escalation_slide``. 0 (the default): off. Measured with
-            2 s: of the 84 shipped flights (SE(3), LQR and the test suite's PD) 83 arrive
-            (81 with 0: the LQR and the PD round the bench of ``shapes_low_ceiling``), all
-            safe, inflated clearance ≥ +0.045 m; but in the 100-world straight-planner
-            campaign (seed 2026) the SE(3) flights arrive in 96 (98 with 0: in two worlds
-            the vehicle, slowed for seconds at a sphere it would have crept past, is sent
-            the long way round and runs out of time) and the LQR's in 98 (98); all safe.
-            With 0.5 s the bench is rounded too, but in ``forest_c`` all three controllers,
-            slowed at a sphere on the RRT* path for about a second, were turned back and
-            stopped 4.9–5.5 m short; with 1 s the PD was. Off by default for those.
+            is the roundabout at ``escalation_slide``, and from then until ``σ`` is back at 0
+            ``a_nom`` is cut to ``a_b``. 0: off. Measured with 2 s (the default): of the 84
+            shipped flights (SE(3), LQR and the test suite's PD) 83 arrive (81 with 0: the
+            LQR and the PD round the bench of ``shapes_low_ceiling``), all safe, inflated
+            clearance ≥ +0.045 m, no slack tick; in the 100-world straight-planner campaign
+            (seed 2026) the SE(3) and the LQR flights arrive in 98 each, as with 0, all
+            safe. With 0.5 s the bench is rounded too, but in ``forest_c`` all three
+            controllers, slowed at a sphere on the RRT* path for about a second, were turned
+            back and stopped 4.9–5.5 m short (measured with the cut from the first stuck
+            tick); with 1 s the PD was.
         escalation_speed: [m/s] a tick with a violated row counts as stuck when the progress
             along ``a_nom``, ``v·a_nom/‖a_nom‖``, is below this.
         escalation_slide: [m/s] the roundabout's speed along the obstacles once stuck
@@ -301,7 +304,7 @@ class BrakingGains:
     backup_horizon: float = 0.0
     backup_gain: float = 6.0
     backup_brake: float = 6.0
-    escalation_time: float = 0.0
+    escalation_time: float = 2.0
     escalation_speed: float = 0.1
     escalation_slide: float = 1.0
 

@@ -915,6 +915,11 @@ class TcbfFilter(LeafSystem):
             x2 = np.asarray(x2, dtype=float)
         if type(u_nom) is not np.ndarray or u_nom.dtype != float:
             u_nom = np.asarray(u_nom, dtype=float)
+        if memory is not None and np.shape(memory) != (self._memory_size,):
+            raise ValueError(
+                f"TcbfFilter.step: memory must hold the {self._memory_size} numbers of "
+                f"{type(self.formulation).__name__}.memory_size, got shape {np.shape(memory)}"
+            )
         if self._fused is not None and x2.shape == (self.formulation.num_x2,):
             done = self._run_fused(x2, u_nom, a_nom, memory, t)
             if done is not None:
