@@ -53,7 +53,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     camp = sub.add_parser("campaign", help="Monte-Carlo flights over random worlds (Dask)")
     add_campaign_arguments(camp)
-    from tcbf_drake.certify import add_certify_arguments
+    from tcbf_drake.certify.cli import add_certify_arguments
 
     cert = sub.add_parser("certify", help="sampled check of CBF validity (Definition 1)")
     add_certify_arguments(cert)
@@ -81,7 +81,7 @@ def main(argv: list[str] | None = None) -> int:
 
         return run_campaign_command(args)
     if args.command == "certify":
-        from tcbf_drake.certify import run_certify_command
+        from tcbf_drake.certify.cli import run_certify_command
 
         return run_certify_command(args)
     parser.error(f"unknown command {args.command!r}")

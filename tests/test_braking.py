@@ -489,7 +489,8 @@ def test_certify_does_find_violations_of_a_braking_budget_the_set_cannot_give(he
 
 def test_certify_reports_a_floor_row_in_words(head_on):
     """The report of a worst case on a half-space row (no centre) prints without error."""
-    from tcbf_drake.certify import _describe_state, format_report, json_safe
+    from tcbf_drake.certify import format_report, json_safe
+    from tcbf_drake.certify.run import _describe_state
 
     x = hover([2.0, 2.0, 0.4])
     d = json_safe(_describe_state(x, head_on, head_on.vehicle_params(), 1, 1.0))

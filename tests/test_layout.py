@@ -17,7 +17,9 @@ ROOT = Path(tcbf_drake.__file__).resolve().parent
 
 #: The command-line faces over the library: they may import anything, nothing imports them
 #: except another face (``tcbf_drake.cli`` dispatches to the others).
-FACES = frozenset({"tcbf_drake.cli", "tcbf_drake.flight", "tcbf_drake.campaign.cli"})
+FACES = frozenset(
+    {"tcbf_drake.cli", "tcbf_drake.flight", "tcbf_drake.campaign.cli", "tcbf_drake.certify.cli"}
+)
 #: The packages whose ``__init__`` hands a face's names on (``tcbf_drake.campaign`` re-exports
 #: ``campaign.cli``'s two entry points for ``tcbf_drake.cli``).
 FACE_PACKAGES = frozenset({"tcbf_drake.campaign"})
