@@ -342,7 +342,7 @@ def test_the_compiled_tick_equals_the_reference_tick(form, not_escalating, escal
                 [f_prev],
                 RNG.normal(0, 2, 3) * RNG.choice([0.0, 1.0, 10.0]),  # d̂ (10: above the cap)
                 [RNG.choice([0.0, 0.5, 0.999, 1.0, 1.5])],  # σ: the push, then the roundabout
-                [RNG.choice([0.0, 1.0])],  # escalated: the a_nom cut
+                [RNG.choice([0.0, 1.0, -1.0])],  # the roundabout's sense (0: not escalated)
             ]
         )
         u1, t1 = fused.step(x, u_nom, a, None, mem)
@@ -353,7 +353,7 @@ def test_the_compiled_tick_equals_the_reference_tick(form, not_escalating, escal
         taken += code is not None
         rose += t2[-2] > mem[17]
         escaping += mem[17] >= 1.0 and t2[-2] > 0.0
-        flagged += t2[-1] == 1.0 and mem[18] == 0.0
+        flagged += t2[-1] != 0.0 and mem[18] == 0.0
     assert taken > 300
     if escalation:
         assert rose > 20 and escaping > 20 and flagged > 5
@@ -537,8 +537,9 @@ def test_huge_obstacles_are_refused_not_silently_unfiltered(head_on, field):
 def test_the_stuck_measure_rises_only_while_stuck(form):
     """σ (the push's escalation, memory[17]) rises by Δt/escalation_time on a tick where a_nom
     violates a row with a horizontal normal and the progress along a_nom is slow, falls by as
-    much otherwise (also for a violated level row: the floor), and stays in [0, 2]; the flag
-    (memory[18]) is up from the tick σ reaches 1 until σ is back at 0."""
+    much on a tick with progress, and drops below 1 at once on a tick where a_nom meets the
+    rows (also when it violates only a level row: the floor); it stays in [0, 2]. The sense
+    (memory[18]) is 0 below σ = 1, chosen when σ reaches 1, kept while σ falls, 0 again at 0."""
     step = form.period / form.gains.escalation_time
     A = np.array([[-1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])  # a face ahead (+x), the floor
     b = np.array([-1.0, -5.0])  # a_x ≤ 1 toward the face, a_z ≥ −5
@@ -547,20 +548,22 @@ def test_the_stuck_measure_rises_only_while_stuck(form):
     sliding = hover([4.0, 5.0, 1.5], [0.0, -1.0, 0.0])  # along the face: no progress
     creeping = hover([4.0, 5.0, 1.5], [0.3, 0.0, 0.0])  # forward along a_nom: progress
 
-    def sigma(s, met, x, a, flag=0.0):
-        return form.escalation(s, flag, met, x, a)[0]
+    def esc(s, met, x, sense=0.0):
+        return form.escalation(s, sense, met, x, push, A, b)
 
-    assert sigma(0.5, False, at_rest, push) == pytest.approx(0.5 + step)
-    assert sigma(0.5, False, sliding, push) == pytest.approx(0.5 + step)
-    assert sigma(0.5, False, creeping, push) == pytest.approx(0.5 - step)
-    assert sigma(0.5, True, at_rest, push) == pytest.approx(0.5 - step)
-    assert sigma(2.0, False, at_rest, push) == 2.0
-    assert sigma(0.0, True, at_rest, push) == 0.0
-    # the flag: not below σ = 1, up from it, kept while σ falls, down at 0
-    assert form.escalation(0.5, 0.0, False, at_rest, push)[1] == 0.0
-    assert form.escalation(1.0 - step / 2, 0.0, False, at_rest, push)[1] == 1.0
-    assert form.escalation(0.5, 1.0, False, creeping, push) == (pytest.approx(0.5 - step), 1.0)
-    assert form.escalation(step / 2, 1.0, False, creeping, push) == (0.0, 0.0)
+    assert esc(0.5, False, at_rest)[0] == pytest.approx(0.5 + step)
+    assert esc(0.5, False, sliding)[0] == pytest.approx(0.5 + step)
+    assert esc(0.5, False, creeping)[0] == pytest.approx(0.5 - step)
+    assert esc(0.5, True, at_rest)[0] == pytest.approx(0.5 - step)
+    assert esc(1.5, True, at_rest, 1.0) == (pytest.approx(1.0 - step), 1.0)  # below 1 at once
+    assert esc(1.5, False, creeping, 1.0) == (pytest.approx(1.5 - step), 1.0)  # still escaping
+    assert esc(2.0, False, at_rest, 1.0) == (2.0, 1.0)
+    assert esc(0.0, True, at_rest) == (0.0, 0.0)
+    # the sense: none below σ = 1, chosen at 1 (a lone face: either way, +1), kept, gone at 0
+    assert esc(0.5, False, at_rest) == (pytest.approx(0.5 + step), 0.0)
+    assert esc(1.0 - step / 2, False, at_rest)[1] == 1.0
+    assert esc(0.5, False, creeping, -1.0) == (pytest.approx(0.5 - step), -1.0)
+    assert esc(step / 2, False, creeping, -1.0) == (0.0, 0.0)
     down = np.array([0.0, 0.0, -9.0])  # into the floor only: a level row, no circulation
     assert braking._turns(down, A, b) is False and braking._turns(push, A, b) is True
     off = BrakingFormulation(
@@ -569,14 +572,40 @@ def test_the_stuck_measure_rises_only_while_stuck(form):
         period=form.period,
         gains=dataclasses.replace(form.gains, escalation_time=0.0),
     )
-    assert off.escalation(0.5, 1.0, False, at_rest, push) == (0.0, 0.0)
+    assert off.escalation(0.5, 1.0, False, at_rest, push, A, b) == (0.0, 0.0)
+
+
+def test_the_roundabout_turns_the_way_the_rows_let_it(form):
+    """In a wedge between two faces the counter-clockwise roundabout along the one that a_nom
+    violates runs into the other: the sense chosen when the push escalates is the clockwise
+    one, which the rows admit (the way out of campaign world_0074's wedge); along a lone face
+    either sense is admitted and the sense is +1. Checked against the two targets' violations
+    computed here."""
+    v = np.zeros(3)
+    n1 = np.array([-1.0, 0.0, 0.0])  # the face a_nom drives into (+x), outward normal −x
+    n2 = np.array([0.0, 1.0, 0.0])  # a second face on the vehicle's −y side, normal +y
+    A = np.vstack([n1, n2])
+    b = np.array([-0.5, -0.1])  # n·a ≥ b: toward either face at most 0.5 resp. 0.1 m/s²
+    a_nom = np.array([2.0, 0.0, 0.0])  # violates row 0 only
+    ccw = np.cross([0.0, 0.0, 1.0], n1)  # e3 × n1 = (0, −1, 0): into the second face
+    assert ccw @ n2 < 0
+    worse = {}
+    for sense in (1.0, -1.0):
+        tgt = form._roundabout(form._escape_nominal(a_nom), v, A, b, sense)
+        worse[sense] = float(np.clip(b - A @ tgt, 0.0, None).sum())
+    assert worse[-1.0] < worse[1.0]
+    assert form.escalation_sense(a_nom, v, A, b) == -1.0
+    tgt = form._roundabout(form._escape_nominal(a_nom), v, A, b, -1.0)
+    assert tgt @ ccw < 0  # clockwise: along +y, away from the second face
+    assert form.escalation_sense(a_nom, v, A[:1], b[:1]) == 1.0  # a lone face: the tie, +1
 
 
 def test_once_stuck_the_target_is_the_roundabout_not_the_weakened_push(form):
     """At rest at a face with a nominal that pulls into it and back along it (the balance that
     held an LQR at the bench of shapes_low_ceiling): below σ = 1 the push is cancelled by the
-    pull; from σ = 1 the target slides along the face against it. a_nom is cut to a_b only
-    once escalated (the flag), not while σ first rises (a vehicle still creeping past)."""
+    pull; from σ = 1 the target slides along the face against it, in the sense memory[18]
+    holds. a_nom is cut to a_b only once escalated (a sense is set), not while σ first rises
+    (a vehicle still creeping past)."""
     x = hover(form.barrier.centers[0] + [-(form.barrier.radii[0] + 0.05), 0.0, 0.0])
     A, b, _ = form.rows(x, t=0.0)
     d = x[0:3] - form.barrier.centers[0]
@@ -593,6 +622,9 @@ def test_once_stuck_the_target_is_the_roundabout_not_the_weakened_push(form):
     np.testing.assert_array_equal(f.adjust_nominal(x, a_nom, A, b, memory=mem), weak)
     mem[17] = mem[18] = 1.0
     stuck = f.adjust_nominal(x, a_nom, A, b, memory=mem)
+    mem[18] = -1.0
+    clockwise = f.adjust_nominal(x, a_nom, A, b, memory=mem)
+    assert clockwise @ t <= -gains.escalation_slide + 1e-9  # the pull already goes that way
     mem[17] = 0.5  # falling, still escalated: the push on the cut a_nom
     cut = a_nom * (f.barrier.a_brake / np.linalg.norm(a_nom))
     np.testing.assert_allclose(

@@ -28,19 +28,10 @@ CONTROLLERS = {
 }
 
 
-#: Flights that stop safely short of the goal (docs/obstacles.md): a filter deadlock in a
-#: pocket that the straight nominal points into, where a path exists.
-KNOWN_STOPS = {
-    ("shapes_poles", "pd"): "stops in the pocket in front of two poles",
-}
-
-
 def _cases():
     for name in SCENARIOS:
         for controller in sorted(CONTROLLERS):
-            reason = KNOWN_STOPS.get((name, controller))
-            marks = [pytest.mark.xfail(strict=True, reason=reason)] if reason else []
-            yield pytest.param(name, controller, marks=marks, id=f"{name}-{controller}")
+            yield pytest.param(name, controller, id=f"{name}-{controller}")
 
 
 @pytest.mark.parametrize(("name", "controller"), list(_cases()))
@@ -57,25 +48,18 @@ def test_default_filter_is_safe_with_any_controller(name, controller):
     assert m.reached_goal, f"stopped {m.final_goal_error:.2f} m from the goal"
 
 
-@pytest.mark.parametrize(("name", "controller"), sorted(KNOWN_STOPS))
-def test_the_known_stops_are_safe_and_at_rest(name, controller):
-    """The strict xfails above fail only on the goal: the flight is safe, keeps the inflated
-    set, needs no slack, and ends at rest (a stop, not a wander)."""
-    result, _ = fly(load_scenario(name), controller=CONTROLLERS[controller])
-    m = result.metrics
-    assert m.safe and m.qp_failures == 0 and m.slack_ticks == 0
-    assert m.min_clearance_inflated >= -1e-3
-    v_end = result.logs.state[3:6, -1]
-    assert np.linalg.norm(v_end) < 0.05
+#: The flights that the escalation of the deadlock breaking frees (docs/obstacles.md): at the
+#: bench of shapes_low_ceiling the LQR's and the PD's pull back toward their line balances the
+#: push; the PD is held in the pocket in front of two poles of shapes_poles.
+ESCALATED = (("shapes_low_ceiling", "lqr"), ("shapes_low_ceiling", "pd"), ("shapes_poles", "pd"))
 
 
-@pytest.mark.parametrize("controller", ["lqr", "pd"])
-def test_the_escalation_frees_the_stop_at_the_bench(controller):
-    """At the bench of shapes_low_ceiling the LQR's and the PD's pull back toward their line
-    balances the deadlock-breaking push: without the escalation (``escalation_time`` 0) the
-    vehicle stops at rest there, safe; with it (the default, flown and asserted in full above)
-    it escapes by the roundabout (σ reaches 1) and arrives."""
-    s = load_scenario("shapes_low_ceiling")
+@pytest.mark.parametrize(("name", "controller"), ESCALATED, ids=["-".join(c) for c in ESCALATED])
+def test_the_escalation_frees_the_stops(name, controller):
+    """Without the escalation (``escalation_time`` 0) these flights stop at rest short of the
+    goal, safe; with it (the default, flown and asserted in full above) the vehicle escapes by
+    the roundabout (σ reaches 1) and arrives."""
+    s = load_scenario(name)
     assert s.filter.braking.escalation_time == 2.0
     result, _ = fly(s, controller=CONTROLLERS[controller])
     assert result.metrics.reached_goal
@@ -85,6 +69,7 @@ def test_the_escalation_frees_the_stop_at_the_bench(controller):
     result, _ = fly(s, controller=CONTROLLERS[controller])
     m = result.metrics
     assert m.safe and m.qp_failures == 0 and m.slack_ticks == 0
+    assert m.min_clearance_inflated >= -1e-3
     assert not m.reached_goal and np.linalg.norm(result.logs.state[3:6, -1]) < 0.05
 
 

@@ -14,5 +14,8 @@ obstacles:
   - {shape: cylinder, center: [7.5, 5.9, 2.0], radius: 0.12, length: 4.0}
   - {shape: cylinder, center: [3.5, 3.5, 2.0], radius: 0.12, length: 4.0}
   - {shape: cylinder, center: [3.8, 6.4, 2.0], radius: 0.12, length: 4.0}
-duration: 16.0
+# 24 s: a vehicle held in the pocket in front of two poles escapes by the escalated
+# roundabout after 2 s of stall and arrives at about 20 s (16 s, the earlier budget, ends it
+# on its way round).
+duration: 24.0
 planner: {algorithm: straight, v_max: 1.5, a_max: 2.0}

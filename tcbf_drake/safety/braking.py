@@ -91,23 +91,27 @@ face, where the two balance (measured: an LQR and a PD at the bench of ``shapes_
 So the push can **escalate** with a *stuck measure* ``σ ∈ [0, 2]`` kept in the memory: ``σ ← σ
 + Δt/T_e`` on a tick where ``a_nom`` violates a row with a horizontal normal and the progress
 along it is slow, ``v·a_nom/‖a_nom‖ < v_e`` (sliding sideways along a face is not progress;
-creeping forward through a gap is), ``σ ← σ − Δt/T_e`` on every other tick (``T_e, v_e`` =
-``escalation_time``, ``escalation_speed``; measured: holding ``σ`` while the vehicle moved kept
-the roundabout on after the vehicle had rounded the bench, and it slid on into a corner of the
-world's walls). While ``σ ≥ 1`` the obstacles' push is the roundabout of the fleets' pair rows
-(``circulation_push`` with ``slide`` = ``escalation_slide``): the drive into the rows is taken
-out of the target and the speed along the circulation is driven to ``escalation_slide``,
-whatever the nominal's pull. From the tick ``σ`` reaches 1 until it is back at 0 the filter is
-*escalated* (a flag in the memory), and the target starts from ``a_nom`` cut to the braking
-budget ``‖a_nom‖ ≤ a_b`` (measured: without the cut, a nominal held back for seconds sprinted
-round the corner at 3 m/s once the rows let it, the owned attitude loop lagged the flip of
-``a*`` and the vehicle touched the bench; with the cut from the first stuck tick instead, an
-SE(3) vehicle creeping past a sphere at 0.2 m/s was stalled by it, escalated and sent the long
-way round). On by default (``escalation_time`` = 2 s; :class:`BrakingGains` has the
-measurements; 0 turns it off). A local rule: it leaves a face (it slides along it to its end),
-not a pocket or a wedge (two poles in front of the vehicle, ``shapes_poles`` with the PD; two
-spheres in ``world_0021`` and ``world_0074`` of the straight campaign): there the roundabout
-along one obstacle runs into the other and the QP holds the vehicle at rest (docs/obstacles.md).
+creeping forward through a gap is), ``σ ← σ − Δt/T_e`` on a tick with progress, and ``σ ←
+min(σ, 1) − Δt/T_e`` on a tick where ``a_nom`` meets those rows (``T_e, v_e`` =
+``escalation_time``, ``escalation_speed``). While ``σ ≥ 1`` the obstacles' push is the
+roundabout of the fleets' pair rows (``circulation_push`` with ``slide`` =
+``escalation_slide``): the drive into the rows is taken out of the target and the speed along
+the circulation is driven to ``escalation_slide``, whatever the nominal's pull. Its *sense*
+(±1, kept in the memory with ``σ``) is chosen on each tick ``σ`` reaches 1, as the one whose
+target the obstacles' rows admit the better (:meth:`BrakingFormulation.escalation_sense`): in
+a wedge between two obstacles the counter-clockwise roundabout along one runs into the other.
+From that tick until ``σ`` is back at 0 the filter is *escalated*, and the target starts from
+``a_nom`` cut to the braking budget ``‖a_nom‖ ≤ a_b``. Each rule is measured
+(docs/obstacles.md): without the cut, a nominal held back for seconds sprinted round the
+corner at 3 m/s once the rows let it, the owned attitude loop lagged the flip of ``a*`` and the
+vehicle touched the bench; with the cut from the first stuck tick instead, an SE(3) vehicle
+creeping past a sphere at 0.2 m/s was stalled by it, escalated and sent the long way round;
+with ``σ`` held while the vehicle moved, or falling only slowly once ``a_nom`` met the rows,
+the roundabout stayed on after the obstacle had been rounded and drove the vehicle along the
+world's wall; with the counter-clockwise sense always, the vehicle stayed at rest in a
+wedge. On by default (``escalation_time`` = 2 s; :class:`BrakingGains` has the measurements;
+0 turns it off). A local rule: it leaves a face and a wedge, not a pocket (the PD in front of
+two poles of ``shapes_poles``: the roundabout backs it out, the nominal pulls it back in).
 
 What the guarantee is, and what it is not: the rows are a valid CBF condition for Σ1 under the
 bounded input (:mod:`tcbf_drake.core.braking`), tightened by ``ε``; the realisation error of the
@@ -257,18 +261,20 @@ class BrakingGains:
         backup_brake: [m/s²] the saturation of that command (the backup's deceleration).
         escalation_time: [s] the deadlock breaking's escalation (module docstring): the stuck
             measure ``σ`` rises by ``Δt/escalation_time`` on a tick where ``a_nom`` violates a
-            row and the progress along it is slower than ``escalation_speed``, and falls by as
-            much on every other tick (``σ ∈ [0, 2]``); while ``σ ≥ 1`` the obstacles' push
-            is the roundabout at ``escalation_slide``, and from then until ``σ`` is back at 0
-            ``a_nom`` is cut to ``a_b``. 0: off. Measured with 2 s (the default): of the 84
-            shipped flights (SE(3), LQR and the test suite's PD) 83 arrive (81 with 0: the
+            row and the progress along it is slower than ``escalation_speed``, falls by as
+            much on a tick with progress and drops below 1 on a tick where ``a_nom`` meets
+            the rows (``σ ∈ [0, 2]``); while ``σ ≥ 1`` the obstacles' push is the roundabout at
+            ``escalation_slide`` in the sense the rows admit, and from then until ``σ`` is back
+            at 0 ``a_nom`` is cut to ``a_b``. 0: off. Measured with 2 s (the default): of the
+            84 shipped flights (SE(3), LQR and the test suite's PD) 83 arrive (81 with 0: the
             LQR and the PD round the bench of ``shapes_low_ceiling``), all safe, inflated
             clearance ≥ +0.045 m, no slack tick; in the 100-world straight-planner campaign
-            (seed 2026) the SE(3) and the LQR flights arrive in 98 each, as with 0, all
-            safe. With 0.5 s the bench is rounded too, but in ``forest_c`` all three
-            controllers, slowed at a sphere on the RRT* path for about a second, were turned
-            back and stopped 4.9–5.5 m short (measured with the cut from the first stuck
-            tick); with 1 s the PD was.
+            (seed 2026) the SE(3) and the LQR flights arrive in 98 each, as with 0, all safe,
+            and the two wedges where both stop with 0 are escaped (the vehicles arrive given
+            the time: docs/obstacles.md). With 0.5 s the bench is rounded too, but in
+            ``forest_c`` all three controllers, slowed at a sphere on the RRT* path for about
+            a second, were turned back and stopped 4.9–5.5 m short (measured with an earlier
+            rule: the cut from the first stuck tick); with 1 s the PD was.
         escalation_speed: [m/s] a tick with a violated row counts as stuck when the progress
             along ``a_nom``, ``v·a_nom/‖a_nom‖``, is below this.
         escalation_slide: [m/s] the roundabout's speed along the obstacles once stuck
@@ -388,8 +394,8 @@ class BrakingFormulation(FormulationDefaults):
     nominal_input_size = 3
     #: (λ, the QP's target (3), the previous command a* (3), the observer's previous velocity
     #: (3), body axis (3) and realised thrust (1; 0: no previous tick), its estimate d̂ (3),
-    #: the push's escalation σ (1) and whether it has escalated (1: since σ reached 1, until it
-    #: is back at 0))
+    #: the push's escalation σ (1) and its roundabout's sense (1: ±1 from the tick σ reaches 1
+    #: until it is back at 0, else 0))
     memory_size = 19
 
     def __init__(
@@ -523,8 +529,8 @@ class BrakingFormulation(FormulationDefaults):
         """The QP's target on a tick where ``a_nom`` violates a row: the deadlock-breaking push
         on those rows, pulled toward the acceleration realisable now, and moved from the
         previous tick's target by at most ``target_rate · Δt`` (module docstring)."""
-        sigma, escalated = (memory[17], memory[18]) if memory is not None else (0.0, 0.0)
-        target = self._push(x2, a_nom, A, b, float(sigma), bool(escalated))
+        sigma, sense = (memory[17], memory[18]) if memory is not None else (0.0, 0.0)
+        target = self._push(x2, a_nom, A, b, float(sigma), float(sense))
         beta = self.gains.realisable_weight
         if beta and u_nom is not None:
             now = (float(u_nom[0]) / self._m) * x2[[8, 11, 14]]
@@ -540,19 +546,21 @@ class BrakingFormulation(FormulationDefaults):
                 target = prev + step * (self._max_step / n)
         return target
 
-    def _push(self, x2, a_nom, A, b, sigma=0.0, escalated=False):
+    def _push(self, x2, a_nom, A, b, sigma=0.0, sense=0.0):
         gn = self.gains
         kappa = gn.circulation
         if not kappa:
             return a_nom
-        # the obstacles' push, or once stuck (σ ≥ 1) the escape along them
-        if self._esc and escalated:  # an escape's nominal: within the braking budget
-            na = math.sqrt(float(a_nom @ a_nom))
-            if na > self.barrier.a_brake:
-                a_nom = a_nom * (self.barrier.a_brake / na)
+        # the obstacles' push, or once stuck (σ ≥ 1) the escape along them in the sense `sense`
         n = self.barrier.num_rows
-        esc = gn.escalation_slide if self._esc and sigma >= 1.0 else 0.0
-        a = push_on_violated_rows(a_nom, x2[3:6], A[:n], b[:n], 1.0, kappa, esc)
+        if self._esc and sense:  # escalated
+            a_nom = self._escape_nominal(a_nom)
+            if sigma >= 1.0:
+                a = self._roundabout(a_nom, x2[3:6], A[:n], b[:n], sense)
+            else:
+                a = push_on_violated_rows(a_nom, x2[3:6], A[:n], b[:n], 1.0, kappa)
+        else:
+            a = push_on_violated_rows(a_nom, x2[3:6], A[:n], b[:n], 1.0, kappa)
         if self.pairs is None:
             return a
         m = n + self.pairs.count  # the pairs' roundabout (not on the speed limit's row, the last)
@@ -602,33 +610,72 @@ class BrakingFormulation(FormulationDefaults):
             f = float(self._mix[0] @ w2)
         return f if math.isfinite(f) else 0.0  # 0: the observer skips its next tick
 
-    def escalation(self, sigma, escalated, rows_met, x2, a_nom) -> tuple[float, float]:
-        """``(σ, escalated)`` after this tick (module docstring, "Deadlock breaking"). The
-        stuck measure ``σ ∈ [0, 2]`` rises by ``Δt/escalation_time`` on a tick where ``a_nom``
-        violates a row and the vehicle's progress along it, ``v·a_nom/‖a_nom‖``, is below
-        ``escalation_speed``, else falls by as much; ``escalated`` is 1 from the tick ``σ``
-        reaches 1 until it is back at 0, else 0. ``(0, 0)`` with the escalation off."""
+    def _escape_nominal(self, a_nom):
+        """``a_nom`` cut to the braking budget ``‖a_nom‖ ≤ a_b`` (an escalated tick's)."""
+        na = math.sqrt(float(a_nom @ a_nom))
+        return a_nom * (self.barrier.a_brake / na) if na > self.barrier.a_brake else a_nom
+
+    def _roundabout(self, a_nom, v, A, b, sense):
+        """The escalated push: the roundabout on the rows ``A a ≥ b`` that ``a_nom`` violates
+        at ``escalation_slide`` in the sense ``sense`` (±1)."""
+        gn = self.gains
+        return push_on_violated_rows(
+            a_nom, v, A, b, 1.0, gn.circulation, gn.escalation_slide, 0.0, sense
+        )
+
+    def escalation_sense(self, a_nom, v, A, b) -> float:
+        """The roundabout's sense when the push escalates (module docstring, "Deadlock
+        breaking"): +1 (counter-clockwise seen from above) or −1, the one whose target (the
+        roundabout on ``a_nom`` cut to ``a_b``) violates the obstacles' rows ``A a ≥ b`` the
+        less, summed over the rows as distances ``(b_i − A_i a)/‖A_i‖``; +1 on a tie (to a
+        relative 1e-9, so that rounding does not pick the sense). In a
+        wedge between two obstacles the counter-clockwise roundabout of one may run into the
+        other: the sense that the rows admit is the way out."""
+        wp = self._escape_nominal(np.asarray(a_nom, dtype=float))
+        norms = np.sqrt(np.einsum("ij,ij->i", A, A))
+        worse = []
+        for sense in (1.0, -1.0):
+            r = b - A @ self._roundabout(wp, v, A, b, sense)
+            keep = (r > 0.0) & (norms > 0.0)
+            worse.append(float(np.sum(r[keep] / norms[keep])))
+        return -1.0 if worse[1] < worse[0] - 1e-9 * (1.0 + worse[0]) else 1.0
+
+    def escalation(self, sigma, sense, rows_met, x2, a_nom, A, b) -> tuple[float, float]:
+        """``(σ, sense)`` after this tick (module docstring, "Deadlock breaking"). The stuck
+        measure ``σ ∈ [0, 2]`` rises by ``Δt/escalation_time`` on a tick where ``a_nom``
+        violates an obstacle's row (``rows_met`` false) and the vehicle's progress along it,
+        ``v·a_nom/‖a_nom‖``, is below ``escalation_speed``, and falls by as much on a slow-free
+        tick; on a tick where ``a_nom`` meets the rows it drops below 1 too (no roundabout
+        once the nominal is compatible again). ``sense`` (±1; 0: not escalated) is chosen
+        (:meth:`escalation_sense` on the obstacles' rows ``A a ≥ b``) on each tick ``σ`` reaches
+        1 and kept until ``σ`` is back at 0. ``(0, 0)`` with the escalation off."""
         if not self._esc:
             return 0.0, 0.0
-        up = False
-        if not rows_met:
+        prev = sigma
+        if rows_met:
+            sigma = max(0.0, min(sigma, 1.0) - self._esc)
+        else:
             na = math.sqrt(float(a_nom @ a_nom))
             v = x2[3:6]
             progress = float(v @ a_nom) / na if na > 0.0 else math.sqrt(float(v @ v))
-            up = progress < self.gains.escalation_speed
-        sigma = min(2.0, sigma + self._esc) if up else max(0.0, sigma - self._esc)
+            if progress < self.gains.escalation_speed:
+                sigma = min(2.0, sigma + self._esc)
+            else:
+                sigma = max(0.0, sigma - self._esc)
         if sigma <= 0.0:
             return 0.0, 0.0
-        return sigma, 1.0 if sigma >= 1.0 or escalated else 0.0
+        if sigma >= 1.0 and (not sense or prev < 1.0):
+            sense = self.escalation_sense(a_nom, x2[3:6], A, b)
+        return sigma, float(sense)
 
-    def _memory(self, lam, target, a, x2, u, d, sigma, escalated):
+    def _memory(self, lam, target, a, x2, u, d, sigma, sense):
         """The 19 numbers a tick leaves to the next: ``[λ, target (3), a_ff (3: the low-passed
         command of the feed-forward), v (3), b̂3 (3: R e3), f_real (1: the thrust the mixer
         realises for u, 0 = none), d̂ (3: the disturbance estimate), σ (1: the push's
-        escalation), escalated (1: 1 from σ = 1 until σ = 0, else 0)]``."""
+        escalation), the roundabout's sense (1: ±1 from σ = 1 until σ = 0, else 0)]``."""
         return np.concatenate(
             [[lam], target, a, x2[3:6], x2[[8, 11, 14]], [self.realised_thrust(u)], d,
-             [sigma, escalated]]
+             [sigma, sense]]
         )  # fmt: skip
 
     def realise(self, x2, u_nom, a_nom, a):
@@ -791,12 +838,14 @@ class BrakingFormulation(FormulationDefaults):
         """
         lam = float(memory[0])
         n = self.barrier.num_rows  # the obstacles' rows (not a fleet's pair rows)
-        sigma, escalated = self.escalation(
+        sigma, sense = self.escalation(
             float(memory[17]),
             float(memory[18]),
             rows_met or not _turns(a_nom, A[:n], b[:n]),
             x2,
             a_nom,
+            A[:n],
+            b[:n],
         )
         a = np.asarray(a, dtype=float)
         dh = self.observe(x2, memory)
@@ -815,9 +864,9 @@ class BrakingFormulation(FormulationDefaults):
         if not engaged and lam <= 0.0:
             ub = self.backup_guard(x2, u_nom, dc)
             if ub is None:
-                mem = self._memory(0.0, a_nom, a, x2, u_nom, dh, sigma, escalated)
+                mem = self._memory(0.0, a_nom, a, x2, u_nom, dh, sigma, sense)
                 return u_nom.copy(), self.error_of(x2, u_nom, a, dc), mem, True
-            mem = self._memory(1.0, tgt, a, x2, ub, dh, sigma, escalated)
+            mem = self._memory(1.0, tgt, a, x2, ub, dh, sigma, sense)
             return ub, self.error_of(x2, ub, a, dc), mem, False
         a_prev = np.asarray(memory[4:7], dtype=float) if lam > 0.0 else None
         lam = min(1.0, lam + self._rise) if engaged else max(0.0, lam - self._fall)
@@ -838,7 +887,7 @@ class BrakingFormulation(FormulationDefaults):
         ub = self.backup_guard(x2, u, dc)
         if ub is not None:
             u, lam = ub, 1.0
-        mem = self._memory(lam, tgt, a_ff, x2, u, dh, sigma, escalated)
+        mem = self._memory(lam, tgt, a_ff, x2, u, dh, sigma, sense)
         return u, self.error_of(x2, u, a, dc), mem, False
 
     def backup_guard(self, x2, u, dc):

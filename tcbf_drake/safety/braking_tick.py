@@ -295,10 +295,10 @@ def pair_rows(x2, fidx, sep, a_p, k, eps, sigma, tr, limit, a_b, k_b, eps_b, sta
 
 
 @_jit
-def pair_push(a_nom, v, A, b, k_b1, kappa, slide, release, out):
+def pair_push(a_nom, v, A, b, k_b1, kappa, slide, release, turn, out):
     """``out = a_nom +`` :func:`~tcbf_drake.safety.formulations.circulation_push` with
-    ``slide`` and ``release`` (the roundabout on a fleet's pair rows, and the escalation's on
-    the obstacles') over the rows ``a_nom``
+    ``slide``, ``release`` and ``turn`` (the roundabout on a fleet's pair rows, and the
+    escalation's on the obstacles') over the rows ``a_nom``
     violates (:func:`~tcbf_drake.safety.formulations.push_on_violated_rows`)."""
     out[0], out[1], out[2] = a_nom[0], a_nom[1], a_nom[2]
     if kappa == 0.0:
@@ -339,13 +339,36 @@ def pair_push(a_nom, v, A, b, k_b1, kappa, slide, release, out):
                 p1 += k_b1 * kk * h1
     tn = math.hypot(t0, t1)
     if tn > 0.0:
-        t0, t1 = t0 / tn, t1 / tn
+        t0, t1 = turn * t0 / tn, turn * t1 / tn
         kk = k_b1 * slide - (dr0 * t0 + dr1 * t1)
         if kk > 0.0:
             p0 += kk * t0
             p1 += kk * t1
     out[0], out[1], out[2] = a_nom[0] + p0, a_nom[1] + p1, a_nom[2] + p2
     return out
+
+
+@_jit
+def escalation_sense(a_nom, v, A, b, kappa, slide, a_b):
+    """The escalated roundabout's sense (:meth:`tcbf_drake.safety.braking.BrakingFormulation.
+    escalation`): +1 (counter-clockwise) or −1, the one whose target (the roundabout on
+    ``a_nom`` cut to ``a_b``) violates the rows ``A a ≥ b`` the less (summed distances); +1 on
+    a tie (to a relative 1e-9)."""
+    wp = a_nom.copy()
+    na = math.sqrt(a_nom[0] * a_nom[0] + a_nom[1] * a_nom[1] + a_nom[2] * a_nom[2])
+    if na > a_b:
+        for j in range(3):
+            wp[j] = a_nom[j] * (a_b / na)
+    out = np.empty(3)
+    worse = np.zeros(2)
+    for k in range(2):
+        pair_push(wp, v, A, b, 1.0, kappa, slide, 0.0, 1.0 - 2.0 * k, out)
+        for i in range(A.shape[0]):
+            r = b[i] - (A[i, 0] * out[0] + A[i, 1] * out[1] + A[i, 2] * out[2])
+            nrm = math.sqrt(A[i, 0] * A[i, 0] + A[i, 1] * A[i, 1] + A[i, 2] * A[i, 2])
+            if r > 0.0 and nrm > 0.0:
+                worse[k] += r / nrm
+    return -1.0 if worse[1] < worse[0] - 1e-9 * (1.0 + worse[0]) else 1.0
 
 
 @_jit
@@ -455,8 +478,8 @@ def braking_tick(
         tgt[:] = wn
     else:  # adjust_nominal: push, the pull toward a_now, the rate limit
         if kappa != 0.0:
-            # an escape's nominal (escalated, mem[18] = 1): within the braking budget; once
-            # stuck (σ ≥ 1) the obstacles' roundabout, else their push
+            # an escape's nominal (escalated, mem[18] = ±1): within the braking budget; once
+            # stuck (σ ≥ 1) the obstacles' roundabout in the sense mem[18], else their push
             # (BrakingFormulation._push)
             wp = wn.copy()
             if e_step > 0.0 and mem[18] != 0.0:
@@ -464,14 +487,15 @@ def braking_tick(
                 if na > a_b:
                     for j in range(3):
                         wp[j] = wn[j] * (a_b / na)
-            if e_step > 0.0 and mem[17] >= 1.0:
-                pair_push(wp, x2[3:6], A[:n_obs], b[:n_obs], 1.0, kappa, e_slide, 0.0, tgt)
+            if e_step > 0.0 and mem[17] >= 1.0 and mem[18] != 0.0:
+                pair_push(wp, x2[3:6], A[:n_obs], b[:n_obs], 1.0, kappa, e_slide, 0.0, mem[18],
+                          tgt)  # fmt: skip
             else:
                 acceleration_push(wp, x2[3:6], A[:n_obs], b[:n_obs], 1.0, kappa, tgt)
             if fidx >= 0:  # then the pairs' roundabout
                 tp = np.empty(3)
                 pair_push(wp, x2[3:6], A[n_obs : n_obs + n_pair], b[n_obs : n_obs + n_pair],
-                          1.0, kappa, slide, release, tp)  # fmt: skip
+                          1.0, kappa, slide, release, 1.0, tp)  # fmt: skip
                 for j in range(3):
                     tgt[j] = (tgt[j] + tp[j]) - wp[j]
         else:
@@ -504,8 +528,8 @@ def braking_tick(
                     if math.hypot(A[i, 0], A[i, 1]) > 1e-9 * abs(A[i, 2]):
                         turns = True
                         break
-        if not turns:
-            sig = max(0.0, mem[17] - e_step)
+        if not turns:  # the nominal meets the rows: no roundabout (σ < 1), and σ falls
+            sig = max(0.0, min(mem[17], 1.0) - e_step)
         else:
             na = math.sqrt(wn[0] * wn[0] + wn[1] * wn[1] + wn[2] * wn[2])
             if na > 0.0:
@@ -516,8 +540,11 @@ def braking_tick(
                 sig = min(2.0, mem[17] + e_step)
             else:
                 sig = max(0.0, mem[17] - e_step)
-        if sig > 0.0 and (sig >= 1.0 or mem[18] != 0.0):  # escalated: from σ = 1 to σ = 0
-            escd = 1.0
+        if sig > 0.0:  # escalated from σ = 1 to σ = 0, the roundabout's sense chosen at σ = 1
+            escd = mem[18]
+            if sig >= 1.0 and (escd == 0.0 or mem[17] < 1.0):
+                escd = escalation_sense(wn, x2[3:6], A[: min(N, n_obs)], b[: min(N, n_obs)],
+                                        kappa, e_slide, a_b)  # fmt: skip
     lam = mem[0]
     engaged = not feasible
     if not engaged:

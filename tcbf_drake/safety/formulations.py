@@ -207,7 +207,7 @@ class ThrustVectorSet:
         return G, h - gravity * G[:, 2], pts[hull.vertices] - gravity * e3
 
 
-def circulation_push(a_nom, v, k_b1, kappa, normals, corrections, slide=0.0, release=0.0):
+def circulation_push(a_nom, v, k_b1, kappa, normals, corrections, slide=0.0, release=0.0, turn=1.0):
     """The deadlock-breaking push (:class:`AccelerationFormulation`): for each obstacle row
     with outward unit normal ``n_i`` and correction ``c_i > 0`` [m/s²] that ``a_nom`` needs,
     ``κ c_i max(0, 1 − ‖τ_i‖/(κ c_i)) (e3 × n_i)`` with the tangential drive
@@ -233,7 +233,11 @@ def circulation_push(a_nom, v, k_b1, kappa, normals, corrections, slide=0.0, rel
     Measured (16 vehicles swapping across a circle): without it they stopped in a ring 0.69 m
     apart and none arrived; with 0.3 m/s the ring widened to 0.70 m and still stood; with
     0.6 m/s every vehicle arrived (with spheres near the crossing it also flew more SE(3)
-    vehicles into them: ``BrakingGains.pair_release_speed``)."""
+    vehicles into them: ``BrakingGains.pair_release_speed``).
+
+    ``turn`` (with ``slide``) is the roundabout's sense: +1 along ``t̄`` (counter-clockwise seen
+    from above), −1 against it (the braking filter's escalation picks it:
+    :meth:`~tcbf_drake.safety.braking.BrakingFormulation.escalation_sense`)."""
     push = np.zeros(3)
     if not kappa:
         return push
@@ -259,7 +263,7 @@ def circulation_push(a_nom, v, k_b1, kappa, normals, corrections, slide=0.0, rel
                     push[1] += k_b1 * k * h1
         tn = math.hypot(t0, t1)
         if tn > 0.0:
-            t0, t1 = t0 / tn, t1 / tn
+            t0, t1 = turn * t0 / tn, turn * t1 / tn
             k = k_b1 * slide - (drive[0] * t0 + drive[1] * t1)
             if k > 0.0:
                 push[0] += k * t0
@@ -274,10 +278,9 @@ def circulation_push(a_nom, v, k_b1, kappa, normals, corrections, slide=0.0, rel
     return push
 
 
-def push_on_violated_rows(a_nom, v, A, b, k_b1, kappa, slide=0.0, release=0.0):
-    """``a_nom`` plus :func:`circulation_push` (with ``slide``, ``release``) over the rows
-    ``A a ≥ b`` that
-    ``a_nom`` violates, with their unit normals ``A_i/‖A_i‖`` and corrections
+def push_on_violated_rows(a_nom, v, A, b, k_b1, kappa, slide=0.0, release=0.0, turn=1.0):
+    """``a_nom`` plus :func:`circulation_push` (with ``slide``, ``release``, ``turn``) over the
+    rows ``A a ≥ b`` that ``a_nom`` violates, with their unit normals ``A_i/‖A_i‖`` and corrections
     ``(b_i − A_i a_nom)/‖A_i‖`` (rows with ``A_i = 0`` are skipped)."""
     bad = np.flatnonzero(A @ a_nom < b)
     norms = np.sqrt(np.einsum("ij,ij->i", A[bad], A[bad]))
@@ -287,7 +290,9 @@ def push_on_violated_rows(a_nom, v, A, b, k_b1, kappa, slide=0.0, release=0.0):
         return a_nom
     normals = A[bad] / norms[:, None]
     corrections = (b[bad] - A[bad] @ a_nom) / norms
-    return a_nom + circulation_push(a_nom, v, k_b1, kappa, normals, corrections, slide, release)
+    return a_nom + circulation_push(
+        a_nom, v, k_b1, kappa, normals, corrections, slide, release, turn
+    )
 
 
 def _e_R(cols, w, cp, sp):
