@@ -28,7 +28,7 @@ from pathlib import Path
 import numpy as np
 
 from tcbf_drake.builder import CONTROLLERS, plan_nominal
-from tcbf_drake.messages import MESSAGE_LIMIT
+from tcbf_drake.messages import MESSAGE_LIMIT, cut
 from tcbf_drake.metrics import (
     GOAL_TOLERANCE,
     INTERVENTION_EPS,
@@ -45,7 +45,6 @@ from tcbf_drake.safety.registry import formulation_names
 from tcbf_drake.scenario import (
     MAX_DURATION_S,
     ScenarioError,
-    cut,
     default_scenario_path,
     load_scenario,
     set_param,

@@ -467,7 +467,7 @@ def test_cli_out_that_is_a_file_or_unwritable_is_exit_2_before_flying(tmp_path, 
 
 
 def test_long_value_is_cut_in_messages():
-    from tcbf_drake.scenario import show
+    from tcbf_drake.messages import show
 
     assert show("x" * 10) == repr("x" * 10)
     cut = show("x" * 10_000)

@@ -13,13 +13,11 @@ from tcbf_drake.campaign import execution
 from tcbf_drake.campaign.execution import CONTROLLER_PARAM, CampaignError, parse_params
 from tcbf_drake.campaign.report import summarize
 from tcbf_drake.campaign.worlds import random_world
-from tcbf_drake.messages import MESSAGE_LIMIT
+from tcbf_drake.messages import MESSAGE_LIMIT, cut, show
 from tcbf_drake.scenario import (
     MAX_DURATION_S,
     ScenarioError,
-    cut,
     set_param,
-    show,
     validate_scenario,
 )
 
