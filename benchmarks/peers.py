@@ -217,9 +217,9 @@ def bench_filter_problems(repeats: int, quick: bool) -> dict:
         agree = 0
         for w, A, b, G, h in qps:
             ref = _daqp_solve(w, A, b, G, h)
-            ours = filt._one_row(w, A, b, b) if filt.config.fast_paths else None
+            ours = filt._qp.one_row(w, A, b, b) if filt.config.fast_paths else None
             if ours is None:
-                ours, _ = filt._stage_hard(w, A, filt._pruned(A, b), b)
+                ours, _ = filt._qp.hard_stage(w, A, filt._qp.pruned(A, b), b)
             agree += ref is not None and ours is not None and np.max(np.abs(ref - ours)) <= 1e-6
         tick, solve = [], []
         for _ in range(repeats):  # interleaved: our tick, daqp on the same QP

@@ -310,7 +310,7 @@ def sphere_b2(x2, c, rho2, k1, phi0, out):
     return out
 
 
-# -- the filter's one-half-space fast path (reference: TcbfFilter._one_row) ----------------------
+# -- the filter's one-half-space fast path (reference: QpStages.one_row) ----------------------
 @_jit
 def one_row(w, A, lb, b, G, h, tol, out):
     """The projection of ``w`` onto the row it violates most (by distance) among those ``lb``
@@ -519,7 +519,7 @@ def _warm_up() -> None:
 
 
 # -- the exact hard stage (reference: tcbf_drake.safety.ldp with SciPy's NNLS, and
-#    TcbfFilter._pruned / _stage_hard) ------------------------------------------------------------
+#    QpStages.pruned / hard_stage) ------------------------------------------------------------
 @_jit
 def nnls(A, b, maxiter, x):
     """Lawson–Hanson active-set NNLS (Lawson & Hanson 1974, ch. 23, as SciPy's ``nnls``):

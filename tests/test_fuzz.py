@@ -70,13 +70,11 @@ def test_non_finite_qp_data_never_reaches_drake(filters):
     not an exception). Now the QP refuses non-finite data and the cut is not added."""
     filt = filters["backstep"]
     A = np.full((filt.N, 4), np.nan)
-    assert filt._hard.solve(filt._solver, filt._opts, np.zeros(4), A, np.zeros(filt.N)) == (
-        None,
-        None,
-    )
-    assert filt._hard.solve(
-        filt._solver,
-        filt._opts,
+    qp = filt._qp
+    assert qp.hard.solve(qp.solver, qp.opts, np.zeros(4), A, np.zeros(filt.N)) == (None, None)
+    assert qp.hard.solve(
+        qp.solver,
+        qp.opts,
         np.array([1e308, 0, 0, 0]),
         np.zeros((filt.N, 4)),
         np.zeros(filt.N),
@@ -86,7 +84,7 @@ def test_non_finite_qp_data_never_reaches_drake(filters):
         return np.full(filt.N, -1.0), np.full((filt.N, 4), np.nan)
 
     A0, b0 = np.zeros((filt.N, 4)), np.zeros(filt.N)
-    A1, b1, added = filt._add_cuts(nan_cut, np.zeros(4), A0, b0)
+    A1, b1, added = filt._qp.add_cuts(nan_cut, np.zeros(4), A0, b0)
     assert not added and A1 is A0 and b1 is b0
 
 

@@ -26,7 +26,7 @@ from scipy.optimize import linprog, minimize, minimize_scalar, nnls
 from tcbf_drake.builder import make_transfer
 from tcbf_drake.core.instances import paper_instance, unicycle_instance
 from tcbf_drake.quadrotor.state import QuadrotorState
-from tcbf_drake.safety import filter as filter_module
+from tcbf_drake.safety import qp as qp_module
 from tcbf_drake.safety.filter import (
     STATUS_FALLBACK,
     STATUS_HARD,
@@ -38,7 +38,7 @@ from tcbf_drake.safety.filter import (
 from tcbf_drake.scenario import load_scenario
 
 # the two solvers of the spec, plus any other the package registers (e.g. "active_set")
-SOLVERS = sorted(set(filter_module.SOLVERS) | {"clarabel", "osqp"})
+SOLVERS = sorted(set(qp_module.SOLVERS) | {"clarabel", "osqp"})
 TOL = 1e-6
 OUTPUT_NAMES = (
     "u_safe",
@@ -589,7 +589,7 @@ def test_recorded_infeasible_state_uses_slack_not_fallback(solver):
     the filter must report status 1 with that σ — not fall back to the unfiltered u_nom.
 
     With ``solver="active_set"`` the LDP solution of the slack stage comes back with a
-    relaxed-row residual of 1.19e-6 > residual_tol and, because ``_stage_slack`` returns an
+    relaxed-row residual of 1.19e-6 > residual_tol and, because ``QpStages.slack_stage`` returns an
     "ok" LDP result without trying the MathematicalProgram, the tick falls through to stage
     2 (u_safe = u_nom, rows ignored); this happened in the forest_c flight, which then
     collided."""

@@ -337,19 +337,19 @@ def test_one_half_space_fast_path_equals_the_full_solve(own_intervening_ticks, f
     params = s.vehicle_params()
     tr = make_transfer(s, params)
     fast = TcbfFilter(make_formulation(s, params, tr), config=s.filter.config())
-    fast._fused = None  # this test is about _one_row inside the general path (the compiled
+    fast._fused = None  # this test is about the one-row path inside the general path (the compiled
     # whole tick is compared with the general path below)
     ref_cfg = dataclasses.replace(s.filter.config(), fast_paths=False)
     ref = TcbfFilter(make_formulation(s, params, tr), config=ref_cfg)
     taken = [0]
-    one_row = fast._one_row
+    one_row = fast._qp.one_row
 
     def counting(*args):
         u = one_row(*args)
         taken[0] += u is not None
         return u
 
-    fast._one_row = counting
+    fast._qp.one_row = counting
     u_prev = None
     for x, u in zip(X, U, strict=True):
         a, b = fast.filter(x, u, None, u_prev), ref.filter(x, u, None, u_prev)
@@ -481,7 +481,7 @@ def test_one_row_kernel_equals_numpy_form():
         w[0] += params.mass * params.gravity
         b = A @ w - rng.uniform(0.0, 0.5, 6)
         b[rng.integers(6)] += rng.uniform(0.05, 1.0)
-        u, u_ref = filt._one_row(w, A, b, b), filt._one_row_python(w, A, b, b)
+        u, u_ref = filt._qp.one_row(w, A, b, b), filt._qp.one_row_python(w, A, b, b)
         assert (u is None) == (u_ref is None)
         if u is not None:
             accepted += 1

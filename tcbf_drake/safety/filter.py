@@ -1,6 +1,8 @@
 """``TcbfFilter``: the tCBF-QP safety filter of Algorithm 1 as a discrete LeafSystem.
 
-Every control tick (default 500 Hz, zero-order hold) it solves
+This module owns the LeafSystem: its ports, the rows of each tick, the pass-through, the
+compiled whole tick and the outputs; the QP's programs and stages live in
+:mod:`tcbf_drake.safety.qp`. Every control tick (default 500 Hz, zero-order hold) it solves
 
     u_safe = argmin_u ‖u − u_nom‖²   s.t.   A(x2) u ≥ b(x2)   (one row per obstacle, eq. 19)
                                             G u ≤ h           (input polytope, e.g. rotor limits)
@@ -60,29 +62,22 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from pydrake.solvers import ClarabelSolver, MathematicalProgram, OsqpSolver, SolverOptions
 from pydrake.systems.framework import LeafSystem
 
 from tcbf_drake import kernels
 from tcbf_drake.core.transfer import TransferredBarrier
 from tcbf_drake.drake_compat import Shared, shared_value
 from tcbf_drake.quadrotor.plant import ROTOR_FLOOR_FRACTION, rotor_polytope  # noqa: F401
-from tcbf_drake.safety import ldp
 from tcbf_drake.safety.braking_tick import braking_tick
 from tcbf_drake.safety.formulations import PaperFormulation
 from tcbf_drake.safety.protocol import check_formulation
+from tcbf_drake.safety.qp import MAX_CUT_ROUNDS, QpStages
 
 STATUS_HARD, STATUS_SLACK, STATUS_FALLBACK = 0, 1, 2
-#: Rounds of tangent cuts for formulations with a ``rows_and_correction`` (see formulations).
-#: Kelley's cuts converge linearly (the violation of ``g`` about halves per round); after the
-#: last round the solution is kept with the violation left (measured ≤ 1e-3 in the units of
-#: ``ḃ``, m²/s² for the backstep rows, on states near the boundary; tests/test_safety_backstep).
-MAX_CUT_ROUNDS = 24
 #: A nominal decision farther outside the input set's bounding box than this many box widths is
 #: absurd (e.g. a 1e6 N thrust from a broken nominal controller): the filter aims the QP at the
 #: box-clipped nominal instead, returns the safe solution, and reports the tick as a fallback.
 ABSURD_FACTOR = 1e3
-SOLVERS = {"active_set": ClarabelSolver, "clarabel": ClarabelSolver, "osqp": OsqpSolver}
 
 
 @dataclass
@@ -99,8 +94,8 @@ class FilterConfig:
         slack_penalty: ρ of stage 1.
         prune_rows: relax rows that cannot be active over the input polytope.
         fast_paths: try the exact one-half-space projection before the full solve of the
-            hard stage (see :meth:`TcbfFilter._one_row`); ``False`` always runs the full
-            solve (the reference path the equivalence tests compare against).
+            hard stage (:meth:`tcbf_drake.safety.qp.QpStages.one_row`); ``False`` always runs
+            the full solve (the reference path the equivalence tests compare against).
     """
 
     rate: float = 500.0
@@ -109,31 +104,6 @@ class FilterConfig:
     slack_penalty: float = 1e6
     prune_rows: bool = True
     fast_paths: bool = True
-
-
-def _solver_and_options(name: str):
-    if name not in SOLVERS:
-        raise ValueError(f"TcbfFilter: unknown solver {name!r}; valid names are {sorted(SOLVERS)}")
-    solver = SOLVERS[name]()
-    if not solver.available() or not solver.enabled():
-        raise RuntimeError(f"TcbfFilter: solver {name!r} is not available in this Drake build")
-    opts = SolverOptions()
-    sid = solver.solver_id()
-    if name in ("clarabel", "active_set"):
-        for key in ("tol_gap_abs", "tol_gap_rel", "tol_feas", "tol_ktratio"):
-            opts.SetOption(sid, key, 1e-10)
-    else:
-        for key, val in (
-            ("eps_abs", 1e-10),
-            ("eps_rel", 1e-10),
-            ("eps_prim_inf", 1e-10),
-            ("eps_dual_inf", 1e-10),
-        ):
-            opts.SetOption(sid, key, val)
-        opts.SetOption(sid, "polishing", 1)
-        opts.SetOption(sid, "verbose", 0)
-        opts.SetOption(sid, "max_iter", 20000)
-    return solver, opts
 
 
 def _finite_norm(v) -> float:
@@ -157,60 +127,6 @@ class FilterWorld:
 
     def __init__(self, formulation, fused):
         self.formulation, self.fused = formulation, fused
-
-
-class _Qp:
-    """One QP ``min ‖u − u_nom‖² (+ ρσ²)`` with rows ``A u (+ σ) ≥ b`` and ``G u ≤ h``.
-
-    The slack enters scaled, ``σ̃ = √ρ σ``: cost ``‖u − u_nom‖² + σ̃²`` (identity Hessian) and
-    rows ``A u + σ̃/√ρ ≥ b`` — the same problem, but well conditioned for the solvers'
-    relative tolerances (with ρ = 1e6 unscaled, OSQP stalls and Clarabel's moments drift).
-    """
-
-    def __init__(self, m, N, G, h, slack_penalty=None):
-        self.prog = MathematicalProgram()
-        self.u = self.prog.NewContinuousVariables(m, "u")
-        self.with_slack = slack_penalty is not None
-        vars_ = self.u
-        if self.with_slack:
-            self.w = 1.0 / np.sqrt(slack_penalty)
-            self.sigma = self.prog.NewContinuousVariables(1, "sigma_scaled")
-            vars_ = np.concatenate([self.u, self.sigma])
-            self.prog.AddBoundingBoxConstraint(0.0, np.inf, self.sigma)
-            self.prog.AddQuadraticCost(np.array([[2.0]]), [0.0], self.sigma, is_convex=True)
-        self.cost = self.prog.AddQuadraticCost(2.0 * np.eye(m), np.zeros(m), self.u, is_convex=True)
-        self.n = vars_.size
-        self.rows = self.prog.AddLinearConstraint(
-            np.zeros((N, self.n)), np.full(N, -np.inf), np.full(N, np.inf), vars_
-        )
-        if G is not None:
-            self.prog.AddLinearConstraint(G, np.full(len(h), -np.inf), h, self.u)
-        self._A = np.zeros((N, self.n))
-        if self.with_slack:
-            self._A[:, -1] = self.w
-
-    def solve(self, solver, opts, u_nom, A, lb):
-        # Drake aborts the process (not an exception) on non-finite coefficients: refuse them
-        if not (np.all(np.isfinite(u_nom)) and np.all(np.isfinite(A)) and np.all(lb < np.inf)):
-            return None, None
-        if not np.all(np.isfinite(2.0 * u_nom)):  # would overflow in the cost's linear term
-            return None, None
-        self.cost.evaluator().UpdateCoefficients(2.0 * np.eye(len(u_nom)), -2.0 * u_nom)
-        if len(lb) < self._A.shape[0]:  # fewer rows than the capacity: pad with inactive rows
-            pad = self._A.shape[0] - len(lb)
-            A = np.vstack([A, np.zeros((pad, A.shape[1]))])
-            lb = np.concatenate([lb, np.full(pad, -np.inf)])
-        self._A[:, : A.shape[1]] = A
-        self.rows.evaluator().UpdateCoefficients(self._A, lb, np.full(len(lb), np.inf))
-        try:
-            result = solver.Solve(self.prog, None, opts)
-        except RuntimeError:  # a solver error is a failed stage, never a crash
-            return None, None
-        if not result.is_success():
-            return None, None
-        u = result.GetSolution(self.u)
-        sigma = self.w * float(result.GetSolution(self.sigma)[0]) if self.with_slack else 0.0
-        return u, sigma
 
 
 class TcbfFilter(LeafSystem):
@@ -329,26 +245,18 @@ class TcbfFilter(LeafSystem):
                 raise ValueError("TcbfFilter: the input polytope G u <= h has a zero row")
             self.G = G / scale[:, None]
             self.h = np.asarray(h, dtype=float).reshape(-1) / scale
-            self._negG, self._negh = -self.G, -self.h
-        self._no_G, self._no_h = np.zeros((0, m)), np.zeros(0)  # the kernels' "no input set"
-        self._vertices = None if vertices is None else np.asarray(vertices, float).reshape(-1, m)
+        vertices = None if vertices is None else np.asarray(vertices, float).reshape(-1, m)
         self._box = None  # the input set's bounding box, for absurd nominal inputs
-        if self._vertices is not None and len(self._vertices):
-            lo, hi = self._vertices.min(axis=0), self._vertices.max(axis=0)
+        if vertices is not None and len(vertices):
+            lo, hi = vertices.min(axis=0), vertices.max(axis=0)
             self._box = (lo, hi, ABSURD_FACTOR * np.maximum(hi - lo, 1e-12))
             # |w − center| > half width + reach  ⇔  w < lo − reach or w > hi + reach
             self._box_reach = (((lo + hi) / 2).tolist(), ((hi - lo) / 2 + self._box[2]).tolist())
-        self._solver, self._opts = _solver_and_options(self.config.solver)
-        self._active_set = self.config.solver == "active_set"
         self._with_correction = form.rows_and_correction is not None
         # formulations whose rows depend on time (moving obstacles) get it as ``rows(x2, t=t)``
         self._timed = bool(form.time_varying)
-        # rows of the QP: the N barrier rows, and up to N tangent cuts per round
-        self._row_capacity = N * (1 + MAX_CUT_ROUNDS) if self._with_correction else N
-        self._hard = _Qp(m, self._row_capacity, self.G, self.h)
-        self._soft = _Qp(
-            m, self._row_capacity, self.G, self.h, slack_penalty=self.config.slack_penalty
-        )
+        # the QP: the input polytope, the programs and the stages (tcbf_drake.safety.qp)
+        self._qp = QpStages(m, N, self.G, self.h, vertices, self.config, self._with_correction)
         # Outputs, from two discrete-state groups: ``u_safe`` (what the mixer reads, and the
         # dynamic extension's state) and ``telemetry`` (everything else, in the order of
         # ``telemetry_layout``), each a state output port (copied by Drake, no Python callback
@@ -417,10 +325,10 @@ class TcbfFilter(LeafSystem):
         kind, args = data
         center, reach = (np.array(v) for v in self._box_reach)
         tol = float(self.config.residual_tol)
-        V = self._vertices if self._vertices is not None else np.zeros((0, m))
+        V = self._qp.vertices if self._qp.vertices is not None else np.zeros((0, m))
         # the exact hard stage inside the kernel only for the exact solver (else Drake's)
         solve = (np.ascontiguousarray(V), bool(self.config.prune_rows and len(V)),
-                 self._active_set)  # fmt: skip
+                 self._qp.active_set)  # fmt: skip
         if kind == "acceleration" and m == 3:
             c, rho2, k1, k2, eps, kappa, mass, g, Jk = args
             return (kind, (c, rho2, k1, k2, eps, self.G, self.h, center, reach,
@@ -534,45 +442,6 @@ class TcbfFilter(LeafSystem):
         return self._outs["telemetry"]
 
     # -- the filter -------------------------------------------------------------------------
-    def _residual(self, A, b, u):
-        r = float((b - A @ u).max()) if len(b) else -np.inf
-        if self.G is not None:
-            r = max(r, float((self.G @ u - self.h).max()))
-        return r
-
-    # -- the three stages, for either solver path -----------------------------------------
-    def _pruned(self, A, b):
-        """``b`` with the rows that cannot be active over the input polytope relaxed to −∞
-        (``min_{u ∈ vertices} A_i u ≥ b_i + tol``; module docstring), a copy."""
-        lb = b.copy()
-        if self.config.prune_rows and self._vertices is not None:
-            never_active = np.min(A @ self._vertices.T, axis=1) >= b + self.config.residual_tol
-            lb[never_active] = -np.inf
-        return lb
-
-    def _stage_hard(self, u_nom, A, lb, b, fast: bool = True):
-        """Stage 0: ``min ‖u − u_nom‖² s.t. A u ≥ lb, G u ≤ h`` (``lb``: ``b`` with the pruned
-        rows relaxed). Returns ``(u, accepted)``: ``accepted`` iff ``u`` passes the residual
-        check against the full rows ``b`` (checked once, here)."""
-        tol = self.config.residual_tol
-        if fast and self.config.fast_paths:  # (the tick tried it already on the first call)
-            u = self._one_row(u_nom, A, lb, b)
-            if u is not None:
-                return u, True
-        if self._active_set:
-            keep = np.isfinite(lb)
-            C, d = A[keep], lb[keep]
-            if self.G is not None:
-                C, d = np.concatenate([C, self._negG]), np.concatenate([d, self._negh])
-            u, status = ldp.project(u_nom, C, d)
-            if status == ldp.INFEASIBLE:
-                return None, False
-            if status == ldp.OK and self._residual(A, b, u) <= tol:
-                return u, True
-        u, _ = self._hard.solve(self._solver, self._opts, u_nom, A, lb)
-        ok = u is not None and bool(np.all(np.isfinite(u))) and self._residual(A, b, u) <= tol
-        return u, ok
-
     def _run_fused(self, x2, u_nom, a_nom, memory=None, t=0.0):
         """The compiled whole tick (:func:`tcbf_drake.kernels.acceleration_tick`,
         :func:`~tcbf_drake.kernels.paper_tick` or
@@ -596,109 +465,6 @@ class TcbfFilter(LeafSystem):
         else:
             code = kernels.acceleration_tick(x2, u_nom, a, has_a, *args, *self._work, u, tel)
         return (u, tel) if code == kernels.TICK_DONE else None
-
-    def _one_row(self, w, A, lb, b):
-        """The exact one-half-space fast path of the hard stage: the projection of ``w`` onto
-        the row ``i`` it violates most (by distance, among the rows ``lb`` keeps),
-        ``u = w + (lb_i − A_i w)/‖A_i‖² A_iᵀ``, or ``None``.
-
-        Accepted only if ``u`` meets every *other* row (``b_j − A_j u ≤ 0``) and the input
-        set (``G u ≤ h``) without tolerance, and row ``i`` to ``residual_tol``. Then ``u`` is
-        the QP's minimizer: the feasible set ``F`` lies in the half-space ``H_i``, so
-        ``‖u − w‖ = dist(w, H_i) ≤ dist(w, F)``, and ``u ∈ F``. Otherwise the full solve runs.
-        The compiled kernel when enabled (:func:`tcbf_drake.kernels.one_row`).
-        """
-        if kernels.ENABLED:
-            u = np.empty(self.m)
-            G, h = (self.G, self.h) if self.G is not None else (self._no_G, self._no_h)
-            ok = kernels.one_row(
-                np.ascontiguousarray(w, dtype=float),
-                np.ascontiguousarray(A, dtype=float),
-                np.ascontiguousarray(lb, dtype=float),
-                np.ascontiguousarray(b, dtype=float),
-                G,
-                h,
-                self.config.residual_tol,
-                u,
-            )
-            return u if ok else None
-        return self._one_row_python(w, A, lb, b)
-
-    def _one_row_python(self, w, A, lb, b):
-        """:meth:`_one_row` with numpy (the reference form)."""
-        gap = lb - A @ w
-        norms2 = np.einsum("ij,ij->i", A, A)
-        with np.errstate(divide="ignore", invalid="ignore"):
-            dist = gap / np.sqrt(norms2)
-        i = int(np.argmax(dist))
-        if not (dist[i] > 0.0 and norms2[i] > 0.0):
-            return None
-        u = w + (gap[i] / norms2[i]) * A[i]
-        res = b - A @ u
-        if res[i] > self.config.residual_tol:
-            return None
-        res[i] = 0.0
-        if res.max() > 0.0:
-            return None
-        if self.G is not None and (self.G @ u - self.h).max() > 0.0:
-            return None
-        return u
-
-    def _stage_slack(self, u_nom, A, lb):
-        """Stage 1: ``min ‖u − u_nom‖² + ρσ² s.t. A u + σ ≥ lb, σ ≥ 0, G u ≤ h``.
-
-        Solved by the exact active-set path for *every* solver choice, with the chosen Drake
-        solver as the fallback: with ρ = 1e6 the cost is dominated by ρσ², and interior-point
-        and ADMM solvers cannot resolve ``u`` to 1e-6 at their relative tolerances (measured:
-        Clarabel's moments off by up to 3e-2, OSQP at its iteration limit on most cases).
-        """
-        keep = np.isfinite(lb)
-        w = 1.0 / np.sqrt(self.config.slack_penalty)  # z = (u, √ρ σ): σ = w z[-1]
-        C = np.hstack([A[keep], np.full((int(keep.sum()), 1), w)])
-        extra, dextra = [np.eye(1, self.m + 1, self.m)], [np.zeros(1)]  # z[-1] ≥ 0
-        if self.G is not None:
-            extra.append(np.hstack([-self.G, np.zeros((len(self.h), 1))]))
-            dextra.append(-self.h)
-        z, status = ldp.project(
-            np.concatenate([u_nom, [0.0]]),
-            np.vstack([C, *extra]),
-            np.concatenate([lb[keep], *dextra]),
-        )
-        if status == ldp.OK:
-            u = z[: self.m]
-            # σ repaired from u (the relaxed rows then hold exactly); accept if the polytope holds
-            sigma = max(0.0, float((lb[keep] - A[keep] @ u).max())) if keep.any() else 0.0
-            if self.G is None or float((self.G @ u - self.h).max()) <= self.config.residual_tol:
-                return u, sigma
-        if status == ldp.INFEASIBLE:  # only the input polytope can make it infeasible
-            return None, None
-        return self._soft.solve(self._solver, self._opts, u_nom, A, lb)
-
-    def _stage_project(self, u_nom):
-        """Stage 2 (fallback): ``u_nom`` projected onto ``G u ≤ h`` (or ``u_nom``)."""
-        if self.G is None:
-            return u_nom
-        u = ldp.project(u_nom, -self.G, -self.h)[0] if self._active_set else None
-        if u is None:
-            u, _ = self._soft.solve(
-                self._solver,
-                self._opts,
-                u_nom,
-                np.zeros((self.N, self.m)),
-                np.full(self.N, -np.inf),
-            )
-        return u if u is not None and np.all(np.isfinite(u)) else u_nom
-
-    def _add_cuts(self, correction, w, A, b):
-        """Append the tangent cuts of the rows whose correction ``g(w) < −residual_tol``;
-        returns ``(A, b, added)`` (see the formulation protocol)."""
-        g, dg = correction(w)
-        usable = np.isfinite(g) & np.all(np.isfinite(dg), axis=1)  # a cut must be finite
-        bad = usable & (g < -self.config.residual_tol)
-        if not bad.any() or len(b) + int(bad.sum()) > self._row_capacity:
-            return A, b, False
-        cut_A = dg[bad]
-        return np.vstack([A, cut_A]), np.concatenate([b, cut_A @ w - g[bad]]), True
 
     @property
     def input_box(self):
@@ -776,7 +542,7 @@ class TcbfFilter(LeafSystem):
             if feasible and self.G is not None:
                 feasible = float((self.G @ w_nom - self.h).max()) <= 0.0
             if feasible and correction is not None:
-                A, b, added = self._add_cuts(correction, w_nom, A, b)
+                A, b, added = self._qp.add_cuts(correction, w_nom, A, b)
                 feasible = not added
             lb = None  # b with the never-active rows relaxed, computed when a solve needs it
             if feasible:  # feasible: the QP's minimizer (u_nom itself, unless it was absurd)
@@ -796,42 +562,42 @@ class TcbfFilter(LeafSystem):
                         w_target = w_nom  # the adjustment is optional: solve without it
                     if not math.isfinite(w_target.sum()):
                         w_target = w_nom
-                w = self._one_row(w_target, A, b, b) if self.config.fast_paths else None
+                w = self._qp.one_row(w_target, A, b, b) if self.config.fast_paths else None
                 accepted = w is not None
                 if not accepted:
-                    lb = self._pruned(A, b)
-                    w, accepted = self._stage_hard(w_target, A, lb, b, fast=False)
+                    lb = self._qp.pruned(A, b)
+                    w, accepted = self._qp.hard_stage(w_target, A, lb, b, fast=False)
                 n0 = len(b)
                 for _ in range(MAX_CUT_ROUNDS if correction is not None else 0):
                     if not accepted:
                         break
-                    A, b, added = self._add_cuts(correction, w, A, b)
+                    A, b, added = self._qp.add_cuts(correction, w, A, b)
                     if not added:
                         break
                     lb = np.concatenate(
                         [
-                            self._pruned(A[:n0], b[:n0]) if lb is None else lb,
+                            self._qp.pruned(A[:n0], b[:n0]) if lb is None else lb,
                             b[n0 if lb is None else len(lb) :],
                         ]
                     )
-                    w, accepted = self._stage_hard(w_target, A, lb, b)
+                    w, accepted = self._qp.hard_stage(w_target, A, lb, b)
             if lb is None:
-                lb = self._pruned(A, b) if not accepted else b
+                lb = self._qp.pruned(A, b) if not accepted else b
             if accepted:
                 status = STATUS_HARD
             else:
-                w, sigma = self._stage_slack(w_target, A, lb)
+                w, sigma = self._qp.slack_stage(w_target, A, lb)
                 ok = w is not None and np.all(np.isfinite(w)) and np.isfinite(sigma)
                 if ok:  # the smallest σ that makes w feasible (= the optimum up to rounding;
                     sigma = max(0.0, float((b - A @ w).max()))  # repairs inexact solvers)
-                if ok and self._residual(A, b - sigma, w) <= tol:
+                if ok and self._qp.residual(A, b - sigma, w) <= tol:
                     status = STATUS_SLACK
                 else:
                     w, sigma = None, 0.0
         if w is None:
             if not np.all(np.isfinite(w_nom)):
                 w_nom = self._fallback_nominal(x2, u_nom_finite)
-            w = self._stage_project(w_nom)
+            w = self._qp.project_stage(w_nom)
         owned = None  # (u, err) of a formulation that owns its realisation (finish())
         if self._memory_size and finite:
             try:

@@ -11,10 +11,10 @@ import numpy as np
 
 from tcbf_drake.messages import cut, show
 from tcbf_drake.safety.braking import BrakingGains, braking_thrust_set
-from tcbf_drake.safety.filter import SOLVERS
 from tcbf_drake.safety.formulations import (
     ThrustVectorSet,
 )
+from tcbf_drake.safety.qp import SOLVERS
 from tcbf_drake.safety.registry import formulation_names
 from tcbf_drake.scenario.schema import (
     FLEET_PATTERNS,
