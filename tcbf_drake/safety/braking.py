@@ -110,8 +110,10 @@ with ``σ`` held while the vehicle moved, or falling only slowly once ``a_nom`` 
 the roundabout stayed on after the obstacle had been rounded and drove the vehicle along the
 world's wall; with the counter-clockwise sense always, the vehicle stayed at rest in a
 wedge. On by default (``escalation_time`` = 2 s; :class:`BrakingGains` has the measurements;
-0 turns it off). A local rule: it leaves a face and a wedge, not a pocket (the PD in front of
-two poles of ``shapes_poles``: the roundabout backs it out, the nominal pulls it back in).
+0 turns it off). A local rule, and the rows it turns around include the world box's faces: a
+nominal that pushes into a wall keeps ``σ`` at its top, and a roundabout whose sense was
+chosen at an obstacle can slide the vehicle along that wall away from the goal (measured once,
+docs/obstacles.md).
 
 What the guarantee is, and what it is not: the rows are a valid CBF condition for Σ1 under the
 bounded input (:mod:`tcbf_drake.core.braking`), tightened by ``ε``; the realisation error of the
@@ -265,16 +267,18 @@ class BrakingGains:
             much on a tick with progress and drops below 1 on a tick where ``a_nom`` meets
             the rows (``σ ∈ [0, 2]``); while ``σ ≥ 1`` the obstacles' push is the roundabout at
             ``escalation_slide`` in the sense the rows admit, and from then until ``σ`` is back
-            at 0 ``a_nom`` is cut to ``a_b``. 0: off. Measured with 2 s (the default): of the
-            84 shipped flights (SE(3), LQR and the test suite's PD) 83 arrive (81 with 0: the
-            LQR and the PD round the bench of ``shapes_low_ceiling``), all safe, inflated
-            clearance ≥ +0.045 m, no slack tick; in the 100-world straight-planner campaign
-            (seed 2026) the SE(3) and the LQR flights arrive in 98 each, as with 0, all safe,
-            and the two wedges where both stop with 0 are escaped (the vehicles arrive given
-            the time: docs/obstacles.md). With 0.5 s the bench is rounded too, but in
-            ``forest_c`` all three controllers, slowed at a sphere on the RRT* path for about
-            a second, were turned back and stopped 4.9–5.5 m short (measured with an earlier
-            rule: the cut from the first stuck tick); with 1 s the PD was.
+            at 0 ``a_nom`` is cut to ``a_b``. 0: off. Measured with 2 s (the default): the 84
+            shipped flights (SE(3), LQR and the test suite's PD) all arrive (81 with 0: the LQR
+            and the PD round the bench of ``shapes_low_ceiling``, the PD backs out of the
+            poles' pocket of ``shapes_poles``, flown 24 s for it), all safe, inflated clearance
+            ≥ +0.045 m, no slack tick; in the 100-world straight-planner campaign (seed 2026)
+            the SE(3) and the LQR flights arrive in 98 each, as with 0, all safe; the two
+            wedges where both stop are escaped, late: flown 25 s, five of their six flights
+            (SE(3), LQR, PD) arrive, the LQR in ``world_0021`` stops in a corner of the box
+            (docs/obstacles.md). With 0.5 s the bench is rounded too, but in ``forest_c`` all
+            three controllers, slowed at a sphere on the RRT* path for about a second, were
+            turned back and stopped 4.9–5.5 m short (measured with an earlier rule: the cut
+            from the first stuck tick); with 1 s the PD was.
         escalation_speed: [m/s] a tick with a violated row counts as stuck when the progress
             along ``a_nom``, ``v·a_nom/‖a_nom‖``, is below this.
         escalation_slide: [m/s] the roundabout's speed along the obstacles once stuck
