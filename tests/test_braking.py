@@ -324,6 +324,8 @@ def test_the_compiled_tick_equals_the_reference_tick(form, not_escalating, escal
         slow = RNG.random() < 0.3  # below escalation_speed: the stuck measure rises
         v = RNG.normal(0, 1.5, 3) * (0.03 if slow else 1.0)
         x = hover(c + RNG.normal(0, 1, 3) * [1.5, 1.5, 0.6], v)
+        if RNG.random() < 0.25:  # at the box's wall x = 10 (its row, 0.35 m inflated)
+            x[0] = 10.0 - 0.35 - RNG.uniform(0.0, 0.3)
         x[2] = max(x[2], 0.4)
         ax = RNG.normal(0, 0.3, 3)
         th = np.linalg.norm(ax)
@@ -573,6 +575,45 @@ def test_the_stuck_measure_rises_only_while_stuck(form):
         gains=dataclasses.replace(form.gains, escalation_time=0.0),
     )
     assert off.escalation(0.5, 1.0, False, at_rest, push, A, b) == (0.0, 0.0)
+
+
+def test_a_wall_of_the_box_is_not_turned_around(form):
+    """The world box's faces are left out of the escalation (``escalation_rows``): a nominal
+    pushing into the wall ``x = 10`` (and along it, +y) is not stuck, σ falls; and once
+    escalated at an obstacle (σ = 1.5, sense +1), the roundabout does not slide the vehicle
+    along the wall the counter-clockwise way (−y) against the nominal: the QP's projection of
+    ``a_nom`` slides it +y, in both the compiled and the reference tick (campaign
+    ``world_0021``, the LQR: the roundabout had slid it into the box's corner)."""
+    from tcbf_drake.safety.filter import FilterConfig
+
+    x = hover([10.0 - 0.35 - 0.05, 5.0, 2.0])  # 5 cm from the wall's inflated face
+    a_nom = np.array([3.0, 2.0, 0.0])
+    A, b, _ = form.rows(x)
+    n, S = form.barrier.num_rows, form.barrier.num_spheres
+    violated = np.flatnonzero(A[:n] @ a_nom < b[:n])
+    wall = S + 2  # the faces after the floor (bounds_half_spaces): x ≥ 0.35, then x ≤ 9.65
+    assert np.allclose(A[wall] / np.linalg.norm(A[wall]), [-1.0, 0.0, 0.0])
+    assert list(violated) == [wall]
+    b_esc = form.escalation_rows(b)
+    assert np.isneginf(b_esc[S : S + len(form.barrier.offsets)]).all()
+    np.testing.assert_array_equal(b_esc[:S], b[:S])
+    assert braking._turns(a_nom, A[:n], b[:n]) and not braking._turns(a_nom, A[:n], b_esc)
+    step = form.period / form.gains.escalation_time
+    m, g = form.params.mass, form.params.gravity
+    u_nom = np.array([m * g, 0.0, 0.0, 0.0])
+    fused, ref = TcbfFilter(form), TcbfFilter(form, config=FilterConfig(fast_paths=False))
+    qp = fused.telemetry_layout["qp_solution"]
+    for sigma, sense in ((0.5, 0.0), (1.5, 1.0)):
+        mem = np.array(form.initial_memory, dtype=float)
+        mem[7:10], mem[10:13] = x[3:6], x[[8, 11, 14]]
+        mem[17], mem[18] = sigma, sense
+        for filt in (fused, ref):
+            _, tel = filt.step(x, u_nom, a_nom, None, mem)
+            assert tel[-2] == pytest.approx(min(sigma, 1.0) - step)  # not stuck: σ falls
+            # along the wall toward the nominal's side (the target moves by target_rate Δt a
+            # tick from the memory's, 0 here: a small step, but +y)
+            assert tel[qp][1] > 0.01
+    assert fused._run_fused(x, u_nom, a_nom, mem) is not None  # the kernel took it
 
 
 def test_the_roundabout_turns_the_way_the_rows_let_it(form):

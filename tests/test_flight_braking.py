@@ -73,6 +73,25 @@ def test_the_escalation_frees_the_stops(name, controller):
     assert not m.reached_goal and np.linalg.norm(result.logs.state[3:6, -1]) < 0.05
 
 
+def test_the_roundabout_does_not_slide_the_vehicle_along_the_box_walls():
+    """Campaign world 21 (seed 2026, straight nominal through the spheres), the LQR, flown
+    25 s: the vehicle escapes a wedge between two spheres by the roundabout (σ reaches 1),
+    then its nominal pushes into the box's wall ``x = 10`` on the way up to the goal. With the
+    wall's row in the escalation the roundabout, its sense chosen at the spheres, slid the
+    vehicle along that wall into the corner with ``y = 0``, where it stood 4.8 m short; the box's
+    faces are left out of the escalation, and it arrives, safe."""
+    from tcbf_drake.campaign.worlds import random_world
+
+    s = random_world(2026, 21, duration=25.0)
+    s.planner.algorithm = "straight"
+    result, _ = fly(s, controller=CONTROLLERS["lqr"])
+    m = result.metrics
+    assert m.safe and m.qp_failures == 0 and m.slack_ticks == 0
+    assert m.min_clearance_inflated >= -1e-3
+    assert result.logs["memory"][17].max() >= 1.0  # the wedge was escaped by the roundabout
+    assert m.reached_goal, f"stopped {m.final_goal_error:.2f} m from the goal"
+
+
 DESCEND = """
 name: descend
 bounds: {lower: [0, 0, 0], upper: [10, 10, 4]}

@@ -560,7 +560,7 @@ class BrakingFormulation(FormulationDefaults):
         if self._esc and sense:  # escalated
             a_nom = self._escape_nominal(a_nom)
             if sigma >= 1.0:
-                a = self._roundabout(a_nom, x2[3:6], A[:n], b[:n], sense)
+                a = self._roundabout(a_nom, x2[3:6], A[:n], self.escalation_rows(b), sense)
             else:
                 a = push_on_violated_rows(a_nom, x2[3:6], A[:n], b[:n], 1.0, kappa)
         else:
@@ -613,6 +613,20 @@ class BrakingFormulation(FormulationDefaults):
             w2 = np.clip(self._Minv @ np.asarray(u, dtype=float), 0.0, self._w2_hi)
             f = float(self._mix[0] @ w2)
         return f if math.isfinite(f) else 0.0  # 0: the observer skips its next tick
+
+    def escalation_rows(self, b):
+        """The obstacles' ``b[:num_rows]`` as the escalation sees them: the world box's faces
+        (the floor and, with ``bounds.keep_inside``, the other five) relaxed to ``−∞``. A wall
+        has no way around: a nominal pushing into it is not stuck (the QP's projection slides
+        the vehicle along it, toward the nominal's side), and the roundabout does not turn on
+        it. Measured: with the faces in, a vehicle that had escaped a wedge of two spheres
+        (campaign ``world_0021``, the LQR) was slid by the roundabout, whose sense had been
+        chosen at the spheres, along the wall ``x = 10`` away from its goal into the box's
+        corner, and stood there (docs/obstacles.md)."""
+        bar = self.barrier
+        out = np.array(b[: bar.num_rows], dtype=float)
+        out[bar.num_spheres : bar.num_spheres + len(bar.offsets)] = -np.inf
+        return out
 
     def _escape_nominal(self, a_nom):
         """``a_nom`` cut to the braking budget ``‖a_nom‖ ≤ a_b`` (an escalated tick's)."""
@@ -842,14 +856,15 @@ class BrakingFormulation(FormulationDefaults):
         """
         lam = float(memory[0])
         n = self.barrier.num_rows  # the obstacles' rows (not a fleet's pair rows)
+        b_esc = self.escalation_rows(b) if self._esc else b[:n]
         sigma, sense = self.escalation(
             float(memory[17]),
             float(memory[18]),
-            rows_met or not _turns(a_nom, A[:n], b[:n]),
+            rows_met or not _turns(a_nom, A[:n], b_esc),
             x2,
             a_nom,
             A[:n],
-            b[:n],
+            b_esc,
         )
         a = np.asarray(a, dtype=float)
         dh = self.observe(x2, memory)

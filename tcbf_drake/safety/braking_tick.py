@@ -458,6 +458,16 @@ def braking_tick(
     total = u_sum + wn[0] + wn[1] + wn[2] + mem[0] + mem[1] + mem[2] + mem[3]
     if not finite_with_rows(total, x2, A, b, b1):
         return TICK_GENERAL
+    # the obstacles' rows as the escalation sees them: the world box's faces (rows c.shape[0]
+    # ... + pn.shape[0] of the full set) relaxed to −∞ (BrakingFormulation.escalation_rows)
+    ne = min(N, n_obs)
+    be = b[:ne].copy()
+    if e_step > 0.0:
+        f0, f1 = c.shape[0], c.shape[0] + pn.shape[0]
+        for i in range(ne):
+            j = cand[i] if compact else i
+            if f0 <= j < f1:
+                be[i] = -np.inf
     for j in range(3):
         if abs(wn[j] - center[j]) > reach[j]:
             return TICK_GENERAL
@@ -488,8 +498,7 @@ def braking_tick(
                     for j in range(3):
                         wp[j] = wn[j] * (a_b / na)
             if e_step > 0.0 and mem[17] >= 1.0 and mem[18] != 0.0:
-                pair_push(wp, x2[3:6], A[:n_obs], b[:n_obs], 1.0, kappa, e_slide, 0.0, mem[18],
-                          tgt)  # fmt: skip
+                pair_push(wp, x2[3:6], A[:ne], be, 1.0, kappa, e_slide, 0.0, mem[18], tgt)
             else:
                 acceleration_push(wp, x2[3:6], A[:n_obs], b[:n_obs], 1.0, kappa, tgt)
             if fidx >= 0:  # then the pairs' roundabout
@@ -523,8 +532,8 @@ def braking_tick(
     if e_step > 0.0:
         turns = False
         if not feasible:  # a_nom violates an obstacle's row that the push turns around
-            for i in range(min(N, n_obs)):
-                if b[i] - (A[i, 0] * wn[0] + A[i, 1] * wn[1] + A[i, 2] * wn[2]) > 0.0:
+            for i in range(ne):
+                if be[i] - (A[i, 0] * wn[0] + A[i, 1] * wn[1] + A[i, 2] * wn[2]) > 0.0:
                     if math.hypot(A[i, 0], A[i, 1]) > 1e-9 * abs(A[i, 2]):
                         turns = True
                         break
@@ -543,8 +552,7 @@ def braking_tick(
         if sig > 0.0:  # escalated from σ = 1 to σ = 0, the roundabout's sense chosen at σ = 1
             escd = mem[18]
             if sig >= 1.0 and (escd == 0.0 or mem[17] < 1.0):
-                escd = escalation_sense(wn, x2[3:6], A[: min(N, n_obs)], b[: min(N, n_obs)],
-                                        kappa, e_slide, a_b)  # fmt: skip
+                escd = escalation_sense(wn, x2[3:6], A[:ne], be, kappa, e_slide, a_b)
     lam = mem[0]
     engaged = not feasible
     if not engaged:
