@@ -21,7 +21,8 @@ from pathlib import Path
 import numpy as np
 
 from benchmarks.common import machine, recorded_ticks, stats, world_with_obstacles
-from tcbf_drake.builder import make_transfer, plan_nominal
+from tcbf_drake.builder import plan_nominal
+from tcbf_drake.factories import make_transfer
 from tcbf_drake.nominal import planner as rrt
 from tcbf_drake.nominal.minsnap import minimum_snap
 from tcbf_drake.safety.filter import TcbfFilter
@@ -49,7 +50,7 @@ def bench_filter_tick(Ns, repeats, quick) -> dict:
     and meets the rows to 1e-6 (plus the reported slack)."""
     import dataclasses
 
-    from tcbf_drake.builder import make_formulation
+    from tcbf_drake.factories import make_formulation
 
     out = {}
     rng = np.random.default_rng(0)

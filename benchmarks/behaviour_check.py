@@ -180,6 +180,12 @@ def switch_off(changes) -> None:
             return make_transfer(scenario, params, *args, **kwargs)
 
         builder.make_transfer = without_floor
+        try:  # the formulations' factories have their own module since the layout split
+            import tcbf_drake.factories as factories
+        except ImportError:  # an older checkout: the builder holds them
+            factories = None
+        if factories is not None:
+            factories.make_transfer = without_floor
     if "rotor-clip" in changes:
         builder.rotor_box = lambda params: None
 

@@ -30,7 +30,7 @@ from pathlib import Path
 
 import numpy as np
 
-from tcbf_drake.builder import make_formulation, make_transfer
+from tcbf_drake.factories import make_formulation, make_transfer
 from tcbf_drake.safety.filter import FilterConfig, TcbfFilter
 from tcbf_drake.scenario import load_scenario, shipped_names
 from tcbf_drake.simulate import fly

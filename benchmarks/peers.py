@@ -203,7 +203,7 @@ def _cbfpy_filter(scenario, params, backend: str, box):
 
 
 def bench_filter_problems(repeats: int, quick: bool) -> dict:
-    from tcbf_drake.builder import make_formulation, make_transfer
+    from tcbf_drake.factories import make_formulation, make_transfer
     from tcbf_drake.safety.filter import TcbfFilter
 
     s, X, U = recorded_ticks(15 if quick else 40)

@@ -88,7 +88,7 @@ def record(scenario):
 
 
 def bench_tick(kind, count, repeats):
-    from tcbf_drake.builder import make_braking
+    from tcbf_drake.factories import make_braking
     from tcbf_drake.safety.filter import TcbfFilter
 
     s = world(kind, count)

@@ -282,7 +282,8 @@ def check_output(filt, out) -> float:
 def filters_for_each_formulation(scenario: str = "forest_demo") -> dict:
     """A :class:`~tcbf_drake.safety.filter.TcbfFilter` per formulation on ``scenario``'s
     obstacles (``{"paper": ..., "acceleration": ..., "backstep": ...}``)."""
-    from tcbf_drake.builder import make_formulation, make_transfer, rotor_box
+    from tcbf_drake.builder import rotor_box
+    from tcbf_drake.factories import make_formulation, make_transfer
     from tcbf_drake.safety.filter import TcbfFilter
     from tcbf_drake.safety.formulations import FORMULATIONS
     from tcbf_drake.scenario import load_scenario

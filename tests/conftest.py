@@ -3,7 +3,7 @@ A test module that needs another scenario defines its own ``scenario`` fixture."
 
 import pytest
 
-from tcbf_drake.builder import make_transfer
+from tcbf_drake.factories import make_transfer
 from tcbf_drake.scenario import load_scenario
 
 

@@ -10,7 +10,7 @@ import pytest
 from pydrake.systems.framework import DiagramBuilder, LeafSystem
 from pydrake.systems.primitives import LogVectorOutput
 
-from tcbf_drake.builder import make_formulation, make_transfer
+from tcbf_drake.factories import make_formulation, make_transfer
 from tcbf_drake.quadrotor import QuadrotorPlant, QuadrotorState, RotorMixer
 from tcbf_drake.safety import backup
 from tcbf_drake.scenario import load_scenario

@@ -9,8 +9,8 @@ import math
 import numpy as np
 import pytest
 
-from tcbf_drake.builder import make_braking, make_formulation, make_transfer
 from tcbf_drake.core.braking import BrakingBarrier, bounds_half_spaces
+from tcbf_drake.factories import make_braking, make_formulation, make_transfer
 from tcbf_drake.quadrotor.params import mixer_matrix
 from tcbf_drake.safety import braking
 from tcbf_drake.safety.braking import BrakingFormulation

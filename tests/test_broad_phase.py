@@ -8,8 +8,9 @@ import numpy as np
 import pytest
 from pydrake.math import RollPitchYaw
 
-from tcbf_drake.builder import WIDE_LOG_PERIOD, make_braking
+from tcbf_drake.builder import WIDE_LOG_PERIOD
 from tcbf_drake.core.broad_phase import ObstacleGrid
+from tcbf_drake.factories import make_braking
 from tcbf_drake.safety.filter import TcbfFilter
 from tcbf_drake.scenario import Obstacle, load_scenario
 from tcbf_drake.simulate import fly

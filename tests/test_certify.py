@@ -336,7 +336,7 @@ def test_acceleration_unbounded_has_no_single_row_violation(scenario, params):
 
 
 def _backstep_barrier(scenario, params):
-    from tcbf_drake.builder import make_formulation, make_transfer
+    from tcbf_drake.factories import make_formulation, make_transfer
 
     sc = dataclasses.replace(
         scenario, filter=dataclasses.replace(scenario.filter, formulation="backstep")

@@ -12,7 +12,7 @@ from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import ConstantVectorSource, LogVectorOutput
 
-from tcbf_drake.builder import MakeNavigationDiagram, make_formulation, make_transfer
+from tcbf_drake.builder import MakeNavigationDiagram
 from tcbf_drake.cli import main
 from tcbf_drake.disturbances import (
     TAU,
@@ -23,6 +23,7 @@ from tcbf_drake.disturbances import (
     WrenchSum,
     noise_allowance,
 )
+from tcbf_drake.factories import make_formulation, make_transfer
 from tcbf_drake.quadrotor import state as qs
 from tcbf_drake.quadrotor.state import QuadrotorState
 from tcbf_drake.scenario import ScenarioError, load_scenario, set_param, validate_scenario

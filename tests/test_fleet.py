@@ -420,7 +420,7 @@ def test_the_compiled_tick_of_a_fleet_vehicle_equals_the_reference_tick(index):
     input and telemetry to 1e-6; the kernel takes most of them."""
     import math
 
-    from tcbf_drake.builder import make_braking
+    from tcbf_drake.factories import make_braking
     from tcbf_drake.safety.filter import FilterConfig, TcbfFilter
 
     rng = np.random.default_rng(11 + index)

@@ -5,7 +5,7 @@ metrics) without touching the package; names and factories are checked with type
 import numpy as np
 import pytest
 
-from tcbf_drake import builder
+from tcbf_drake import factories
 from tcbf_drake.quadrotor.plant import rotor_polytope
 from tcbf_drake.safety import registry
 from tcbf_drake.safety.protocol import Formulation, FormulationDefaults
@@ -107,15 +107,15 @@ def test_registration_errors_are_typed():
     assert "fine_name" not in formulation_names()
 
 
-def test_the_shipped_formulations_are_registered_by_the_builder():
+def test_the_shipped_formulations_are_registered_by_the_factories():
     assert formulation_names()[:4] == BUILTIN_FORMULATIONS
     scenario = load_scenario("head_on")
     params = scenario.vehicle_params()
-    transfer = builder.make_transfer(scenario, params)
+    transfer = factories.make_transfer(scenario, params)
     for name in BUILTIN_FORMULATIONS:
         scenario.filter.formulation = name
         validate_scenario(scenario)
-        assert builder.make_formulation(scenario, params, transfer).name == name
+        assert factories.make_formulation(scenario, params, transfer).name == name
 
 
 def test_the_protocol_is_checked_when_the_filter_is_built():
@@ -138,5 +138,6 @@ def test_the_protocol_is_checked_when_the_filter_is_built():
     scenario = load_scenario("head_on")
     for name in BUILTIN_FORMULATIONS:
         scenario.filter.formulation = name
-        form = builder.make_formulation(scenario, params, builder.make_transfer(scenario, params))
+        transfer = factories.make_transfer(scenario, params)
+        form = factories.make_formulation(scenario, params, transfer)
         assert isinstance(form, Formulation), name

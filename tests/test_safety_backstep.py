@@ -8,7 +8,8 @@ import dataclasses
 import numpy as np
 import pytest
 
-from tcbf_drake.builder import MakeNavigationDiagram, make_formulation, make_transfer
+from tcbf_drake.builder import MakeNavigationDiagram
+from tcbf_drake.factories import make_formulation, make_transfer
 from tcbf_drake.safety.filter import STATUS_FALLBACK, TcbfFilter, rotor_polytope
 from tcbf_drake.safety.formulations import DEFAULT_THRUST_WEIGHT, BackstepFormulation
 from tcbf_drake.scenario import ScenarioError, load_scenario, validate_scenario

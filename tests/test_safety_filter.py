@@ -23,8 +23,8 @@ from pydrake.systems.framework import BasicVector, DiagramBuilder, LeafSystem
 from pydrake.systems.primitives import ConstantVectorSource, LogVectorOutput
 from scipy.optimize import linprog, minimize, minimize_scalar, nnls
 
-from tcbf_drake.builder import make_transfer
 from tcbf_drake.core.instances import paper_instance, unicycle_instance
+from tcbf_drake.factories import make_transfer
 from tcbf_drake.quadrotor.state import QuadrotorState
 from tcbf_drake.safety import qp as qp_module
 from tcbf_drake.safety.filter import (

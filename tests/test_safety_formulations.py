@@ -9,8 +9,9 @@ import math
 import numpy as np
 import pytest
 
-from tcbf_drake.builder import MakeNavigationDiagram, make_formulation, make_transfer
+from tcbf_drake.builder import MakeNavigationDiagram
 from tcbf_drake.core.reduced_order import AbstractInputRows, SphereAccelerationRows
+from tcbf_drake.factories import make_formulation, make_transfer
 from tcbf_drake.quadrotor.params import mixer_matrix
 from tcbf_drake.quadrotor.plant import QuadrotorPlant
 from tcbf_drake.safety.filter import FilterConfig, TcbfFilter

@@ -5,8 +5,8 @@ corresponding field of ``TransferredBarrier.evaluate(x)``; for the paper's insta
 import numpy as np
 import pytest
 
-from tcbf_drake.builder import make_transfer
 from tcbf_drake.core.instances import unicycle_instance
+from tcbf_drake.factories import make_transfer
 from tcbf_drake.quadrotor.state import QuadrotorState
 from tcbf_drake.safety.witness_block import WitnessMapBlock
 from tcbf_drake.scenario import load_scenario

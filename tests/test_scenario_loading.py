@@ -13,9 +13,10 @@ import numpy as np
 import pytest
 
 from tcbf_drake import __version__
-from tcbf_drake.builder import make_transfer, plan_nominal
+from tcbf_drake.builder import plan_nominal
 from tcbf_drake.cli import main
 from tcbf_drake.core.instances import TransferGains
+from tcbf_drake.factories import make_transfer
 from tcbf_drake.nominal.planner import PlanningError
 from tcbf_drake.resources import scenarios_dir
 from tcbf_drake.safety.filter import FilterConfig

@@ -6,9 +6,10 @@ the replay's drawing of moving obstacles."""
 import numpy as np
 import pytest
 
-from tcbf_drake.builder import make_braking, plan_nominal
+from tcbf_drake.builder import plan_nominal
 from tcbf_drake.core.braking import BrakingBarrier
 from tcbf_drake.core.shapes import BOX, CAPSULE, CYLINDER, HALFSPACE, SPHERE, ShapeSet
+from tcbf_drake.factories import make_braking
 from tcbf_drake.metrics import clearances
 from tcbf_drake.nominal.planner import segment_shapes_clear
 from tcbf_drake.safety.braking_tick import braking_rows

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 from shape_sets import ELLIPSOID_ROW, one_of_each
 
-from tcbf_drake.builder import make_formulation, make_transfer
+from tcbf_drake.factories import make_formulation, make_transfer
 from tcbf_drake.safety.formulations import PaperFormulation
 from tcbf_drake.scenario import load_scenario, validate_scenario
 from tcbf_drake.simulate import fly

@@ -4,8 +4,8 @@ import numpy as np
 import pytest
 from pydrake.solvers import ClarabelSolver, MathematicalProgram, SolverOptions
 
-from tcbf_drake.builder import make_transfer
 from tcbf_drake.core.transfer import TransferredBarrier
+from tcbf_drake.factories import make_transfer
 from tcbf_drake.flight import fly
 from tcbf_drake.quadrotor.state import project_to_so3
 from tcbf_drake.safety import ldp
@@ -330,7 +330,7 @@ def test_one_half_space_fast_path_equals_the_full_solve(own_intervening_ticks, f
     acceleration flight's, 19 of its own)."""
     import dataclasses
 
-    from tcbf_drake.builder import make_formulation
+    from tcbf_drake.factories import make_formulation
 
     s, X, U = own_intervening_ticks(formulation)
     assert s.filter.formulation == formulation
@@ -490,7 +490,7 @@ def test_one_row_kernel_equals_numpy_form():
 
 
 def test_push_and_realisation_kernels_equal_python_forms():
-    from tcbf_drake.builder import make_formulation
+    from tcbf_drake.factories import make_formulation
     from tcbf_drake.safety.formulations import _thrust_vector_correction_python
 
     s = load_scenario("forest_demo")
@@ -525,7 +525,7 @@ def test_compiled_whole_tick_equals_the_general_path(intervening_ticks, formulat
     passes, and hands the rest (non-finite, absurd, the one-half-space path rejected) back."""
     import dataclasses
 
-    from tcbf_drake.builder import make_formulation
+    from tcbf_drake.factories import make_formulation
 
     s, X, U = intervening_ticks
     s = dataclasses.replace(s)

@@ -64,7 +64,7 @@ def backstep_rows(scenario: Scenario, params: QuadrotorParams, input_set: str, *
     to the level set ``b3_i = 0`` (bisection; ``b3_i ≤ b1_i = 0`` where the sampler put it). With
     ``safe_only`` a sample must have ``b3_j ≥ −1e-9`` for the other obstacles.
     """
-    from tcbf_drake.builder import make_formulation, make_transfer
+    from tcbf_drake.factories import make_formulation, make_transfer
     from tcbf_drake.quadrotor.plant import rotor_polytope
 
     _check_input_set(input_set)

@@ -18,7 +18,7 @@ from tcbf_drake.scenario import Scenario
 def _braking_form(scenario: Scenario, params: QuadrotorParams, rotor_floor=None):
     """``(form, rows)``: the braking formulation of ``scenario`` as the filter builds it (its
     thrust floor ``rotor_floor`` if given) and ``rows(x) -> (A, b)``."""
-    from tcbf_drake.builder import make_braking
+    from tcbf_drake.factories import make_braking
 
     sc = dataclasses.replace(scenario, filter=dataclasses.replace(scenario.filter))
     if rotor_floor is not None:

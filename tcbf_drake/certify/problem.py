@@ -36,7 +36,7 @@ def _spheres_sampled_only(scenario: Scenario, name: str) -> None:
 def paper_rows(scenario: Scenario, params: QuadrotorParams, input_set: str, *, rotor_floor=None):
     """``(rows, G, h)`` of the paper's tCBF-QP on ``u2 = (f, M)`` (eq. (19)); ``rotor`` is the
     rotor box with ``floor_fraction = rotor_floor`` (default 0.0, the plain ``[0, ω²_max]``)."""
-    from tcbf_drake.builder import make_transfer
+    from tcbf_drake.factories import make_transfer
     from tcbf_drake.quadrotor.plant import rotor_polytope
 
     _check_input_set(input_set)
@@ -60,7 +60,7 @@ def acceleration_rows(
     (``make_formulation`` with ``filter.formulation = "acceleration"``, the scenario's ``ε`` and
     tilt limit); ``rotor`` is its thrust-vector polytope (floor ``rotor_floor`` if given, else
     the scenario's ``filter.rotor_floor``)."""
-    from tcbf_drake.builder import make_formulation, make_transfer
+    from tcbf_drake.factories import make_formulation, make_transfer
 
     _check_input_set(input_set)
     _spheres_sampled_only(scenario, "acceleration")

@@ -21,7 +21,8 @@ which :class:`~tcbf_drake.safety.filter.TcbfFilter` checks when it is built. The
 flies a toy formulation defined only there (``tests/test_registry.py``).
 
 The four shipped names are known here from the start, so that a scenario naming one is
-validated before :mod:`tcbf_drake.builder` (which registers their factories) is imported.
+validated before :mod:`tcbf_drake.factories` (which registers their factories; the builder
+imports it) is imported.
 Certification has its own registry (:func:`tcbf_drake.certify.register_certify_formulation`):
 a formulation need not be certifiable to fly.
 """
@@ -34,7 +35,7 @@ from collections.abc import Callable
 #: The shipped formulations, in the order the CLI lists them.
 BUILTIN_FORMULATIONS = ("paper", "acceleration", "backstep", "braking")
 
-#: name -> factory (``None`` for a shipped name until :mod:`tcbf_drake.builder` registers it).
+#: name -> factory (``None`` for a shipped name until :mod:`tcbf_drake.factories` registers it).
 _FACTORIES: dict[str, Callable | None] = dict.fromkeys(BUILTIN_FORMULATIONS)
 
 _NAME = re.compile(r"[a-z][a-z0-9_]{0,39}")
@@ -79,9 +80,9 @@ def formulation_factory(name: str) -> Callable:
     """
     factory = _FACTORIES.get(name)
     if factory is None and name in _FACTORIES:
-        raise ValueError(  # a shipped name before tcbf_drake.builder was imported
-            f"formulation {name!r} has no factory yet: import tcbf_drake.builder (it "
-            "registers the shipped formulations)"
+        raise ValueError(  # a shipped name before tcbf_drake.factories was imported
+            f"formulation {name!r} has no factory yet: import tcbf_drake.factories (it "
+            "registers the shipped formulations; tcbf_drake.builder imports it)"
         )
     if factory is None:
         raise ValueError(
