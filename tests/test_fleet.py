@@ -455,7 +455,8 @@ def test_the_compiled_tick_of_a_fleet_vehicle_equals_the_reference_tick(index):
         a = rng.normal(0, 2, 3) if rng.random() < 0.5 else None
         mem = np.concatenate([[rng.choice([0.0, 0.5, 1.0])], rng.normal(0, 1, 6),
                               x[3:6] - 0.002 * rng.normal(0, 3, 3), x[[8, 11, 14]],
-                              [m * g], np.zeros(3), [0.0, 0.0]])  # fmt: skip
+                              [m * g], np.zeros(3), [rng.choice([0.0, 0.5, 1.5])],
+                              [rng.choice([0.0, 1.0, -1.0])]])  # fmt: skip
         u1, t1 = fused.step(x, u_nom, a, None, mem)
         u2, t2 = ref.step(x, u_nom, a, None, mem)
         np.testing.assert_allclose(u1, u2, atol=1e-6, rtol=1e-6)
@@ -465,3 +466,44 @@ def test_the_compiled_tick_of_a_fleet_vehicle_equals_the_reference_tick(index):
         target = a if a is not None else form.nominal(x, u_nom)
         pushed += bool(np.any(A[-4:-1] @ target < b[-4:-1]))  # a pair row the nominal breaks
     assert taken > 200 and pushed > 50
+
+
+def test_a_vehicle_held_by_another_is_not_stuck_on_an_obstacle():
+    """The escalation of the deadlock breaking counts a tick as stuck when ``a_nom`` drives
+    into an obstacle and the vehicle makes no progress; when ``a_nom`` drives into another
+    vehicle too, the jam is the pairs' (their roundabout), and σ falls instead of rising
+    (measured: with the spheres in the middle of an antipodal swap, counting such ticks cost
+    arrivals, 2 of 4 SE(3) vehicles instead of 3 and 7 of 8 LQR vehicles instead of 8). The
+    compiled and the reference tick agree."""
+    from tcbf_drake.factories import make_braking
+    from tcbf_drake.safety.filter import FilterConfig, TcbfFilter
+
+    s = validate_scenario(load_scenario("crossing_4"))
+    sc = s.vehicle_scenario(0)
+    params = sc.vehicle_params()
+    form = make_braking(sc, params)
+    fused, ref = TcbfFilter(form), TcbfFilter(form, config=FilterConfig(fast_paths=False))
+    step = form.period / form.gains.escalation_time
+    m, g = params.mass, params.gravity
+    a_nom = np.array([3.0, 3.0, 0.0])  # toward the pillar at (6, 6)
+    n = form.barrier.num_rows
+    for near, expected in ((False, 0.5 + step), (True, 0.5 - step)):
+        x = np.zeros(18 + 6 * 4)
+        x[0:3] = [5.434, 5.434, 1.5]  # at rest, 0.8 m from the pillar's axis
+        x[6:15] = np.eye(3).reshape(9)
+        far = [[1.0, 1.0, 1.5], [11.0, 1.0, 1.5], [11.0, 11.0, 1.5]]
+        beside = [5.434 + 0.72, 5.434 - 0.21, 1.5]  # 0.75 m away, ahead along a_nom
+        others = [beside] + far[1:] if near else far
+        x[18:21] = x[0:3]
+        for j, q in enumerate(others):
+            x[24 + 6 * j : 27 + 6 * j] = q
+        A, b, _ = form.rows(x)
+        assert np.any(A[:n] @ a_nom < b[:n])  # into the pillar
+        assert np.any(A[n : n + 3] @ a_nom < b[n : n + 3]) == near  # into the partner
+        mem = np.array(form.initial_memory, dtype=float)
+        mem[7:10], mem[10:13], mem[13] = x[3:6], x[[8, 11, 14]], m * g
+        mem[17] = 0.5
+        u_nom = np.array([m * g, 0.0, 0.0, 0.0])
+        for filt in (fused, ref):
+            _, tel = filt.step(x, u_nom, a_nom, None, mem)
+            assert tel[-2] == pytest.approx(expected), (near, filt is fused)

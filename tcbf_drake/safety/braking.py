@@ -110,10 +110,12 @@ with ``σ`` held while the vehicle moved, or falling only slowly once ``a_nom`` 
 the roundabout stayed on after the obstacle had been rounded and drove the vehicle along the
 world's wall; with the counter-clockwise sense always, the vehicle stayed at rest in a
 wedge. On by default (``escalation_time`` = 2 s; :class:`BrakingGains` has the measurements;
-0 turns it off). A local rule, and the rows it turns around include the world box's faces: a
-nominal that pushes into a wall keeps ``σ`` at its top, and a roundabout whose sense was
-chosen at an obstacle can slide the vehicle along that wall away from the goal (measured once,
-docs/obstacles.md).
+0 turns it off). A local rule, on the obstacles only: with the world box's faces in it, a
+nominal pushing into a wall kept ``σ`` at its top, and a roundabout whose sense had been
+chosen at an obstacle slid the vehicle along the wall away from the goal (measured once,
+docs/obstacles.md), so the faces are left out (:meth:`escalation_rows`). A
+fleet's vehicle whose ``a_nom`` drives into another vehicle too is not stuck on an obstacle:
+the jam is the pair rows' (their own roundabout), and ``σ`` falls (docs/fleets.md).
 
 What the guarantee is, and what it is not: the rows are a valid CBF condition for Σ1 under the
 bounded input (:mod:`tcbf_drake.core.braking`), tightened by ``ε``; the realisation error of the
@@ -857,10 +859,14 @@ class BrakingFormulation(FormulationDefaults):
         lam = float(memory[0])
         n = self.barrier.num_rows  # the obstacles' rows (not a fleet's pair rows)
         b_esc = self.escalation_rows(b) if self._esc else b[:n]
+        met = rows_met or not _turns(a_nom, A[:n], b_esc)
+        if not met and self.pairs is not None:  # held by another vehicle: the pairs' business
+            m = n + self.pairs.count
+            met = bool(np.any(A[n:m] @ a_nom < b[n:m]))
         sigma, sense = self.escalation(
             float(memory[17]),
             float(memory[18]),
-            rows_met or not _turns(a_nom, A[:n], b_esc),
+            met,
             x2,
             a_nom,
             A[:n],

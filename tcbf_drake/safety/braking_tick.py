@@ -537,6 +537,11 @@ def braking_tick(
                     if math.hypot(A[i, 0], A[i, 1]) > 1e-9 * abs(A[i, 2]):
                         turns = True
                         break
+            if turns and fidx >= 0:  # held by another vehicle too: the pairs' business
+                for i in range(n_obs, min(N, n_obs + n_pair)):
+                    if b[i] - (A[i, 0] * wn[0] + A[i, 1] * wn[1] + A[i, 2] * wn[2]) > 0.0:
+                        turns = False
+                        break
         if not turns:  # the nominal meets the rows: no roundabout (σ < 1), and σ falls
             sig = max(0.0, min(mem[17], 1.0) - e_step)
         else:
