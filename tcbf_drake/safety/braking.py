@@ -275,12 +275,11 @@ class BrakingGains:
             poles' pocket of ``shapes_poles``, flown 24 s for it), all safe, inflated clearance
             ≥ +0.045 m, no slack tick; in the 100-world straight-planner campaign (seed 2026)
             the SE(3) and the LQR flights arrive in 98 each, as with 0, all safe; the two
-            wedges where both stop are escaped, late: flown 25 s, five of their six flights
-            (SE(3), LQR, PD) arrive, the LQR in ``world_0021`` stops in a corner of the box
-            (docs/obstacles.md). With 0.5 s the bench is rounded too, but in ``forest_c`` all
-            three controllers, slowed at a sphere on the RRT* path for about a second, were
-            turned back and stopped 4.9–5.5 m short (measured with an earlier rule: the cut
-            from the first stuck tick); with 1 s the PD was.
+            wedges where both stop are escaped, late: flown 25 s, their six flights (SE(3), LQR,
+            PD) arrive (docs/obstacles.md). With 0.5 s the bench is rounded too, but in
+            ``forest_c`` all three controllers, slowed at a sphere on the RRT* path for about a
+            second, were turned back and stopped 4.9–5.5 m short (measured with an earlier rule:
+            the cut from the first stuck tick); with 1 s the PD was.
         escalation_speed: [m/s] a tick with a violated row counts as stuck when the progress
             along ``a_nom``, ``v·a_nom/‖a_nom‖``, is below this.
         escalation_slide: [m/s] the roundabout's speed along the obstacles once stuck
