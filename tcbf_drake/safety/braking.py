@@ -663,8 +663,8 @@ class BrakingFormulation(FormulationDefaults):
         """``(σ, sense)`` after this tick (module docstring, "Deadlock breaking"). The stuck
         measure ``σ ∈ [0, 2]`` rises by ``Δt/escalation_time`` on a tick where ``a_nom``
         violates an obstacle's row (``rows_met`` false) and the vehicle's progress along it,
-        ``v·a_nom/‖a_nom‖``, is below ``escalation_speed``, and falls by as much on a slow-free
-        tick; on a tick where ``a_nom`` meets the rows it drops below 1 too (no roundabout
+        ``v·a_nom/‖a_nom‖``, is below ``escalation_speed``, and falls by as much on a tick with
+        progress; on a tick where ``a_nom`` meets the rows it drops below 1 too (no roundabout
         once the nominal is compatible again). ``sense`` (±1; 0: not escalated) is chosen
         (:meth:`escalation_sense` on the obstacles' rows ``A a ≥ b``) on each tick ``σ`` reaches
         1 and kept until ``σ`` is back at 0. ``(0, 0)`` with the escalation off."""
