@@ -458,16 +458,6 @@ def braking_tick(
     total = u_sum + wn[0] + wn[1] + wn[2] + mem[0] + mem[1] + mem[2] + mem[3]
     if not finite_with_rows(total, x2, A, b, b1):
         return TICK_GENERAL
-    # the obstacles' rows as the escalation sees them: the world box's faces (rows c.shape[0]
-    # ... + pn.shape[0] of the full set) relaxed to −∞ (BrakingFormulation.escalation_rows)
-    ne = min(N, n_obs)
-    be = b[:ne].copy()
-    if e_step > 0.0:
-        f0, f1 = c.shape[0], c.shape[0] + pn.shape[0]
-        for i in range(ne):
-            j = cand[i] if compact else i
-            if f0 <= j < f1:
-                be[i] = -np.inf
     for j in range(3):
         if abs(wn[j] - center[j]) > reach[j]:
             return TICK_GENERAL
@@ -481,6 +471,18 @@ def braking_tick(
             if G[r, 0] * wn[0] + G[r, 1] * wn[1] + G[r, 2] * wn[2] - h[r] > 0.0:
                 feasible = False
                 break
+    # the obstacles' rows as the escalation sees them: the world box's faces (rows c.shape[0]
+    # ... + pn.shape[0] of the full set) relaxed to −∞ (BrakingFormulation.escalation_rows);
+    # read only on a tick that is not passed through, with the escalation on
+    ne = min(N, n_obs)
+    be = b[:ne]
+    if e_step > 0.0 and not feasible:
+        be = b[:ne].copy()
+        f0, f1 = c.shape[0], c.shape[0] + pn.shape[0]
+        for i in range(ne):
+            j = cand[i] if compact else i
+            if f0 <= j < f1:
+                be[i] = -np.inf
     w = np.empty(3)
     tgt = np.empty(3)
     if feasible:
